@@ -1,0 +1,34 @@
+# Two set-up commands on a fresh machine:  `make demo` (the main job)  and  `make test`.
+# Each creates the virtual environment and installs everything it needs the first time.
+PY ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+OUT ?= out/demo
+
+$(STAMP): pyproject.toml
+	@command -v $(PY) >/dev/null || { echo "need $(PY)"; exit 1; }
+	@# Offscreen GL for rendering (EGL/Mesa); installed only when missing.
+	@if ! ldconfig -p | grep -q libEGL_mesa; then \
+	  (apt-get update -qq && apt-get install -y -qq libegl1 libegl-mesa0 libgl1-mesa-dri libgles2) >/dev/null; fi
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	@# The CPU wheel of torch, pinned (never a CUDA build).
+	$(BIN)/pip install -q torch==2.13.0
+	$(BIN)/pip install -q -e '.[test]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/birodiff model-check
+	@for spec in flat slope:deg=10.2 rough rough_slope steps discrete; do \
+	  $(BIN)/birodiff terrain-render $$spec -o $(OUT)/terrain_$${spec%%:*}.png || exit 1; done
+	$(BIN)/birodiff rollout --terrain flat --seconds 3 --video $(OUT)/stand_flat.mp4
+	$(BIN)/birodiff bench env --seconds 2
+
+test: $(STAMP)
+	$(BIN)/ruff check . && $(BIN)/ruff format --check .
+	$(BIN)/pytest
+
+.PHONY: install demo test

@@ -1,0 +1,74 @@
+"""Perturbations for robustness work, all off by default. Each robot draws its own from its rng.
+
+Spec string for commands: ``friction=0.5:1.25,mass=-0.1:0.2,push=1.0,push_every=5,obs_noise=1,delay=1``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from biro_model.contract import STATE_DIM, STATE_SLICES
+from biro_model.errors import ConfigError
+
+# Observation noise per state field at obs_noise = 1 (legged_gym's noise_scales, physical units).
+NOISE_STD = {
+    "base_lin_vel": 0.1,
+    "base_ang_vel": 0.2,
+    "projected_grav": 0.05,
+    "command": 0.0,
+    "joint_pos": 0.01,
+    "joint_vel": 1.5,
+    "prev_action": 0.0,
+}
+
+
+@dataclass(frozen=True)
+class Perturbations:
+    friction: tuple[float, float] | None = None  # ground friction U[lo, hi] per episode
+    mass: tuple[float, float] | None = None  # kg added to the base U[lo, hi] per episode
+    push: float = 0.0  # m/s: base xy velocity kick U[-push, push] per axis
+    push_every: float = 15.0  # s between kicks (legged_gym: 15 s)
+    obs_noise: float = 0.0  # scale of NOISE_STD (uniform noise of that half-width, as legged_gym)
+    delay: int = 0  # control steps between an action and its execution
+
+    def __post_init__(self) -> None:
+        for name in ("friction", "mass"):
+            value = getattr(self, name)
+            if value is not None and (len(value) != 2 or value[0] > value[1]):
+                raise ConfigError(f"perturbation {name!r}: expected a range lo:hi with lo <= hi, found {value}")
+        if self.friction is not None and self.friction[0] <= 0:
+            raise ConfigError(f"perturbation 'friction': expected > 0, found {self.friction}")
+        if self.push < 0 or self.push_every <= 0 or self.obs_noise < 0 or self.delay < 0:
+            raise ConfigError(f"perturbations: expected push, obs_noise, delay >= 0 and push_every > 0, found {self}")
+
+    def noise_std(self) -> np.ndarray:
+        """(30,) uniform noise half-width per state entry."""
+        std = np.zeros(STATE_DIM)
+        for name, value in NOISE_STD.items():
+            std[STATE_SLICES[name]] = value * self.obs_noise
+        return std
+
+
+def parse_perturbations(text: str | None) -> Perturbations:
+    """``"friction=0.5:1.25,push=1"`` -> Perturbations; an empty string is no perturbation."""
+    if not text:
+        return Perturbations()
+    names = {f.name for f in fields(Perturbations)}
+    values: dict[str, object] = {}
+    for item in filter(None, (p.strip() for p in text.split(","))):
+        key, eq, raw = item.partition("=")
+        if not eq or key not in names:
+            raise ConfigError(f"perturbation {item!r}: expected KEY=VALUE with KEY one of {', '.join(sorted(names))}")
+        try:
+            if key in ("friction", "mass"):
+                lo, _, hi = raw.partition(":")
+                values[key] = (float(lo), float(hi or lo))
+            elif key == "delay":
+                values[key] = int(raw)
+            else:
+                values[key] = float(raw)
+        except ValueError as error:
+            raise ConfigError(f"perturbation {key!r}: cannot read value {raw!r}") from error
+    return replace(Perturbations(), **values)

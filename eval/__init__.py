@@ -1,0 +1,1 @@
+"""Closed-loop evaluation, benchmarks and the ``birodiff`` command line."""
