@@ -1,0 +1,44 @@
+import json
+import subprocess
+import sys
+
+import imageio.v2 as imageio
+
+from eval.cli import main
+
+
+def test_terrain_render_writes_a_png(tmp_path):
+    out = tmp_path / "discrete.png"
+    assert main(["terrain-render", "discrete", "-o", str(out), "--width", "320", "--height", "180"]) == 0
+    image = imageio.imread(out)
+    assert image.shape == (180, 320, 3) and image.std() > 10
+    assert not list(tmp_path.glob("*.tmp*"))
+
+
+def test_bad_spec_exits_non_zero_with_one_clear_message(tmp_path):
+    out = tmp_path / "x.png"
+    result = subprocess.run(
+        [sys.executable, "-m", "eval.cli", "terrain-render", "slope:deg=steep", "-o", str(out)],
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 2
+    assert "key 'deg' expected a float, found 'steep'" in result.stderr
+    assert "Traceback" not in result.stderr and not out.exists()
+
+
+def test_rollout_video_and_json(tmp_path, capsys):
+    video = tmp_path / "stand.gif"
+    assert main(["rollout", "--seconds", "1", "--video", str(video), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["fall_cause"] in ("base_low", "tilt", "body_contact") and result["survival_s"] < 1.0
+    assert 10 < len(imageio.mimread(video)) <= result["frames"]  # GIF merges the repeated last frames
+
+
+def test_bench_env_smoke(capsys):
+    assert main(["bench", "env", "--envs", "8", "--seconds", "0.2", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    for key in ("raw_physics_steps_per_s", "env_control_steps_per_s", "physics_steps_per_control_step", "ratio",
+                "single_env_steps_per_s"):  # fmt: skip
+        assert result[key] > 0
+    assert result["physics_steps_per_control_step"] == 4

@@ -1,0 +1,126 @@
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from biro_model.errors import ConfigError
+from biro_model.scene import build_scene
+from biro_model.terrain_spec import parse_terrain
+
+ALL = ["flat", "slope", "slope:dir=down,deg=5.7", "rough", "rough_slope", "steps", "steps:dir=down", "discrete"]
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("hills", "kind"),
+        ("slope:deg=abc", "'deg'"),
+        ("slope:rise=0.1", "'rise'"),
+        ("steps:dir=sideways", "'dir'"),
+        ("rough:amp=-1", "'amp'"),
+        ("slope:deg=50", "'deg'"),
+        ("discrete:block_min=0.8,block_max=0.5", "block_min"),
+        ("rough:amp", "key=value"),
+    ],
+)
+def test_bad_spec_names_the_problem(text, needle):
+    with pytest.raises(ConfigError, match=needle):
+        parse_terrain(text)
+
+
+def test_spec_round_trip():
+    for text in ["flat", "slope:deg=5.7,dir=down", "rough:amp=0.02", "discrete:height=0.05,seed=3"]:
+        assert parse_terrain(parse_terrain(text).to_string()) == parse_terrain(text)
+
+
+def _ray_heights(scene, x, y):
+    data = mujoco.MjData(scene.model)
+    mujoco.mj_forward(scene.model, data)
+    group = np.array([1, 0, 0, 0, 0, 0], dtype=np.uint8)  # terrain geoms only
+    out = []
+    for xi, yi in zip(x, y, strict=True):
+        geom = np.zeros(1, dtype=np.int32)
+        dist = mujoco.mj_ray(scene.model, data, np.array([xi, yi, 20.0]), np.array([0, 0, -1.0]), group, 1, -1, geom)
+        out.append(20.0 - dist)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("text", ALL)
+def test_height_map_matches_the_physics(text):
+    scene = build_scene(terrain=text)
+    rng = np.random.default_rng(0)
+    x, y = rng.uniform(-2.0, 70.0, 300), rng.uniform(-1.5, 1.5, 300)
+    if scene.terrain.spec.kind == "steps":  # keep rays off the vertical risers
+        frac = (x - scene.terrain.spec.start) % scene.terrain.spec.tread
+        keep = (frac > 0.01) & (frac < scene.terrain.spec.tread - 0.01)
+        x, y = x[keep], y[keep]
+    np.testing.assert_allclose(scene.terrain.height_at(x, y), _ray_heights(scene, x, y), atol=2e-6)
+    assert np.all(scene.terrain.height_at(np.array([0.0, -1.0]), np.array([0.0, 0.5])) == 0.0)  # the spawn pad
+
+
+def test_slope_angle_from_the_compiled_model():
+    for deg, sign in [(10.2, 1.0), (5.7, -1.0)]:
+        scene = build_scene(terrain=f"slope:deg={deg},dir={'up' if sign > 0 else 'down'}")
+        model = scene.model
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, model.geom_quat[model.geom("terrain_ramp").id])
+        normal = rot.reshape(3, 3)[:, 2]
+        assert math.degrees(math.acos(normal[2])) == pytest.approx(deg, abs=1e-9)
+        assert np.sign(-normal[0]) == sign  # uphill: the normal leans back toward -x
+        length = 2 * model.geom_size[model.geom("terrain_ramp").id, 0]
+        assert length * math.cos(math.radians(deg)) > 60 * 1.0 + 1  # 60 s at 1 m/s
+
+
+def test_stair_rise_and_tread_from_the_compiled_model():
+    scene = build_scene(terrain="steps:rise=0.04,tread=0.25")
+    model = scene.model
+    steps = sorted((g for g in range(model.ngeom) if model.geom(g).name.startswith("terrain_step")),
+                   key=lambda g: model.geom_pos[g, 0])  # fmt: skip
+    tops = np.array([model.geom_pos[g, 2] + model.geom_size[g, 2] for g in steps])
+    treads = np.array([2 * model.geom_size[g, 0] for g in steps])
+    np.testing.assert_allclose(np.diff(tops), 0.04, atol=1e-12)
+    np.testing.assert_allclose(treads, 0.25, atol=1e-12)
+    assert tops[0] == pytest.approx(0.04)
+
+
+def _hfield_heights(scene):
+    model = scene.model
+    nrow, ncol = model.hfield_nrow[0], model.hfield_ncol[0]
+    data = model.hfield_data.reshape(nrow, ncol) * model.hfield_size[0, 2]
+    return data + model.geom_pos[model.geom("terrain_hfield").id, 2]
+
+
+def test_rough_amplitude_and_seed_from_the_compiled_model():
+    scene = build_scene(terrain="rough:amp=0.02")
+    heights = _hfield_heights(scene)
+    start_col = int(round((scene.terrain.spec.start + 3.0) / 0.05)) + 5
+    feature = heights[:, start_col:]
+    assert feature.max() <= 0.02 + 1e-6 and feature.min() >= -0.02 - 1e-6
+    assert feature.max() - feature.min() > 1.8 * 0.02  # uniform noise fills its range
+    assert feature.std() > 0.005
+    same = _hfield_heights(build_scene(terrain="rough:amp=0.02"))
+    other = _hfield_heights(build_scene(terrain="rough:amp=0.02,seed=1"))
+    np.testing.assert_array_equal(heights, same)
+    assert np.abs(heights - other).max() > 0.01
+
+
+def test_rough_slope_combines_ramp_and_noise():
+    scene = build_scene(terrain="rough_slope")
+    x = np.linspace(10, 60, 500)
+    h = scene.terrain.height_at(x, np.zeros_like(x))
+    slope = np.polyfit(x, h, 1)[0]
+    assert math.degrees(math.atan(slope)) == pytest.approx(10.2, abs=0.1)
+    residual = h - np.polyval(np.polyfit(x, h, 1), x)
+    assert 0.005 < np.abs(residual).max() <= 0.015 + 2e-3
+
+
+def test_discrete_blocks_from_the_compiled_model():
+    scene = build_scene(terrain="discrete")
+    heights = _hfield_heights(scene)
+    assert heights.max() <= 0.03 + 1e-6 and heights.min() >= -0.03 - 1e-6
+    assert (heights > 0.01).mean() > 0.2 and (heights < -0.01).mean() > 0.2  # raised and lowered
+    row = heights[heights.shape[0] // 2, 200:]
+    edges = np.flatnonzero(np.abs(np.diff(row)) > 1e-9)
+    widths = np.diff(edges) * 0.02
+    assert widths.min() >= 0.3 - 0.021 and widths.max() <= 0.6 + 0.021

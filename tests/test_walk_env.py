@@ -1,0 +1,91 @@
+from dataclasses import replace
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import biro_model  # noqa: F401 (registers BiRoWalk-v0)
+from biro_model.errors import ConfigError
+from biro_model.perturbations import parse_perturbations
+from biro_model.walk_batch import FALL_CAUSES, BatchWalkEnv, WalkConfig
+
+
+def test_gymnasium_checker_passes():
+    env = gymnasium.make("BiRoWalk-v0", terrain="slope:deg=10.2", command=(1.0, 0.0, 0.0), seed=0)
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, info = env.reset(seed=3)
+    assert obs.shape == (150,) and obs.dtype == np.float32
+    for key in ("base_pos", "base_quat", "base_lin_vel", "foot_contact", "joint_torque", "terrain_height"):
+        assert key in info
+    np.testing.assert_allclose(obs[9:12], [1.0, 0.0, 0.0])  # the command
+
+
+@pytest.mark.parametrize("terrain", ["flat", "rough"])
+def test_batch_equals_single_envs(terrain):
+    perturb = parse_perturbations("friction=0.5:1.25,mass=-0.1:0.2,push=0.5,push_every=0.3,obs_noise=1,delay=1")
+    config = WalkConfig(terrain=terrain, perturb=perturb)
+    batch = BatchWalkEnv(config, num_envs=3, seed=7)
+    singles = [BatchWalkEnv(config, num_envs=1, seed=7 + i, backend="serial") for i in range(3)]
+    np.testing.assert_array_equal(batch.reset(), np.concatenate([s.reset() for s in singles]))
+    rng = np.random.default_rng(0)
+    resets = 0
+    for _ in range(120):
+        actions = batch.default_joint_pos + rng.normal(0, 0.3, (3, 6))
+        obs, terminated, truncated, info = batch.step(actions)
+        results = [s.step(actions[i : i + 1]) for i, s in enumerate(singles)]
+        np.testing.assert_array_equal(obs, np.concatenate([r[0] for r in results]))
+        np.testing.assert_array_equal(terminated, np.concatenate([r[1] for r in results]))
+        resets += terminated.sum()
+    assert resets > 0  # the comparison crossed same-step resets
+
+
+def test_fall_is_terminated_with_its_cause_and_reset_in_the_same_step():
+    env = BatchWalkEnv(WalkConfig(), num_envs=2, seed=0)
+    env.reset()
+    fell_at = {}
+    for step in range(100):
+        obs, terminated, truncated, info = env.step(np.tile(env.default_joint_pos, (2, 1)))
+        for k, i in enumerate(info["done_ids"]):
+            if i in fell_at:
+                continue
+            fell_at[i] = step * env.control_dt
+            assert terminated[i] and FALL_CAUSES[info["fall_cause"][i]] in ("base_low", "tilt", "body_contact")
+            assert env.episode_step[i] == 0  # reset in the same step
+            history = obs[i].reshape(5, 30)
+            np.testing.assert_array_equal(history[0], history[-1])  # a fresh, padded history
+            assert not np.array_equal(info["final_observation"][k], obs[i])
+    assert sorted(fell_at) == [0, 1] and max(fell_at.values()) < 2.0  # point feet: no standing without control
+
+
+def test_truncation_at_the_time_limit():
+    env = BatchWalkEnv(replace(WalkConfig(), episode_s=0.2), num_envs=1, seed=0)
+    env.reset()
+    flags = [env.step(env.default_joint_pos[None])[2][0] for _ in range(10)]
+    assert flags == [False] * 9 + [True]
+
+
+def test_bad_actions_are_refused():
+    env = BatchWalkEnv(WalkConfig(), num_envs=2)
+    env.reset()
+    with pytest.raises(ConfigError, match="shape"):
+        env.step(np.zeros((3, 6)))
+    with pytest.raises(ConfigError, match="NaN"):
+        env.step(np.full((2, 6), np.nan))
+
+
+def test_bad_perturbation_names_the_key():
+    with pytest.raises(ConfigError, match="wind"):
+        parse_perturbations("wind=3")
+    with pytest.raises(ConfigError, match="friction"):
+        parse_perturbations("friction=1.2:0.5")
+
+
+def test_action_delay_executes_the_previous_action():
+    env = BatchWalkEnv(WalkConfig(perturb=parse_perturbations("delay=1")), num_envs=1)
+    env.reset()
+    first = env.default_joint_pos + 0.1
+    env.step(first[None])
+    np.testing.assert_allclose(env.physics.ctrl[0], env.default_joint_pos)
+    env.step((first + 0.1)[None])
+    np.testing.assert_allclose(env.physics.ctrl[0], first)
