@@ -50,12 +50,49 @@ def _bench(args) -> int:
         from eval.bench_env import bench_env
 
         result = bench_env(num_envs=args.envs, seconds=args.seconds, seed=args.seed)
-        if args.json:
-            print(json.dumps(result, indent=2))
-        else:
-            for key, value in result.items():
-                print(f"{key:32s} {value:,.3f}" if isinstance(value, float) else f"{key:32s} {value}")
-            print("target met" if result["ratio"] >= result["target_ratio"] else "TARGET MISSED: ratio < 0.7")
+        met = result["ratio"] >= result["target_ratio"]
+    else:
+        from eval.bench_data import bench_data
+
+        result = bench_data(steps=args.steps, seed=args.seed)
+        met = result["merge_s"] <= result["target_merge_s"] and result["load_peak_over_disk"] <= 2.0
+    if args.json:
+        print(json.dumps(dict(result, target_met=met), indent=2))
+    else:
+        for key, value in result.items():
+            print(f"{key:32s} {value:,.3f}" if isinstance(value, float) else f"{key:32s} {value}")
+        print("target met" if met else "TARGET MISSED")
+    return 0
+
+
+def _merge(args) -> int:
+    from biro_model.dataset_merge import format_summary, merge_datasets
+
+    report = merge_datasets(args.inputs, args.output, balance=args.balance, overwrite=args.overwrite)
+    if args.json:
+        print(json.dumps({"output": report.output, "episodes": report.episodes, "steps": report.steps,
+                          "dropped": [vars(d) for d in report.dropped], **report.summary}, indent=2))  # fmt: skip
+    else:
+        for d in report.dropped:
+            print(f"dropped {d.file} episode {d.episode}: {d.reason}")
+        print(format_summary(report.summary))
+        print(f"\nwrote {report.output}: {report.episodes} episodes, {report.steps} steps, "
+              f"{len(report.dropped)} episodes dropped")  # fmt: skip
+    return 0
+
+
+def _data_info(args) -> int:
+    from biro_model.dataset_io import DatasetReader
+    from biro_model.dataset_merge import format_summary, summarise
+
+    with DatasetReader(args.file, allow_incomplete=args.allow_incomplete) as reader:
+        summary = summarise(reader)
+        summary["complete"] = reader.metadata["complete"]
+        summary["source"] = reader.metadata["source"]
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(format_summary(summary))
     return 0
 
 
@@ -84,8 +121,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_rollout)
 
+    p = sub.add_parser("merge", help="merge demo datasets with alignment checks")
+    p.add_argument("inputs", nargs="+", help="input datasets (.h5)")
+    p.add_argument("-o", "--output", required=True)
+    p.add_argument("--balance", choices=["none", "source", "cell"], default="none")
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_merge)
+
+    p = sub.add_parser("data-info", help="summary of one demo dataset")
+    p.add_argument("file")
+    p.add_argument("--allow-incomplete", action="store_true", help="read a killed job's .partial file")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_data_info)
+
     p = sub.add_parser("bench", help="benchmarks")
-    p.add_argument("what", choices=["env"])
+    p.add_argument("what", choices=["env", "data"])
+    p.add_argument("--steps", type=int, default=500_000, help="bench data: total steps of the pair")
     p.add_argument("--envs", type=int, default=256)
     p.add_argument("--seconds", type=float, default=3.0)
     p.add_argument("--seed", type=int, default=0)

@@ -1,0 +1,208 @@
+"""Demo datasets on disk: one HDF5 file (h5py), one writer, one reader.
+
+Why HDF5: one self-describing file per dataset with chunked, compressed, resizable arrays, so a
+teacher appends episode by episode and a killed job keeps what it finished; readers slice any
+step range without loading the file (streaming for data larger than memory); JSON metadata in an
+attribute; the robomimic convention, readable from any language. (Parquet is columnar but
+awkward for (T, 30) arrays appended live; Zarr is a directory of many files.)
+
+Layout:
+    attrs["metadata"]          JSON (dataset_schema.build_metadata), "complete" flips to true at close
+    steps/<field>              (T_total, ...) concatenated over episodes, float32 unless noted
+        states (30), actions (6), time (s, float64), base_pos (3), base_quat (4, wxyz),
+        foot_contact (2, uint8), command (3), terrain_height ()
+    episodes/start, length     (E,) int64: steps/<field>[start:start+length] is episode e
+    episodes/source, terrain   (E,) strings;  episodes/speed (E,) commanded vx;  episodes/seed (E,)
+
+A writer writes ``<out>.partial`` and renames it to ``<out>`` when closed cleanly: a finished
+file is complete by construction; a killed job leaves only ``.partial`` (complete = false).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from biro_model.contract import ACTION_DIM, STATE_DIM
+from biro_model.dataset_schema import REQUIRED, get_field
+from biro_model.errors import ConfigError
+
+STEP_FIELDS: dict[str, tuple[tuple[int, ...], str]] = {
+    "states": ((STATE_DIM,), "float32"),
+    "actions": ((ACTION_DIM,), "float32"),
+    "time": ((), "float64"),
+    "base_pos": ((3,), "float32"),
+    "base_quat": ((4,), "float32"),
+    "foot_contact": ((2,), "uint8"),
+    "command": ((3,), "float32"),
+    "terrain_height": ((), "float32"),
+}
+EPISODE_FIELDS = ("start", "length", "source", "terrain", "speed", "seed")
+CHUNK = 4096
+
+
+class DatasetError(ConfigError):
+    """A dataset file is unreadable, incomplete, or holds values that break the contract."""
+
+
+def partial_path(path: Path) -> Path:
+    return path.with_name(path.name + ".partial")
+
+
+class DatasetWriter:
+    """Append episodes; ``close()`` marks the file complete and moves it into place."""
+
+    def __init__(self, path: str | Path, metadata: dict, overwrite: bool = False):
+        self.path = Path(path)
+        if self.path.exists() and not overwrite:
+            raise DatasetError(f"{self.path}: output already exists (pass --overwrite to replace it)")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = partial_path(self.path)
+        self.metadata = dict(metadata, complete=False)
+        self.file = h5py.File(self.tmp, "w")
+        self.file.attrs["metadata"] = json.dumps(self.metadata)
+        steps = self.file.create_group("steps")
+        for name, (shape, dtype) in STEP_FIELDS.items():
+            steps.create_dataset(name, shape=(0, *shape), maxshape=(None, *shape), dtype=dtype,
+                                 chunks=(CHUNK, *shape), compression="lzf")  # fmt: skip
+        episodes = self.file.create_group("episodes")
+        for name in ("start", "length", "seed"):
+            episodes.create_dataset(name, shape=(0,), maxshape=(None,), dtype="int64", chunks=(1024,))
+        episodes.create_dataset("speed", shape=(0,), maxshape=(None,), dtype="float64", chunks=(1024,))
+        for name in ("source", "terrain"):
+            episodes.create_dataset(name, shape=(0,), maxshape=(None,), dtype=h5py.string_dtype(), chunks=(1024,))
+        self.steps = 0
+        self.episodes = 0
+
+    def append_episode(self, steps: dict[str, np.ndarray], source: str, terrain: str, speed: float, seed: int) -> None:
+        length = len(steps["states"])
+        if length == 0:
+            raise DatasetError(f"{self.path}: refusing to append an empty episode")
+        for name, (shape, _) in STEP_FIELDS.items():
+            if name not in steps:
+                raise DatasetError(f"{self.path}: episode is missing step field {name!r}")
+            if np.shape(steps[name]) != (length, *shape):
+                raise DatasetError(f"{self.path}: step field {name!r} expected shape {(length, *shape)}, "
+                                   f"found {np.shape(steps[name])}")  # fmt: skip
+        self.append_block(steps, [(self.steps, length, source, terrain, speed, seed)])
+
+    def append_block(self, steps: dict[str, np.ndarray], episodes: list[tuple]) -> None:
+        """Append many episodes at once: steps concatenated, episode rows (start, length, ...)."""
+        n = len(steps["states"])
+        for name in STEP_FIELDS:
+            data = self.file["steps"][name]
+            data.resize(self.steps + n, axis=0)
+            data[self.steps :] = steps[name]
+        group = self.file["episodes"]
+        e = len(episodes)
+        columns = list(zip(*episodes, strict=True))
+        for name, column in zip(EPISODE_FIELDS, columns, strict=True):
+            group[name].resize(self.episodes + e, axis=0)
+            group[name][self.episodes :] = np.asarray(column, dtype=object if name in ("source", "terrain") else None)
+        self.steps += n
+        self.episodes += e
+        self.file.flush()  # a killed job keeps every finished episode
+
+    def close(self, extra_metadata: dict | None = None) -> Path:
+        self.metadata.update(extra_metadata or {})
+        self.metadata.update(complete=True, episodes=self.episodes, steps=self.steps)
+        self.file.attrs["metadata"] = json.dumps(self.metadata)
+        self.file.close()
+        os.replace(self.tmp, self.path)
+        return self.path
+
+    def abort(self) -> None:
+        """Remove the partial file (a failed job leaves nothing that looks complete)."""
+        if self.file.id.valid:
+            self.file.close()
+        self.tmp.unlink(missing_ok=True)
+
+
+@dataclass
+class Episode:
+    index: int
+    start: int
+    length: int
+    source: str
+    terrain: str
+    speed: float
+    seed: int
+
+
+class DatasetReader:
+    """Open a dataset read-only and validate its structure; arrays are read lazily."""
+
+    def __init__(self, path: str | Path, allow_incomplete: bool = False):
+        self.path = Path(path)
+        if not self.path.exists():
+            raise DatasetError(f"{self.path}: no such file")
+        try:
+            self.file = h5py.File(self.path, "r")
+        except OSError as error:
+            raise DatasetError(f"{self.path}: not a readable HDF5 dataset (truncated or corrupt): {error}") from error
+        try:
+            self.metadata = json.loads(self.file.attrs["metadata"])
+        except (KeyError, json.JSONDecodeError, TypeError) as error:
+            self.file.close()
+            raise DatasetError(f"{self.path}: missing or unreadable metadata attribute") from error
+        for name in REQUIRED:
+            try:
+                get_field(self.metadata, name)
+            except KeyError:
+                self.file.close()
+                raise DatasetError(f"{self.path}: metadata field {name!r} is missing") from None
+        if not self.metadata["complete"] and not allow_incomplete:
+            self.file.close()
+            raise DatasetError(f"{self.path}: dataset is incomplete (its job was killed or failed before closing)")
+        self._check_structure()
+
+    def _check_structure(self) -> None:
+        try:
+            steps, episodes = self.file["steps"], self.file["episodes"]
+            total = len(steps["states"])
+            for name, (shape, _) in STEP_FIELDS.items():
+                if steps[name].shape != (total, *shape):
+                    raise DatasetError(f"{self.path}: steps/{name} expected shape {(total, *shape)}, "
+                                       f"found {steps[name].shape}")  # fmt: skip
+            lengths = {name: len(episodes[name]) for name in EPISODE_FIELDS}
+        except KeyError as error:
+            raise DatasetError(f"{self.path}: missing array {error}") from None
+        if len(set(lengths.values())) != 1:
+            raise DatasetError(f"{self.path}: episode table columns differ in length: {lengths}")
+        start, length = episodes["start"][:], episodes["length"][:]
+        if len(start) and (start.min() < 0 or (start + length).max() > total):
+            raise DatasetError(f"{self.path}: episode table points outside the {total} steps")
+        self.total_steps = total
+
+    @property
+    def num_episodes(self) -> int:
+        return len(self.file["episodes"]["start"])
+
+    def episodes(self) -> list[Episode]:
+        g = self.file["episodes"]
+        cols = [g[name][:] for name in EPISODE_FIELDS]
+        return [
+            Episode(i, int(s), int(n), _str(src), _str(ter), float(v), int(seed))
+            for i, (s, n, src, ter, v, seed) in enumerate(zip(*cols, strict=True))
+        ]
+
+    def read(self, name: str, start: int = 0, stop: int | None = None) -> np.ndarray:
+        return self.file["steps"][name][start:stop]
+
+    def close(self) -> None:
+        self.file.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _str(value) -> str:
+    return value.decode() if isinstance(value, bytes) else str(value)

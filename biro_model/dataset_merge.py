@@ -1,0 +1,243 @@
+"""Merge demo datasets with alignment checks, and summarise a dataset per source and cell.
+
+Merging refuses inputs whose metadata differ in any MUST_MATCH field (the error names the field,
+both files and both values), drops episodes whose values break the contract (each reported with
+its reason), keeps episode boundaries and source labels, optionally balances steps per source or
+per (source, speed, terrain) cell, and writes the output atomically without touching the inputs.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from biro_model.contract import STATE_SLICES
+from biro_model.dataset_io import STEP_FIELDS, DatasetError, DatasetReader, DatasetWriter, Episode
+from biro_model.dataset_schema import MUST_MATCH, get_field, same_value
+
+ACTION_TOLERANCE = 1e-5  # rad outside the joint range (float32 storage)
+GRAVITY_TOLERANCE = 1e-3
+TIME_TOLERANCE = 1e-6  # s
+
+
+@dataclass
+class DroppedEpisode:
+    file: str
+    episode: int
+    reason: str
+
+
+@dataclass
+class MergeReport:
+    output: str
+    episodes: int
+    steps: int
+    dropped: list[DroppedEpisode] = field(default_factory=list)
+    summary: dict = field(default_factory=dict)
+
+
+def check_alignment(readers: list[DatasetReader]) -> None:
+    first = readers[0]
+    for other in readers[1:]:
+        for name in MUST_MATCH:
+            a, b = get_field(first.metadata, name), get_field(other.metadata, name)
+            if not same_value(a, b):
+                raise DatasetError(
+                    f"cannot merge: field {name!r} differs: {first.path} has {_short(a)}, {other.path} has {_short(b)}"
+                )
+
+
+def _short(value) -> str:
+    text = repr(value)
+    return text if len(text) < 160 else text[:157] + "..."
+
+
+def episode_problems(reader: DatasetReader, episodes: list[Episode], data: dict[str, np.ndarray]) -> dict[int, str]:
+    """Reason per bad episode, from vectorised per-step checks reduced per episode."""
+    meta = reader.metadata
+    if not episodes:
+        return {}
+    lower = np.asarray(meta["robot"]["joint_lower"]) - ACTION_TOLERANCE
+    upper = np.asarray(meta["robot"]["joint_upper"]) + ACTION_TOLERANCE
+    dt = 1.0 / meta["control_hz"]
+    finite = np.ones(len(data["states"]), dtype=bool)
+    for name, (_, dtype) in STEP_FIELDS.items():
+        if dtype.startswith("float"):
+            values = data[name].reshape(len(finite), -1)
+            finite &= np.all(np.isfinite(values), axis=1)
+    actions = data["actions"]
+    in_range = np.all((actions >= lower) & (actions <= upper), axis=1) | ~finite
+    gravity = np.linalg.norm(data["states"][:, STATE_SLICES["projected_grav"]], axis=1)
+    unit = (np.abs(gravity - 1.0) < GRAVITY_TOLERANCE) | ~finite
+    problems = {}
+    for ep in episodes:
+        sl = slice(ep.start, ep.start + ep.length)
+        if ep.length == 0:
+            problems[ep.index] = "empty episode"
+        elif not finite[sl].all():
+            problems[ep.index] = f"NaN/Inf at step {int(np.argmin(finite[sl]))}"
+        elif not in_range[sl].all():
+            k = int(np.argmin(in_range[sl]))
+            problems[ep.index] = f"joint target outside the joint range at step {k}: {np.round(actions[sl][k], 4)}"
+        elif not unit[sl].all():
+            k = int(np.argmin(unit[sl]))
+            problems[ep.index] = f"projected gravity of norm {gravity[sl][k]:.4f} (expected 1) at step {k}"
+        elif ep.length > 1 and np.abs(np.diff(data["time"][sl]) - dt).max() > TIME_TOLERANCE:
+            steps = np.diff(data["time"][sl])
+            problems[ep.index] = f"irregular time steps ({steps.min():.5f}..{steps.max():.5f} s, expected {dt:.5f})"
+    return problems
+
+
+def _balance_lengths(keep: list[tuple[int, Episode]], key_of, target_of) -> dict[tuple[int, int], int]:
+    """Steps to take from each kept episode so that every group (key) has the same total."""
+    totals: dict = defaultdict(int)
+    for _, ep in keep:
+        totals[key_of(ep)] += ep.length
+    target = target_of(totals)
+    taken: dict = defaultdict(int)
+    lengths = {}
+    for file_index, ep in keep:
+        key = key_of(ep)
+        take = min(ep.length, target - taken[key])
+        lengths[(file_index, ep.index)] = max(take, 0)
+        taken[key] += max(take, 0)
+    return lengths
+
+
+def merge_datasets(
+    inputs: list[str | Path], output: str | Path, balance: str = "none", overwrite: bool = False
+) -> MergeReport:
+    if balance not in ("none", "source", "cell"):
+        raise DatasetError(f"--balance: expected none, source or cell, found {balance!r}")
+    if not inputs:
+        raise DatasetError("merge: expected at least one input dataset")
+    output = Path(output)
+    resolved = [Path(p).resolve() for p in inputs]
+    if output.resolve() in resolved:
+        raise DatasetError(f"{output}: the output path is also an input; choose another output")
+    if output.exists() and not overwrite:
+        raise DatasetError(f"{output}: output already exists (pass --overwrite to replace it)")
+    readers = [DatasetReader(p) for p in inputs]
+    try:
+        check_alignment(readers)
+        keep: list[tuple[int, Episode]] = []
+        dropped: list[DroppedEpisode] = []
+        blocks = []
+        for f, reader in enumerate(readers):
+            data = {name: reader.read(name) for name in STEP_FIELDS}
+            episodes = reader.episodes()
+            source = reader.metadata["source"].get("kind", "unknown")
+            for ep in episodes:  # a teacher's episodes carry its source kind unless already labelled
+                ep.source = ep.source or source
+            problems = episode_problems(reader, episodes, data)
+            for ep in episodes:
+                if ep.index in problems:
+                    dropped.append(DroppedEpisode(str(reader.path), ep.index, problems[ep.index]))
+                else:
+                    keep.append((f, ep))
+            blocks.append(data)
+        if not keep:
+            raise DatasetError("merge: no valid episodes in the inputs (empty dataset or every episode dropped)")
+        if balance == "none":
+            lengths = {(f, ep.index): ep.length for f, ep in keep}
+        else:
+            key_of = (lambda ep: ep.source) if balance == "source" else (lambda ep: (ep.source, ep.speed, ep.terrain))
+            lengths = _balance_lengths(keep, key_of, lambda totals: min(totals.values()))
+        meta = dict(readers[0].metadata)
+        meta["source"] = {
+            "kind": "merged",
+            "inputs": [
+                {"path": str(r.path), "source": r.metadata["source"], "episodes": r.num_episodes} for r in readers
+            ],  # fmt: skip
+            "balance": balance,
+        }
+        meta["dropped"] = [vars(d) for d in dropped]
+        writer = DatasetWriter(output, meta, overwrite=overwrite)
+        try:
+            for f, data in enumerate(blocks):
+                rows = [(f, ep) for fi, ep in keep if fi == f and lengths[(f, ep.index)] > 0]
+                if not rows:
+                    continue
+                index = np.concatenate([np.arange(ep.start, ep.start + lengths[(f, ep.index)]) for _, ep in rows])
+                start, episodes = writer.steps, []
+                for _, ep in rows:
+                    n = lengths[(f, ep.index)]
+                    episodes.append((start, n, ep.source, ep.terrain, ep.speed, ep.seed))
+                    start += n
+                writer.append_block({name: data[name][index] for name in STEP_FIELDS}, episodes)
+            path = writer.close()
+        except BaseException:
+            writer.abort()
+            raise
+    finally:
+        for r in readers:
+            r.close()
+    with DatasetReader(path) as merged:
+        summary = summarise(merged)
+    return MergeReport(str(path), summary["episodes"], summary["steps"], dropped, summary)
+
+
+def summarise(reader: DatasetReader) -> dict:
+    """Episodes, steps, sources and per-(source, speed, terrain) cells with state/action statistics."""
+    episodes = reader.episodes()
+    states, actions = reader.read("states"), reader.read("actions")
+    source_default = reader.metadata["source"].get("kind", "unknown")
+    cells: dict = defaultdict(list)
+    sources: dict = defaultdict(list)
+    for ep in episodes:
+        src = ep.source or source_default
+        cells[(src, ep.speed, ep.terrain)].append(ep)
+        sources[src].append(ep)
+
+    def stats(group: list[Episode]) -> dict:
+        index = np.concatenate([np.arange(ep.start, ep.start + ep.length) for ep in group])
+        s, a = states[index], actions[index]
+        return {
+            "episodes": len(group),
+            "steps": int(len(index)),
+            "mean_speed": float(s[:, 0].mean()),  # base-frame forward velocity
+            "state_mean": s.mean(axis=0).round(4).tolist(),
+            "state_std": s.std(axis=0).round(4).tolist(),
+            "action_mean": a.mean(axis=0).round(4).tolist(),
+            "action_std": a.std(axis=0).round(4).tolist(),
+        }
+
+    return {
+        "file": str(reader.path),
+        "episodes": len(episodes),
+        "steps": int(sum(ep.length for ep in episodes)),
+        "control_hz": reader.metadata["control_hz"],
+        "robot": reader.metadata["robot"]["name"],
+        "sources": {src: int(sum(ep.length for ep in group)) for src, group in sorted(sources.items())},
+        "per_source": {src: stats(group) for src, group in sorted(sources.items())},
+        "cells": [
+            {"source": src, "speed": speed, "terrain": terrain, **stats(group)}
+            for (src, speed, terrain), group in sorted(cells.items())
+        ],
+    }
+
+
+def format_summary(summary: dict) -> str:
+    lines = [
+        f"{summary['file']}: {summary['episodes']} episodes, {summary['steps']} steps, "
+        f"{summary['control_hz']} Hz, robot {summary['robot']}",
+        "",
+        f"{'source':<10} {'speed':>6} {'terrain':<22} {'episodes':>8} {'steps':>9} {'mean vx':>8} "
+        f"{'|q-q0| mean':>11} {'qd std':>7} {'action std (per joint)':>32}",
+    ]
+    joint_pos, joint_vel = STATE_SLICES["joint_pos"], STATE_SLICES["joint_vel"]
+    for c in summary["cells"]:
+        q = np.abs(np.asarray(c["state_mean"])[joint_pos]).mean()
+        qd = np.asarray(c["state_std"])[joint_vel].mean()
+        lines.append(
+            f"{c['source']:<10} {c['speed']:>6.2f} {c['terrain']:<22} {c['episodes']:>8} {c['steps']:>9} "
+            f"{c['mean_speed']:>8.3f} {q:>11.3f} {qd:>7.3f} {' '.join(f'{v:.3f}' for v in c['action_std']):>32}"
+        )
+    lines.append("")
+    lines.append("per source: " + ", ".join(
+        f"{src}: {s['steps']} steps, mean vx {s['mean_speed']:.3f} m/s, action mean "
+        f"{np.round(s['action_mean'], 3).tolist()}" for src, s in summary["per_source"].items()))  # fmt: skip
+    return "\n".join(lines)

@@ -1,0 +1,130 @@
+"""Record demonstrations of any controller into the dataset format: the one loop both teacher
+demo commands (``rl-demos``, ``mpc-demos``) use.
+
+For each (speed, terrain) cell, N robots walk under the operator's command (speed, 0, heading
+hold) until the cell has ``steps_per_cell`` steps of finished episodes (Table I: equal steps per
+cell). Episodes that end in a fall are not kept (their steps are counted in the report). With
+DART noise (``action_noise`` > 0), the executed action is the controller's action plus Gaussian
+noise of that standard deviation (rad) while the clean action is logged.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from biro_model.contract import ControlRate
+from biro_model.controller import Controller
+from biro_model.dataset_io import DatasetWriter
+from biro_model.dataset_schema import build_metadata
+from biro_model.operator import steer_command
+from biro_model.walk_batch import BatchWalkEnv, WalkConfig
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    speeds: tuple[float, ...] = (0.3, 1.0)
+    terrains: tuple[str, ...] = ("flat", "slope:deg=5.7", "slope:deg=10.2")
+    steps_per_cell: int = 2000
+    episode_s: float = 10.0
+    num_envs: int = 32
+    seed: int = 0
+    action_noise: float = 0.0
+    control_hz: float = 50.0
+    max_rounds: int = 50  # give up on a cell after this many batches of episodes
+
+
+def record_demos(
+    make_controller: Callable[[int, ControlRate], Controller],
+    config: RecordConfig,
+    out: str | Path,
+    source: dict,
+    overwrite: bool = False,
+    progress: bool = True,
+    walk: WalkConfig | None = None,
+) -> dict:
+    rate = ControlRate(control_hz=config.control_hz)
+    walk = walk or WalkConfig()
+    walk = replace(walk, rate=rate, episode_s=config.episode_s)
+    seeds = {"seed": config.seed}
+    meta = build_metadata(walk.robot, rate, source, seeds, config.action_noise,
+                          extra={"cells": {"speeds": list(config.speeds), "terrains": list(config.terrains),
+                                           "steps_per_cell": config.steps_per_cell}})  # fmt: skip
+    writer = DatasetWriter(out, meta, overwrite=overwrite)
+    report = {"cells": []}
+    total = len(config.speeds) * len(config.terrains) * config.steps_per_cell
+    bar = tqdm(total=total, desc=f"{source.get('kind', 'demos')} demos", unit="step", disable=not progress)
+    try:
+        cell_index = 0
+        for terrain in config.terrains:
+            for speed in config.speeds:
+                cell_seed = config.seed + 100_000 * cell_index
+                cell_index += 1
+                kept, falls = _record_cell(make_controller, walk, terrain, speed, cell_seed, config, rate,
+                                           writer, bar)  # fmt: skip
+                report["cells"].append({"terrain": terrain, "speed": speed, "steps": kept, "fallen_episodes": falls})
+        bar.close()
+        path = writer.close({"record_report": report})
+    except BaseException:
+        bar.close()
+        writer.abort()
+        raise
+    report["path"] = str(path)
+    report["steps"] = sum(c["steps"] for c in report["cells"])
+    return report
+
+
+def _record_cell(make_controller, walk, terrain, speed, seed, config, rate, writer, bar) -> tuple[int, int]:
+    n = config.num_envs
+    env = BatchWalkEnv(replace(walk, terrain=terrain), num_envs=n, seed=seed)
+    controller = make_controller(n, rate)
+    noise_rng = np.random.default_rng(seed + 1)
+    kept, falls = 0, 0
+    for _ in range(config.max_rounds):
+        if kept >= config.steps_per_cell:
+            break
+        env.set_command(np.array([speed, 0.0, 0.0]))  # heading 0 at spawn: no yaw correction yet
+        obs = env.reset()
+        controller.reset(np.arange(n))
+        info = env.info()
+        buffers = [{k: [] for k in ("states", "actions", "time", "base_pos", "base_quat", "foot_contact", "command",
+                                    "terrain_height")} for _ in range(n)]  # fmt: skip
+        alive = np.ones(n, dtype=bool)
+        for _step in range(env.max_episode_steps):
+            clean = controller.act(obs, info)
+            executed = clean + (noise_rng.normal(0, config.action_noise, clean.shape) if config.action_noise else 0)
+            state_before = env.states.copy()
+            info_before = info
+            obs, terminated, truncated, step_info = env.step(executed)
+            for i in np.flatnonzero(alive):
+                b = buffers[i]
+                b["states"].append(state_before[i])
+                b["actions"].append(np.clip(clean[i], env.joint_lower, env.joint_upper))
+                b["time"].append(info_before["time"][i])
+                b["base_pos"].append(info_before["base_pos"][i])
+                b["base_quat"].append(info_before["base_quat"][i])
+                b["foot_contact"].append(info_before["foot_contact"][i])
+                b["command"].append(info_before["command"][i])
+                b["terrain_height"].append(info_before["terrain_height"][i])
+            falls += int(np.sum(terminated & alive))
+            alive &= ~terminated
+            if np.any(terminated | truncated):
+                controller.reset(step_info["done_ids"])
+            info = env.info()
+            env.set_command(steer_command(speed, info["base_quat"]))
+            if not alive.any() or truncated.any():
+                break
+        for i in np.flatnonzero(alive):
+            if kept >= config.steps_per_cell:
+                break
+            take = min(len(buffers[i]["states"]), config.steps_per_cell - kept)
+            steps = {k: np.asarray(v[:take]) for k, v in buffers[i].items()}
+            writer.append_episode(steps, source=writer.metadata["source"]["kind"], terrain=terrain, speed=speed,
+                                  seed=seed + i)  # fmt: skip
+            kept += take
+            bar.update(take)
+    return kept, falls

@@ -1,0 +1,165 @@
+"""``birodiff rl-train``: PPO (rsl-rl-lib 5) on the batched MuJoCo env, on this machine's CPUs.
+
+The loop is rsl-rl's OnPolicyRunner.learn (act -> env.step -> process_env_step, compute_returns,
+update) with this project's own progress bar, CSV/PNG curve, checkpoints every K iterations and
+resume. Checkpoints hold only tensors and plain values: ``torch.load(weights_only=True)`` reads
+them without executing code.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from rsl_rl.algorithms import PPO
+from tqdm import tqdm
+
+from rl_teacher.config import PPOConfig, RLEnvConfig
+from rl_teacher.vec_env import BoltVecEnv
+
+
+@dataclass
+class TrainConfig:
+    iterations: int = 1500
+    seed: int = 0
+    out_dir: str = "runs/rl"
+    save_every: int = 50
+    resume: str | None = None
+    env: RLEnvConfig = field(default_factory=RLEnvConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+
+
+def code_revision() -> str:
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain"], capture_output=True, text=True).stdout.strip()
+        return rev + ("-dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def save_checkpoint(path: Path, alg: PPO, iteration: int, config: TrainConfig, wall_s: float, extra: dict) -> None:
+    payload = {
+        "actor": alg.actor.state_dict(),
+        "critic": alg.critic.state_dict(),
+        "optimizer": alg.optimizer.state_dict(),
+        "learning_rate": float(alg.learning_rate),
+        "iteration": iteration,
+        "wall_s": wall_s,
+        "config_json": json.dumps(asdict(config)),
+        "extra_json": json.dumps(extra),
+    }
+    tmp = path.with_suffix(".tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+
+
+def build_algorithm(env: BoltVecEnv, ppo: PPOConfig) -> PPO:
+    cfg = ppo.runner_dict()
+    cfg["multi_gpu"] = None
+    return PPO.construct_algorithm(env.get_observations(), env, cfg, "cpu")
+
+
+def train(config: TrainConfig, progress: bool = True) -> dict:
+    torch.manual_seed(config.seed)
+    out = Path(config.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    env = BoltVecEnv(config.env, seed=config.seed)
+    alg = build_algorithm(env, config.ppo)
+    start_it, wall_before = 0, 0.0
+    if config.resume:
+        state = torch.load(config.resume, weights_only=True)
+        alg.actor.load_state_dict(state["actor"])
+        alg.critic.load_state_dict(state["critic"])
+        alg.optimizer.load_state_dict(state["optimizer"])
+        alg.learning_rate = state["learning_rate"]
+        start_it, wall_before = int(state["iteration"]) + 1, float(state["wall_s"])
+    curve_path = out / "curve.csv"
+    rows: list[dict] = []
+    if config.resume and curve_path.exists():
+        with curve_path.open() as f:
+            rows = [r for r in csv.DictReader(f) if int(r["iteration"]) < start_it]
+    alg.train_mode()
+    obs = env.get_observations()
+    t_start = time.time()
+    bar = tqdm(range(start_it, config.iterations), disable=not progress, desc="rl-train", unit="it",
+               initial=start_it, total=config.iterations)  # fmt: skip
+    steps = config.ppo.num_steps_per_env
+    for it in bar:
+        t0 = time.time()
+        logs: dict[str, list[float]] = {}
+        rewards = []
+        with torch.inference_mode():
+            for _ in range(steps):
+                actions = alg.act(obs)
+                obs, reward, dones, extras = env.step(actions)
+                alg.process_env_step(obs, reward, dones, extras)
+                rewards.append(float(reward.mean()))
+                for key, value in extras["log"].items():
+                    logs.setdefault(key, []).append(value)
+            alg.compute_returns(obs)
+        t1 = time.time()
+        losses = alg.update()
+        t2 = time.time()
+        row = {
+            "iteration": it,
+            "samples": (it + 1) * steps * env.num_envs,
+            "wall_s": round(wall_before + time.time() - t_start, 2),
+            "collect_s": round(t1 - t0, 3),
+            "update_s": round(t2 - t1, 3),
+            "reward_per_step": float(np.mean(rewards)),
+            "learning_rate": float(alg.learning_rate),
+            "action_std": float(alg.actor.output_std.mean()),
+            **{f"loss_{k}": float(v) for k, v in losses.items()},
+            **{k.strip("/").replace("/", "_"): float(np.mean(v)) for k, v in logs.items()},
+        }
+        rows.append(row)
+        bar.set_postfix(rew=f"{row['reward_per_step']:.4f}", ep_s=f"{row.get('metrics_episode_s', 0):.1f}",
+                        err=f"{row.get('metrics_tracking_error', 0):.2f}")  # fmt: skip
+        last = it == config.iterations - 1
+        if (it + 1) % config.save_every == 0 or last:
+            _write_curve(curve_path, rows)
+            save_checkpoint(out / f"model_{it + 1}.pt", alg, it, config, row["wall_s"], {"code": code_revision()})
+            save_checkpoint(out / "latest.pt", alg, it, config, row["wall_s"], {"code": code_revision()})
+            plot_curve(rows, out / "curve.png")
+    return {"iterations": config.iterations, "wall_s": rows[-1]["wall_s"] if rows else 0.0, "out_dir": str(out),
+            "final": rows[-1] if rows else {}}  # fmt: skip
+
+
+def _write_curve(path: Path, rows: list[dict]) -> None:
+    keys = sorted({k for r in rows for k in r}, key=lambda k: (k != "iteration", k))
+    tmp = path.with_suffix(".tmp")
+    with tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=keys)
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, path)
+
+
+def plot_curve(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    it = [int(r["iteration"]) for r in rows]
+    fig, axes = plt.subplots(1, 3, figsize=(14, 3.6))
+    keys = ["reward_per_step", "metrics_episode_s", "metrics_tracking_error"]
+    labels = ["reward per step", "episode length (s)", "speed tracking error (m/s)"]
+    for ax, key, label in zip(axes, keys, labels, strict=True):
+        ax.plot(it, [float(r.get(key) or np.nan) for r in rows])
+        ax.set_xlabel("iteration")
+        ax.set_title(label)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    os.replace(tmp, path)

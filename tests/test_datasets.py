@@ -1,0 +1,200 @@
+import hashlib
+import json
+import shutil
+
+import h5py
+import numpy as np
+import pytest
+
+from biro_model.contract import HISTORY, STATE_DIM, ControlRate, histories_from_episode
+from biro_model.dataset_io import DatasetReader, DatasetWriter, partial_path
+from biro_model.dataset_merge import merge_datasets
+from biro_model.dataset_schema import build_metadata
+from biro_model.demo_loader import DemoLoader
+from biro_model.robot_config import RobotConfig
+from eval.bench_data import synthetic_dataset
+from eval.cli import main
+
+
+@pytest.fixture
+def pair(tmp_path):
+    a = synthetic_dataset(tmp_path / "rl.h5", 3000, "rl", 0, episode_steps=300)
+    b = synthetic_dataset(tmp_path / "mpc.h5", 2000, "mpc", 1, episode_steps=250)
+    return a, b
+
+
+def digest(path):
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def run_cli(capsys, *argv):
+    code = main(list(map(str, argv)))
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def test_merge_keeps_episodes_and_labels_sources(pair, tmp_path, capsys):
+    out = tmp_path / "merged.h5"
+    code, stdout, _ = run_cli(capsys, "merge", *pair, "-o", out, "--json")
+    assert code == 0
+    report = json.loads(stdout)
+    assert report["episodes"] == 10 + 8 and report["steps"] == 5000
+    assert report["sources"] == {"mpc": 2000, "rl": 3000}
+    with DatasetReader(out) as merged:
+        episodes = merged.episodes()
+        assert [e.length for e in episodes] == [300] * 10 + [250] * 8
+        assert {e.source for e in episodes} == {"rl", "mpc"}
+        with DatasetReader(pair[0]) as rl:
+            np.testing.assert_array_equal(merged.read("states", 0, 3000), rl.read("states"))
+        assert merged.metadata["source"]["kind"] == "merged"
+
+
+def test_balance_cell_equalises_steps(pair, tmp_path):
+    report = merge_datasets(list(pair), tmp_path / "balanced.h5", balance="cell")
+    assert report.summary["sources"] == {"mpc": 2000, "rl": 2000}
+    assert all(c["steps"] == 2000 for c in report.summary["cells"])
+
+
+def test_data_info_json_keys(pair, capsys):
+    code, stdout, _ = run_cli(capsys, "data-info", pair[0], "--json")
+    info = json.loads(stdout)
+    assert code == 0 and info["episodes"] == 10 and info["steps"] == 3000 and info["control_hz"] == 50.0
+    assert info["sources"] == {"rl": 3000}
+    assert info["cells"][0]["source"] == "rl" and info["cells"][0]["steps"] == 3000
+
+
+def _corrupt(path):
+    data = bytearray(path.read_bytes())
+    path.write_bytes(bytes(data[: len(data) // 2]))
+
+
+def _strip_metadata(path):
+    with h5py.File(path, "a") as f:
+        del f.attrs["metadata"]
+
+
+def _wrong_shape(path):
+    with h5py.File(path, "a") as f:
+        del f["steps/actions"]
+        f["steps"].create_dataset("actions", data=np.zeros((3000, 5), dtype=np.float32))
+
+
+BAD_INPUTS = {
+    "truncated": (_corrupt, "truncated or corrupt"),
+    "missing_metadata": (_strip_metadata, "metadata"),
+    "wrong_shape": (_wrong_shape, "steps/actions expected shape (3000, 6), found (3000, 5)"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_INPUTS))
+def test_bad_file_is_refused_cleanly(case, pair, tmp_path, capsys):
+    bad = tmp_path / f"{case}.h5"
+    shutil.copy(pair[0], bad)
+    BAD_INPUTS[case][0](bad)
+    before = {p: digest(p) for p in (bad, pair[1])}
+    out = tmp_path / "out.h5"
+    code, _, err = run_cli(capsys, "merge", bad, pair[1], "-o", out)
+    assert code != 0 and BAD_INPUTS[case][1] in err and str(bad) in err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert not out.exists() and not partial_path(out).exists()
+    assert before == {p: digest(p) for p in before}
+
+
+@pytest.mark.parametrize(
+    ("make", "field"),
+    [
+        (lambda p: synthetic_dataset(p, 1000, "rl", 2, control_hz=25.0), "control_hz"),
+        (lambda p: synthetic_dataset(p, 1000, "rl", 2, robot=RobotConfig(
+            joint_names=("FR_HAA", "FR_HFE", "FR_KFE", "FL_HAA", "FL_HFE", "FL_KFE"))), "robot.joint_names"),
+        (lambda p: synthetic_dataset(p, 1000, "rl", 2, robot=RobotConfig(kp=(5.0,) * 6)), "robot.hash"),
+    ],
+)  # fmt: skip
+def test_misaligned_inputs_name_the_field_and_both_files(make, field, pair, tmp_path, capsys):
+    other = make(tmp_path / "other.h5")
+    before = {p: digest(p) for p in (pair[0], other)}
+    out = tmp_path / "out.h5"
+    code, _, err = run_cli(capsys, "merge", pair[0], other, "-o", out)
+    assert code != 0 and f"field {field!r} differs" in err
+    assert str(pair[0]) in err and str(other) in err
+    assert not out.exists() and before == {p: digest(p) for p in before}
+
+
+def test_nan_and_out_of_range_episodes_are_dropped_with_reasons(pair, tmp_path, capsys):
+    bad = tmp_path / "bad_values.h5"
+    shutil.copy(pair[0], bad)
+    with h5py.File(bad, "a") as f:
+        f["steps/states"][310, 3] = np.nan  # episode 1
+        f["steps/actions"][905, 2] = 5.0  # episode 3: knee beyond its range
+        f["steps/time"][1250] += 0.01  # episode 4: irregular time step
+    out = tmp_path / "out.h5"
+    code, stdout, _ = run_cli(capsys, "merge", bad, pair[1], "-o", out, "--json")
+    report = json.loads(stdout)
+    reasons = {d["episode"]: d["reason"] for d in report["dropped"]}
+    assert code == 0 and set(reasons) == {1, 3, 4}
+    assert "NaN" in reasons[1] and "joint range" in reasons[3] and "irregular time" in reasons[4]
+    assert report["steps"] == 5000 - 900
+
+
+def test_empty_dataset_is_refused(tmp_path, capsys):
+    empty = DatasetWriter(tmp_path / "empty.h5", build_metadata(RobotConfig(), ControlRate(), {"kind": "rl"})).close()
+    code, _, err = run_cli(capsys, "merge", empty, "-o", tmp_path / "out.h5")
+    assert code != 0 and "no valid episodes" in err and not (tmp_path / "out.h5").exists()
+
+
+def test_killed_job_keeps_finished_episodes_and_is_marked_incomplete(pair, tmp_path, capsys):
+    writer = DatasetWriter(tmp_path / "killed.h5", build_metadata(RobotConfig(), ControlRate(), {"kind": "rl"}))
+    with DatasetReader(pair[0]) as src:
+        steps = {name: src.read(name, 0, 300) for name in ("states", "actions", "time", "base_pos", "base_quat",
+                                                             "foot_contact", "command", "terrain_height")}  # fmt: skip
+    writer.append_episode(steps, "rl", "flat", 1.0, 0)
+    writer.file.close()  # the process dies here: no close()
+    killed = partial_path(tmp_path / "killed.h5")
+    assert killed.exists() and not (tmp_path / "killed.h5").exists()
+    code, _, err = run_cli(capsys, "merge", killed, pair[1], "-o", tmp_path / "out.h5")
+    assert code != 0 and "incomplete" in err
+    code, stdout, _ = run_cli(capsys, "data-info", killed, "--allow-incomplete", "--json")
+    info = json.loads(stdout)
+    assert code == 0 and info["complete"] is False and info["episodes"] == 1 and info["steps"] == 300
+
+
+def test_output_equal_to_an_input_or_existing_is_refused(pair, tmp_path, capsys):
+    before = digest(pair[0])
+    code, _, err = run_cli(capsys, "merge", pair[0], pair[1], "-o", pair[0], "--overwrite")
+    assert code != 0 and "also an input" in err and digest(pair[0]) == before
+    out = tmp_path / "exists.h5"
+    out.write_bytes(b"keep me")
+    code, _, err = run_cli(capsys, "merge", *pair, "-o", out)
+    assert code != 0 and "already exists" in err and out.read_bytes() == b"keep me"
+    assert run_cli(capsys, "merge", *pair, "-o", out, "--overwrite")[0] == 0
+
+
+def test_loader_histories_stay_inside_episodes_and_split_by_episode(pair):
+    loader = DemoLoader(pair[0], split="all")
+    obs, actions = loader.arrays()
+    assert obs.shape == (3000, HISTORY * STATE_DIM) and actions.shape == (3000, 6)
+    with DatasetReader(pair[0]) as reader:
+        states = reader.read("states")
+    expected = np.concatenate([histories_from_episode(states[s : s + 300]) for s in range(0, 3000, 300)])
+    np.testing.assert_array_equal(obs, expected)
+    train, val = DemoLoader(pair[0], "train", seed=3), DemoLoader(pair[0], "val", seed=3)
+    assert len(train) == 2400 and len(val) == 600
+    assert {e.index for e in train.episodes}.isdisjoint({e.index for e in val.episodes})
+    assert train.split_record == val.split_record and len(train.split_record["val_episodes"]) == 2
+
+
+def test_streaming_loader_yields_the_same_samples(pair):
+    memory = DemoLoader(pair[0], split="all")
+    stream = DemoLoader(pair[0], split="all", memory_budget=1e5)  # forces blocks of whole episodes
+    assert stream.streaming and not memory.streaming
+    a = np.concatenate([o for o, _ in memory.batches(256, shuffle=True, seed=1)])
+    b = np.concatenate([o for o, _ in stream.batches(256, shuffle=True, seed=1)])
+    assert a.shape == b.shape
+    order = lambda x: x[np.lexsort(x.T[::-1])]  # noqa: E731
+    np.testing.assert_array_equal(order(a), order(b))
+
+
+def test_same_seed_same_data(tmp_path):
+    a = synthetic_dataset(tmp_path / "a.h5", 1000, "rl", 5)
+    b = synthetic_dataset(tmp_path / "b.h5", 1000, "rl", 5)
+    with DatasetReader(a) as ra, DatasetReader(b) as rb:
+        np.testing.assert_array_equal(ra.read("states"), rb.read("states"))
