@@ -68,8 +68,9 @@ class DatasetWriter:
         self.file.attrs["metadata"] = json.dumps(self.metadata)
         steps = self.file.create_group("steps")
         for name, (shape, dtype) in STEP_FIELDS.items():
-            steps.create_dataset(name, shape=(0, *shape), maxshape=(None, *shape), dtype=dtype,
-                                 chunks=(CHUNK, *shape), compression="lzf")  # fmt: skip
+            steps.create_dataset(
+                name, shape=(0, *shape), maxshape=(None, *shape), dtype=dtype, chunks=(CHUNK, *shape), compression="lzf"
+            )
         episodes = self.file.create_group("episodes")
         for name in ("start", "length", "seed"):
             episodes.create_dataset(name, shape=(0,), maxshape=(None,), dtype="int64", chunks=(1024,))
@@ -87,8 +88,9 @@ class DatasetWriter:
             if name not in steps:
                 raise DatasetError(f"{self.path}: episode is missing step field {name!r}")
             if np.shape(steps[name]) != (length, *shape):
-                raise DatasetError(f"{self.path}: step field {name!r} expected shape {(length, *shape)}, "
-                                   f"found {np.shape(steps[name])}")  # fmt: skip
+                raise DatasetError(
+                    f"{self.path}: step field {name!r} expected shape {(length, *shape)}, found {np.shape(steps[name])}"
+                )
         self.append_block(steps, [(self.steps, length, source, terrain, speed, seed)])
 
     def append_block(self, steps: dict[str, np.ndarray], episodes: list[tuple]) -> None:
@@ -167,8 +169,9 @@ class DatasetReader:
             total = len(steps["states"])
             for name, (shape, _) in STEP_FIELDS.items():
                 if steps[name].shape != (total, *shape):
-                    raise DatasetError(f"{self.path}: steps/{name} expected shape {(total, *shape)}, "
-                                       f"found {steps[name].shape}")  # fmt: skip
+                    raise DatasetError(
+                        f"{self.path}: steps/{name} expected shape {(total, *shape)}, found {steps[name].shape}"
+                    )
             lengths = {name: len(episodes[name]) for name in EPISODE_FIELDS}
         except KeyError as error:
             raise DatasetError(f"{self.path}: missing array {error}") from None

@@ -151,7 +151,7 @@ def merge_datasets(
             "kind": "merged",
             "inputs": [
                 {"path": str(r.path), "source": r.metadata["source"], "episodes": r.num_episodes} for r in readers
-            ],  # fmt: skip
+            ],
             "balance": balance,
         }
         meta["dropped"] = [vars(d) for d in dropped]
@@ -237,7 +237,12 @@ def format_summary(summary: dict) -> str:
             f"{c['mean_speed']:>8.3f} {q:>11.3f} {qd:>7.3f} {' '.join(f'{v:.3f}' for v in c['action_std']):>32}"
         )
     lines.append("")
-    lines.append("per source: " + ", ".join(
-        f"{src}: {s['steps']} steps, mean vx {s['mean_speed']:.3f} m/s, action mean "
-        f"{np.round(s['action_mean'], 3).tolist()}" for src, s in summary["per_source"].items()))  # fmt: skip
+    lines.append(
+        "per source: "
+        + ", ".join(
+            f"{src}: {s['steps']} steps, mean vx {s['mean_speed']:.3f} m/s, action mean "
+            f"{np.round(s['action_mean'], 3).tolist()}"
+            for src, s in summary["per_source"].items()
+        )
+    )
     return "\n".join(lines)

@@ -39,10 +39,16 @@ class DemoLoader:
         order = np.random.default_rng(seed).permutation(len(episodes))
         n_val = int(round(val_fraction * len(episodes))) if len(episodes) > 1 else 0
         val = set(order[:n_val].tolist())
-        chosen = {"train": [i for i in range(len(episodes)) if i not in val], "val": sorted(val),
-                  "all": list(range(len(episodes)))}[split]  # fmt: skip
-        self.split_record = {"seed": seed, "val_fraction": val_fraction,
-                             "val_episodes": sorted(episodes[i].index for i in val)}  # fmt: skip
+        chosen = {
+            "train": [i for i in range(len(episodes)) if i not in val],
+            "val": sorted(val),
+            "all": list(range(len(episodes))),
+        }[split]
+        self.split_record = {
+            "seed": seed,
+            "val_fraction": val_fraction,
+            "val_episodes": sorted(episodes[i].index for i in val),
+        }
         self.episodes = [episodes[i] for i in chosen]
         self.num_samples = int(sum(ep.length for ep in self.episodes))
         self.streaming = self.reader.total_steps * BYTES_PER_STEP > memory_budget

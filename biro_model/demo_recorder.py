@@ -51,9 +51,20 @@ def record_demos(
     walk = walk or WalkConfig()
     walk = replace(walk, rate=rate, episode_s=config.episode_s)
     seeds = {"seed": config.seed}
-    meta = build_metadata(walk.robot, rate, source, seeds, config.action_noise,
-                          extra={"cells": {"speeds": list(config.speeds), "terrains": list(config.terrains),
-                                           "steps_per_cell": config.steps_per_cell}})  # fmt: skip
+    meta = build_metadata(
+        walk.robot,
+        rate,
+        source,
+        seeds,
+        config.action_noise,
+        extra={
+            "cells": {
+                "speeds": list(config.speeds),
+                "terrains": list(config.terrains),
+                "steps_per_cell": config.steps_per_cell,
+            }
+        },
+    )
     writer = DatasetWriter(out, meta, overwrite=overwrite)
     report = {"cells": []}
     total = len(config.speeds) * len(config.terrains) * config.steps_per_cell
@@ -64,8 +75,7 @@ def record_demos(
             for speed in config.speeds:
                 cell_seed = config.seed + 100_000 * cell_index
                 cell_index += 1
-                kept, falls = _record_cell(make_controller, walk, terrain, speed, cell_seed, config, rate,
-                                           writer, bar)  # fmt: skip
+                kept, falls = _record_cell(make_controller, walk, terrain, speed, cell_seed, config, rate, writer, bar)
                 report["cells"].append({"terrain": terrain, "speed": speed, "steps": kept, "fallen_episodes": falls})
         bar.close()
         path = writer.close({"record_report": report})
@@ -91,8 +101,22 @@ def _record_cell(make_controller, walk, terrain, speed, seed, config, rate, writ
         obs = env.reset()
         controller.reset(np.arange(n))
         info = env.info()
-        buffers = [{k: [] for k in ("states", "actions", "time", "base_pos", "base_quat", "foot_contact", "command",
-                                    "terrain_height")} for _ in range(n)]  # fmt: skip
+        buffers = [
+            {
+                k: []
+                for k in (
+                    "states",
+                    "actions",
+                    "time",
+                    "base_pos",
+                    "base_quat",
+                    "foot_contact",
+                    "command",
+                    "terrain_height",
+                )
+            }
+            for _ in range(n)
+        ]
         alive = np.ones(n, dtype=bool)
         for _step in range(env.max_episode_steps):
             clean = controller.act(obs, info)
@@ -123,8 +147,9 @@ def _record_cell(make_controller, walk, terrain, speed, seed, config, rate, writ
                 break
             take = min(len(buffers[i]["states"]), config.steps_per_cell - kept)
             steps = {k: np.asarray(v[:take]) for k, v in buffers[i].items()}
-            writer.append_episode(steps, source=writer.metadata["source"]["kind"], terrain=terrain, speed=speed,
-                                  seed=seed + i)  # fmt: skip
+            writer.append_episode(
+                steps, source=writer.metadata["source"]["kind"], terrain=terrain, speed=speed, seed=seed + i
+            )
             kept += take
             bar.update(take)
     return kept, falls

@@ -22,8 +22,15 @@ from biro_model.demo_loader import DemoLoader
 from biro_model.robot_config import RobotConfig
 
 
-def synthetic_dataset(path: Path, steps: int, source: str, seed: int, episode_steps: int = 500,
-                      control_hz: float = 50.0, robot: RobotConfig | None = None) -> Path:  # fmt: skip
+def synthetic_dataset(
+    path: Path,
+    steps: int,
+    source: str,
+    seed: int,
+    episode_steps: int = 500,
+    control_hz: float = 50.0,
+    robot: RobotConfig | None = None,
+) -> Path:
     robot = robot or RobotConfig()
     rng = np.random.default_rng(seed)
     rate = ControlRate(control_hz=control_hz)

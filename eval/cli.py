@@ -70,14 +70,26 @@ def _merge(args) -> int:
 
     report = merge_datasets(args.inputs, args.output, balance=args.balance, overwrite=args.overwrite)
     if args.json:
-        print(json.dumps({"output": report.output, "episodes": report.episodes, "steps": report.steps,
-                          "dropped": [vars(d) for d in report.dropped], **report.summary}, indent=2))  # fmt: skip
+        print(
+            json.dumps(
+                {
+                    "output": report.output,
+                    "episodes": report.episodes,
+                    "steps": report.steps,
+                    "dropped": [vars(d) for d in report.dropped],
+                    **report.summary,
+                },
+                indent=2,
+            )
+        )
     else:
         for d in report.dropped:
             print(f"dropped {d.file} episode {d.episode}: {d.reason}")
         print(format_summary(report.summary))
-        print(f"\nwrote {report.output}: {report.episodes} episodes, {report.steps} steps, "
-              f"{len(report.dropped)} episodes dropped")  # fmt: skip
+        print(
+            f"\nwrote {report.output}: {report.episodes} episodes, {report.steps} steps, "
+            f"{len(report.dropped)} episodes dropped"
+        )
     return 0
 
 

@@ -76,7 +76,7 @@ class RLEnvConfig:
     perturb: Perturbations = field(
         default_factory=lambda: Perturbations(
             friction=(0.5, 1.25), mass=(-0.1, 0.2), push=0.4, push_every=7.0, obs_noise=0.5
-        )  # fmt: skip
+        )
     )
     commands: CommandRanges = field(default_factory=CommandRanges)
     rewards: RewardScales = field(default_factory=RewardScales)
@@ -112,8 +112,12 @@ class PPOConfig:
         """The rsl-rl 5 runner config: separate actor and critic MLPModels, GaussianDistribution."""
 
         def model(hidden: tuple[int, ...], distribution: bool) -> dict:
-            out = {"class_name": "MLPModel", "hidden_dims": list(hidden), "activation": self.activation,
-                   "obs_normalization": True}  # fmt: skip
+            out = {
+                "class_name": "MLPModel",
+                "hidden_dims": list(hidden),
+                "activation": self.activation,
+                "obs_normalization": True,
+            }
             if distribution:
                 out["distribution_cfg"] = {"class_name": "GaussianDistribution", "init_std": self.init_std}
             return out

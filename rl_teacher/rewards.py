@@ -131,7 +131,7 @@ TERMS = {
         feet_crossing,
         hip_abduction,
         termination,
-    )  # fmt: skip
+    )
 }
 
 

@@ -89,8 +89,14 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
     alg.train_mode()
     obs = env.get_observations()
     t_start = time.time()
-    bar = tqdm(range(start_it, config.iterations), disable=not progress, desc="rl-train", unit="it",
-               initial=start_it, total=config.iterations)  # fmt: skip
+    bar = tqdm(
+        range(start_it, config.iterations),
+        disable=not progress,
+        desc="rl-train",
+        unit="it",
+        initial=start_it,
+        total=config.iterations,
+    )
     steps = config.ppo.num_steps_per_env
     for it in bar:
         t0 = time.time()
@@ -121,16 +127,23 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
             **{k.strip("/").replace("/", "_"): float(np.mean(v)) for k, v in logs.items()},
         }
         rows.append(row)
-        bar.set_postfix(rew=f"{row['reward_per_step']:.4f}", ep_s=f"{row.get('metrics_episode_s', 0):.1f}",
-                        err=f"{row.get('metrics_tracking_error', 0):.2f}")  # fmt: skip
+        bar.set_postfix(
+            rew=f"{row['reward_per_step']:.4f}",
+            ep_s=f"{row.get('metrics_episode_s', 0):.1f}",
+            err=f"{row.get('metrics_tracking_error', 0):.2f}",
+        )
         last = it == config.iterations - 1
         if (it + 1) % config.save_every == 0 or last:
             _write_curve(curve_path, rows)
             save_checkpoint(out / f"model_{it + 1}.pt", alg, it, config, row["wall_s"], {"code": code_revision()})
             save_checkpoint(out / "latest.pt", alg, it, config, row["wall_s"], {"code": code_revision()})
             plot_curve(rows, out / "curve.png")
-    return {"iterations": config.iterations, "wall_s": rows[-1]["wall_s"] if rows else 0.0, "out_dir": str(out),
-            "final": rows[-1] if rows else {}}  # fmt: skip
+    return {
+        "iterations": config.iterations,
+        "wall_s": rows[-1]["wall_s"] if rows else 0.0,
+        "out_dir": str(out),
+        "final": rows[-1] if rows else {},
+    }
 
 
 def _write_curve(path: Path, rows: list[dict]) -> None:

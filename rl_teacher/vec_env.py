@@ -76,8 +76,9 @@ class BoltVecEnv(VecEnv):
 
     def _gather_info(self, infos: list[dict] | None = None) -> dict:
         infos = infos or [g.info() for g in self.groups]
-        return {k: np.concatenate([i[k] for i in infos]) for k in infos[0] if k not in ("final_observation",
-                                                                                        "done_ids")}  # fmt: skip
+        return {
+            k: np.concatenate([i[k] for i in infos]) for k in infos[0] if k not in ("final_observation", "done_ids")
+        }
 
     def _resample(self, ids: np.ndarray) -> None:
         c = self.cfg.commands
@@ -100,15 +101,25 @@ class BoltVecEnv(VecEnv):
     def _privileged(self, info: dict) -> np.ndarray:
         height = info["base_pos"][:, 2] - info["terrain_height"]
         foot_height = info["foot_pos"][:, :, 2] - info["terrain_height"][:, None]
-        return np.concatenate([height[:, None], info["foot_contact"].astype(float), foot_height,
-                               np.minimum(self.air_time, 1.0), info["base_lin_vel"]], axis=1)  # fmt: skip
+        return np.concatenate(
+            [
+                height[:, None],
+                info["foot_contact"].astype(float),
+                foot_height,
+                np.minimum(self.air_time, 1.0),
+                info["base_lin_vel"],
+            ],
+            axis=1,
+        )
 
     def _obs_dict(self, obs: np.ndarray, info: dict) -> TensorDict:
         return TensorDict(
-            {"policy": torch.as_tensor(obs, dtype=torch.float32),
-             "privileged": torch.as_tensor(self._privileged(info), dtype=torch.float32)},
+            {
+                "policy": torch.as_tensor(obs, dtype=torch.float32),
+                "privileged": torch.as_tensor(self._privileged(info), dtype=torch.float32),
+            },
             batch_size=[self.num_envs],
-        )  # fmt: skip
+        )
 
     # ---- VecEnv ----------------------------------------------------------------------------
     def get_observations(self) -> TensorDict:
@@ -136,9 +147,22 @@ class BoltVecEnv(VecEnv):
         foot_vel = (info["foot_pos"] - self.prev_foot_pos) / self.dt
         terrain_rate = (info["terrain_height"] - self.prev_terrain) / self.dt
         joint_pos = states[:, 12:18] + self.default_joint_pos
-        inputs = RewardInputs(states, raw, self.raw_action, info, first_contact, self.air_time.copy(), foot_vel,
-                              joint_pos, self.joint_lower, self.joint_upper, self.default_joint_pos, terrain_rate,
-                              terminated, self.cfg.reward_params)  # fmt: skip
+        inputs = RewardInputs(
+            states,
+            raw,
+            self.raw_action,
+            info,
+            first_contact,
+            self.air_time.copy(),
+            foot_vel,
+            joint_pos,
+            self.joint_lower,
+            self.joint_upper,
+            self.default_joint_pos,
+            terrain_rate,
+            terminated,
+            self.cfg.reward_params,
+        )
         reward, parts = total_reward(inputs, self.scales, self.dt)
         self.air_time *= ~filtered
         self.last_contact = contact
@@ -178,8 +202,12 @@ class BoltVecEnv(VecEnv):
         self.episode_length_buf[torch.as_tensor(done_ids, dtype=torch.long)] = 0
         self._obs, self._info = obs, fresh
         extras = {"time_outs": torch.as_tensor(truncated, dtype=torch.float32), "log": log}
-        return (self._obs_dict(obs, fresh), torch.as_tensor(reward, dtype=torch.float32),
-                torch.as_tensor(done, dtype=torch.long), extras)  # fmt: skip
+        return (
+            self._obs_dict(obs, fresh),
+            torch.as_tensor(reward, dtype=torch.float32),
+            torch.as_tensor(done, dtype=torch.long),
+            extras,
+        )
 
     def with_config(self, **changes) -> RLEnvConfig:
         return replace(self.cfg, **changes)

@@ -38,7 +38,12 @@ def test_rollout_video_and_json(tmp_path, capsys):
 def test_bench_env_smoke(capsys):
     assert main(["bench", "env", "--envs", "8", "--seconds", "0.2", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
-    for key in ("raw_physics_steps_per_s", "env_control_steps_per_s", "physics_steps_per_control_step", "ratio",
-                "single_env_steps_per_s"):  # fmt: skip
+    for key in (
+        "raw_physics_steps_per_s",
+        "env_control_steps_per_s",
+        "physics_steps_per_control_step",
+        "ratio",
+        "single_env_steps_per_s",
+    ):
         assert result[key] > 0
     assert result["physics_steps_per_control_step"] == 4

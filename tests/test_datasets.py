@@ -104,11 +104,19 @@ def test_bad_file_is_refused_cleanly(case, pair, tmp_path, capsys):
     ("make", "field"),
     [
         (lambda p: synthetic_dataset(p, 1000, "rl", 2, control_hz=25.0), "control_hz"),
-        (lambda p: synthetic_dataset(p, 1000, "rl", 2, robot=RobotConfig(
-            joint_names=("FR_HAA", "FR_HFE", "FR_KFE", "FL_HAA", "FL_HFE", "FL_KFE"))), "robot.joint_names"),
+        (
+            lambda p: synthetic_dataset(
+                p,
+                1000,
+                "rl",
+                2,
+                robot=RobotConfig(joint_names=("FR_HAA", "FR_HFE", "FR_KFE", "FL_HAA", "FL_HFE", "FL_KFE")),
+            ),
+            "robot.joint_names",
+        ),
         (lambda p: synthetic_dataset(p, 1000, "rl", 2, robot=RobotConfig(kp=(5.0,) * 6)), "robot.hash"),
     ],
-)  # fmt: skip
+)
 def test_misaligned_inputs_name_the_field_and_both_files(make, field, pair, tmp_path, capsys):
     other = make(tmp_path / "other.h5")
     before = {p: digest(p) for p in (pair[0], other)}
@@ -144,8 +152,19 @@ def test_empty_dataset_is_refused(tmp_path, capsys):
 def test_killed_job_keeps_finished_episodes_and_is_marked_incomplete(pair, tmp_path, capsys):
     writer = DatasetWriter(tmp_path / "killed.h5", build_metadata(RobotConfig(), ControlRate(), {"kind": "rl"}))
     with DatasetReader(pair[0]) as src:
-        steps = {name: src.read(name, 0, 300) for name in ("states", "actions", "time", "base_pos", "base_quat",
-                                                             "foot_contact", "command", "terrain_height")}  # fmt: skip
+        steps = {
+            name: src.read(name, 0, 300)
+            for name in (
+                "states",
+                "actions",
+                "time",
+                "base_pos",
+                "base_quat",
+                "foot_contact",
+                "command",
+                "terrain_height",
+            )
+        }
     writer.append_episode(steps, "rl", "flat", 1.0, 0)
     writer.file.close()  # the process dies here: no close()
     killed = partial_path(tmp_path / "killed.h5")

@@ -75,8 +75,10 @@ def test_slope_angle_from_the_compiled_model():
 def test_stair_rise_and_tread_from_the_compiled_model():
     scene = build_scene(terrain="steps:rise=0.04,tread=0.25")
     model = scene.model
-    steps = sorted((g for g in range(model.ngeom) if model.geom(g).name.startswith("terrain_step")),
-                   key=lambda g: model.geom_pos[g, 0])  # fmt: skip
+    steps = sorted(
+        (g for g in range(model.ngeom) if model.geom(g).name.startswith("terrain_step")),
+        key=lambda g: model.geom_pos[g, 0],
+    )
     tops = np.array([model.geom_pos[g, 2] + model.geom_size[g, 2] for g in steps])
     treads = np.array([2 * model.geom_size[g, 0] for g in steps])
     np.testing.assert_allclose(np.diff(tops), 0.04, atol=1e-12)

@@ -1,0 +1,63 @@
+"""Checkpoints of the diffusion policy and the BC baseline: tensors and JSON strings only, so
+``torch.load(weights_only=True)`` reads them without executing code."""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, fields
+from pathlib import Path
+
+import torch
+
+from biro_model.errors import ConfigError
+from diffusion.config import DiffusionConfig
+from diffusion.model import BCNet, DiffusionNet
+from diffusion.normalizer import Normalizer
+
+
+def save(
+    path: Path,
+    kind: str,
+    config: DiffusionConfig,
+    model: torch.nn.Module,
+    normalizer: Normalizer,
+    info: dict,
+    ema: torch.nn.Module | None = None,
+    optimizer=None,
+) -> Path:
+    payload = {
+        "kind": kind,
+        "config_json": json.dumps(asdict(config)),
+        "model": model.state_dict(),
+        "normalizer": normalizer.state_dict(),
+        "info_json": json.dumps(info),
+    }
+    if ema is not None:
+        payload["ema"] = ema.state_dict()
+    if optimizer is not None:
+        payload["optimizer"] = optimizer.state_dict()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def load(path: str | Path, use_ema: bool = True) -> tuple[str, torch.nn.Module, Normalizer, dict, dict]:
+    """-> (kind, model in eval mode, normalizer, info, raw payload)."""
+    path = Path(path)
+    if not path.exists():
+        raise ConfigError(f"{path}: no such checkpoint")
+    try:
+        payload = torch.load(path, weights_only=True, map_location="cpu")
+    except Exception as error:  # noqa: BLE001 - any unreadable file is the same user error
+        raise ConfigError(f"{path}: not a readable checkpoint ({error.__class__.__name__}: {error})") from error
+    names = {f.name for f in fields(DiffusionConfig)}
+    config = DiffusionConfig(**{k: v for k, v in json.loads(payload["config_json"]).items() if k in names})
+    kind = payload["kind"]
+    model = DiffusionNet(config) if kind == "diffusion" else BCNet(config)
+    state = payload["ema"] if use_ema and "ema" in payload else payload["model"]
+    model.load_state_dict(state)
+    model.eval()
+    return kind, model, Normalizer.from_state_dict(payload["normalizer"]), json.loads(payload["info_json"]), payload

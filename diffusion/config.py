@@ -1,0 +1,63 @@
+"""The diffusion policy's config: the paper's Table II as defaults, every size a field."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from biro_model.contract import ACTION_DIM, OBS_DIM
+from biro_model.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class DiffusionConfig:
+    obs_dim: int = OBS_DIM  # 30 x 5 history
+    action_dim: int = ACTION_DIM
+    latent_hidden: int = 48  # latent MLP M: 3 hidden layers of 48, GELU, output 48
+    latent_layers: int = 3
+    latent_dim: int = 48
+    denoiser_hidden: int = 256  # denoiser: 7 hidden layers of 256, GELU
+    denoiser_layers: int = 7
+    time_embedding: int = 128  # sinusoidal
+    steps: int = 60  # DDPM steps T
+    # Linear betas. The paper's 1e-4..0.02 over 60 steps leaves alpha_bar_T = 0.55 (training never
+    # sees pure noise, sampling starts from it). DDPM's 1e-4..0.02 was tuned for T = 1000; scaling
+    # both ends by 1000 / T keeps the same total noise: alpha_bar_T = 4e-6 for T = 60.
+    beta_start: float = 1e-4
+    beta_end: float = 0.02
+    beta_scale_to: int = 1000  # betas are scaled by beta_scale_to / steps (0 = unscaled, the paper's)
+    clip_sample: float = 1.0  # clamp predicted x0 to +-1 (actions are min-max normalised to [-1, 1])
+
+    def __post_init__(self) -> None:
+        for name in (
+            "obs_dim",
+            "action_dim",
+            "latent_hidden",
+            "latent_layers",
+            "latent_dim",
+            "denoiser_hidden",
+            "denoiser_layers",
+            "time_embedding",
+            "steps",
+        ):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"DiffusionConfig.{name}: expected >= 1, found {getattr(self, name)}")
+        if self.time_embedding % 2:
+            raise ConfigError(f"DiffusionConfig.time_embedding: expected an even size, found {self.time_embedding}")
+        if not 0 < self.beta_start < self.beta_end < 1:
+            raise ConfigError(
+                f"DiffusionConfig.beta_start/beta_end: expected 0 < start < end < 1, "
+                f"found {self.beta_start}, {self.beta_end}"
+            )
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    epochs: int = 200
+    batch_size: int = 4000  # the paper's
+    lr: float = 1e-4  # the paper's (Adam)
+    seed: int = 0
+    val_fraction: float = 0.2
+    ema_decay: float = 0.995  # 0 disables EMA
+    save_every: int = 25
+    lr_warmup_steps: int = 100
+    lr_schedule: str = "cosine"  # "cosine" or "constant"

@@ -1,0 +1,196 @@
+"""The fast batch-1 path for control: the same network and numbers, one fused compiled loop.
+
+Per network (once):  E[t] = W1_e @ emb(t) + b1 for all T steps  (the time embedding's share of
+                     the denoiser's first layer), the schedule's per-step coefficients.
+Per control step:    z = M(obs); c = W1_z @ z  (the latent's share, once, not T times).
+Per denoising step:  h = gelu(W1_x @ x + c + E[t]); 6 x h = gelu(W h + b); eps = W_out h + b_out;
+                     x0 = clamp((x - sqrt(1 - abar) eps) / sqrt(abar)); x = c0 x0 + ct x + sigma n.
+Compiled with numba (float32); GELU's erf by a vectorisable rational approximation (< 1e-7). Matches the
+PyTorch reference sampler to ~1e-6 for the same noise.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from numba import njit
+
+from diffusion.model import DiffusionNet, sinusoidal_embedding
+from diffusion.schedule import Schedule
+
+SQRT_HALF = 1.0 / math.sqrt(2.0)
+
+
+# erf(x) ~ x P(x^2) / Q(x^2) on [-4, 4] (+-1 beyond in float32): the rational approximation used by
+# Eigen/XLA for float erf; measured max |error| 6.5e-8 against math.erf. No exp, so it vectorises.
+ERF_P = (
+    -1.60960333262415e-02,
+    -2.95459980854025e-03,
+    -7.34990630326855e-04,
+    -5.69250639462346e-05,
+    -2.10102402082508e-06,
+    2.77068142495902e-08,
+    -2.72614225801306e-10,
+)
+ERF_Q = (
+    -1.42647390514189e-02,
+    -7.37332916720468e-03,
+    -1.68282697438203e-03,
+    -2.13374055278905e-04,
+    -1.45660718464996e-05,
+)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _gelu(v):
+    """Exact GELU 0.5 v (1 + erf(v / sqrt 2)), in place."""
+    p0, p1, p2, p3, p4, p5, p6 = ERF_P
+    q0, q1, q2, q3, q4 = ERF_Q
+    for i in range(v.shape[0]):
+        u = min(max(v[i] * SQRT_HALF, -4.0), 4.0)
+        u2 = u * u
+        p = u * (p0 + u2 * (p1 + u2 * (p2 + u2 * (p3 + u2 * (p4 + u2 * (p5 + u2 * p6))))))
+        q = q0 + u2 * (q1 + u2 * (q2 + u2 * (q3 + u2 * q4)))
+        v[i] = 0.5 * v[i] * (1.0 + p / q)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _dense(weight_t, bias, x, out):
+    """out = W x + b with W stored transposed (in, out): column updates vectorise over out."""
+    n_in, n_out = weight_t.shape
+    out[:] = bias
+    for j in range(n_in):
+        xj = x[j]
+        for i in range(n_out):
+            out[i] += weight_t[j, i] * xj
+
+
+@njit(cache=True, fastmath=True)
+def _sample(
+    x,
+    latent_part,
+    time_part,
+    w_x,
+    hidden_w,
+    hidden_b,
+    out_w,
+    out_b,
+    sqrt_abar,
+    sqrt_one_minus,
+    c0,
+    ct,
+    sigma,
+    noise,
+    clip,
+    timesteps,
+    deterministic,
+):
+    width = hidden_b.shape[1]
+    h = np.empty(width, dtype=np.float32)
+    g = np.empty(width, dtype=np.float32)
+    eps = np.empty(x.shape[0], dtype=np.float32)
+    for k in range(timesteps.shape[0]):
+        t = timesteps[k]
+        for i in range(width):
+            h[i] = latent_part[i] + time_part[t, i]
+        for j in range(x.shape[0]):
+            for i in range(width):
+                h[i] += w_x[j, i] * x[j]
+        _gelu(h)
+        for layer in range(hidden_w.shape[0]):
+            _dense(hidden_w[layer], hidden_b[layer], h, g)
+            _gelu(g)
+            h[:] = g
+        _dense(out_w, out_b, h, eps)
+        for j in range(x.shape[0]):
+            x0 = (x[j] - sqrt_one_minus[k] * eps[j]) / sqrt_abar[k]
+            if clip > 0:
+                x0 = min(max(x0, -clip), clip)
+            value = c0[k] * x0 + ct[k] * x[j]
+            if not deterministic and sigma[k] > 0:
+                value += sigma[k] * noise[k + 1, j]
+            x[j] = value
+    return x
+
+
+def _linears(seq: torch.nn.Sequential) -> list[torch.nn.Linear]:
+    return [m for m in seq if isinstance(m, torch.nn.Linear)]
+
+
+class FastSampler:
+    """Batch-1 DDPM (all T steps) or DDIM-k (eta 0) sampling of one action, compiled."""
+
+    def __init__(self, net: DiffusionNet, schedule: Schedule, ddim_steps: int | None = None):
+        cfg = net.config
+        f32 = lambda t: np.ascontiguousarray(t.detach().cpu().numpy(), dtype=np.float32)  # noqa: E731
+        self.latent_layers = [(f32(m.weight), f32(m.bias)) for m in _linears(net.latent)]
+        layers = _linears(net.denoiser)
+        first = layers[0]
+        a, z = cfg.action_dim, cfg.latent_dim
+        w1 = f32(first.weight)
+        self.w_x, self.w_z = np.ascontiguousarray(w1[:, :a].T), np.ascontiguousarray(w1[:, a : a + z])
+        steps = np.arange(schedule.steps)
+        embedding = sinusoidal_embedding(torch.as_tensor(steps), cfg.time_embedding).numpy().astype(np.float32)
+        self.time_part = np.ascontiguousarray(embedding @ w1[:, a + z :].T + f32(first.bias), dtype=np.float32)
+        self.hidden_w = np.ascontiguousarray(np.stack([f32(m.weight).T for m in layers[1:-1]]))  # (layers, in, out)
+        self.hidden_b = np.stack([f32(m.bias) for m in layers[1:-1]])
+        self.out_w, self.out_b = np.ascontiguousarray(f32(layers[-1].weight).T), f32(layers[-1].bias)
+        self.clip = float(cfg.clip_sample or 0.0)
+        self.action_dim = a
+        self._set_schedule(schedule, ddim_steps)
+
+    def _set_schedule(self, schedule: Schedule, ddim_steps: int | None) -> None:
+        from diffusion.samplers import ddim_timesteps
+
+        if ddim_steps is None:  # DDPM ancestral with the true posterior
+            t = np.arange(schedule.steps - 1, -1, -1)
+            self.sqrt_abar = np.sqrt(schedule.alpha_bar[t])
+            self.sqrt_one_minus = np.sqrt(1 - schedule.alpha_bar[t])
+            self.c0, self.ct = schedule.posterior_c0[t], schedule.posterior_ct[t]
+            self.sigma = np.where(t > 0, np.sqrt(schedule.posterior_var[t]), 0.0)
+        else:  # DDIM, eta = 0: x_prev = sqrt(abar') x0 + sqrt(1 - abar') (x - sqrt(abar) x0) / sqrt(1 - abar)
+            t = ddim_timesteps(schedule.steps, ddim_steps)
+            abar = schedule.alpha_bar[t]
+            prev = np.concatenate([abar[1:], [1.0]])
+            ratio = np.sqrt(1 - prev) / np.sqrt(1 - abar)
+            self.sqrt_abar, self.sqrt_one_minus = np.sqrt(abar), np.sqrt(1 - abar)
+            self.c0, self.ct = np.sqrt(prev) - ratio * np.sqrt(abar), ratio
+            self.sigma = np.zeros(len(t))
+        self.timesteps = t.astype(np.int64)
+
+    def latent(self, obs: np.ndarray) -> np.ndarray:
+        h = np.asarray(obs, dtype=np.float32)
+        for k, (w, b) in enumerate(self.latent_layers):
+            h = w @ h + b
+            if k < len(self.latent_layers) - 1:
+                h = 0.5 * h * (1.0 + _erf(h * SQRT_HALF))
+        return h
+
+    def sample(self, obs: np.ndarray, noise: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """obs (150,) normalised, noise (steps + 1, 6) -> action (6,) normalised."""
+        latent_part = (self.w_z @ self.latent(obs)).astype(np.float32)
+        x = np.array(noise[0], dtype=np.float32)
+        return _sample(
+            x,
+            latent_part,
+            self.time_part,
+            self.w_x,
+            self.hidden_w,
+            self.hidden_b,
+            self.out_w,
+            self.out_b,
+            self.sqrt_abar,
+            self.sqrt_one_minus,
+            self.c0,
+            self.ct,
+            self.sigma,
+            np.asarray(noise, dtype=np.float32),
+            self.clip,
+            self.timesteps,
+            deterministic,
+        )
+
+
+_erf = np.vectorize(math.erf, otypes=[np.float32])

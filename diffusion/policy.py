@@ -1,0 +1,62 @@
+"""The diffusion policy (and the BC baseline) as a controller: observations in, joint targets out.
+
+Sampling is batched over robots with the reference PyTorch samplers, and uses the compiled fast
+path for a single robot (the real-time case). Noise comes from a seeded generator.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from diffusion import checkpoint
+from diffusion.fast_sampler import FastSampler
+from diffusion.samplers import ddim_sample, ddpm_sample
+from diffusion.schedule import make_schedule
+
+
+class DiffusionController:
+    def __init__(
+        self,
+        path: str,
+        sampler: str = "ddpm",
+        steps: int = 10,
+        deterministic: bool = False,
+        seed: int = 0,
+        joint_lower=None,
+        joint_upper=None,
+        fast: bool = True,
+    ):
+        self.kind, self.net, self.normalizer, self.info, _ = checkpoint.load(path)
+        self.name = f"{self.kind}:{path}"
+        self.sampler, self.steps, self.deterministic = sampler, steps, deterministic
+        self.schedule = make_schedule(self.net.config) if self.kind == "diffusion" else None
+        self.generator = torch.Generator().manual_seed(seed)
+        self.lower, self.upper = joint_lower, joint_upper
+        self.fast = None
+        if fast and self.kind == "diffusion":
+            self.fast = FastSampler(self.net, self.schedule, ddim_steps=steps if sampler == "ddim" else None)
+
+    def reset(self, ids: np.ndarray) -> None:  # stateless: the observation carries the history
+        pass
+
+    def act(self, observations: np.ndarray, info: dict | None = None) -> np.ndarray:
+        obs = self.normalizer.obs(torch.as_tensor(observations, dtype=torch.float32))
+        if self.kind == "bc":
+            with torch.no_grad():
+                action = self.net(obs)
+        else:
+            n_noise = (self.schedule.steps if self.sampler == "ddpm" else self.steps) + 1
+            noise = torch.randn((n_noise, len(obs), self.net.config.action_dim), generator=self.generator)
+            if self.fast is not None and len(obs) == 1:
+                action = torch.as_tensor(self.fast.sample(obs[0].numpy(), noise[:, 0].numpy(), self.deterministic))[
+                    None
+                ]
+            elif self.sampler == "ddpm":
+                action = ddpm_sample(self.net, self.schedule, obs, noise=noise, deterministic=self.deterministic)
+            else:
+                action = ddim_sample(self.net, self.schedule, obs, steps=self.steps, noise=noise)
+        targets = self.normalizer.unaction(action.double()).numpy()
+        if self.lower is not None:
+            targets = np.clip(targets, self.lower, self.upper)
+        return targets

@@ -1,0 +1,128 @@
+"""Closed-loop evaluation of any controller on terrains and speeds: per-episode and per-cell metrics.
+
+Episodes of one cell run as one batch (robots in parallel on all cores; a learned policy samples
+for all robots at once). The operator commands (speed, 0, heading hold). Metrics per episode:
+survival time (to a fall or the duration), distance along +x, mean forward speed, speed-tracking
+error, fall cause. Per cell: success rate (survived the whole duration), mean and minimum
+survival, mean speed and tracking error.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+from tqdm import tqdm
+
+from biro_model.controller import Controller
+from biro_model.operator import steer_command
+from biro_model.perturbations import Perturbations
+from biro_model.walk_batch import FALL_CAUSES, BatchWalkEnv, WalkConfig
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    terrains: tuple[str, ...] = ("flat", "slope:deg=5.7", "slope:deg=10.2")
+    speeds: tuple[float, ...] = (0.3, 1.0)
+    episodes: int = 5
+    duration: float = 60.0
+    seed: int = 0
+    perturb: Perturbations = Perturbations()
+    warmup_s: float = 2.0  # speed statistics skip the start-up transient
+
+
+def run_cell(
+    controller: Controller, terrain: str, speed: float, config: EvalConfig, record: bool = False
+) -> list[dict]:
+    walk = WalkConfig(terrain=terrain, episode_s=config.duration, perturb=config.perturb)
+    n = config.episodes
+    env = BatchWalkEnv(walk, num_envs=n, seed=config.seed)
+    env.set_command(np.array([speed, 0.0, 0.0]))
+    obs = env.reset()
+    controller.reset(np.arange(n))
+    info = env.info()
+    alive = np.ones(n, dtype=bool)
+    survival = np.full(n, config.duration)
+    cause = np.zeros(n, dtype=int)
+    start_x = info["base_pos"][:, 0].copy()
+    last_x = start_x.copy()
+    warm_steps = int(config.warmup_s / env.control_dt)
+    speed_sum, error_sum, counted = np.zeros(n), np.zeros(n), np.zeros(n)
+    trajectory = [] if record else None
+    for step in range(env.max_episode_steps):
+        actions = controller.act(obs, info)
+        obs, terminated, truncated, step_info = env.step(actions)
+        fell = terminated & alive
+        survival[fell] = (step + 1) * env.control_dt
+        cause[fell] = step_info["fall_cause"][fell]
+        live_now = alive & ~terminated
+        info = env.info()
+        if step >= warm_steps:
+            vx = step_info["state"][:, 0]  # forward velocity, base frame
+            speed_sum += vx * live_now
+            error_sum += np.abs(vx - speed) * live_now
+            counted += live_now
+        last_x = np.where(live_now, info["base_pos"][:, 0], last_x)
+        if record:
+            trajectory.append(env.physics.qpos.copy())
+        alive = live_now
+        env.set_command(steer_command(speed, info["base_quat"]))
+        if not alive.any() or truncated.any():
+            break
+    episodes = []
+    for i in range(n):
+        mean_speed = speed_sum[i] / counted[i] if counted[i] else 0.0
+        episodes.append(
+            {
+                "terrain": terrain,
+                "speed": speed,
+                "episode": i,
+                "seed": config.seed + i,
+                "survival_s": float(survival[i]),
+                "survived": bool(cause[i] == 0),
+                "distance_m": float(last_x[i] - start_x[i]),
+                "speed_mean": float(mean_speed),
+                "speed_error_mean": float(error_sum[i] / counted[i]) if counted[i] else float(speed),
+                "fall_cause": FALL_CAUSES[cause[i]] or "none",
+            }
+        )
+    if record:
+        return episodes, np.array(trajectory), env
+    return episodes
+
+
+def cell_metrics(episodes: list[dict]) -> dict:
+    survival = np.array([e["survival_s"] for e in episodes])
+    return {
+        "episodes": len(episodes),
+        "success_rate": float(np.mean([e["survived"] for e in episodes])),
+        "survival_mean_s": float(survival.mean()),
+        "survival_min_s": float(survival.min()),
+        "speed_mean": float(np.mean([e["speed_mean"] for e in episodes])),
+        "speed_error_mean": float(np.mean([e["speed_error_mean"] for e in episodes])),
+        "fall_causes": sorted({e["fall_cause"] for e in episodes if e["fall_cause"] != "none"}),
+    }
+
+
+def evaluate(controllers: dict[str, Callable[[], Controller]], config: EvalConfig, progress: bool = True) -> dict:
+    cells, episodes = [], []
+    total = len(controllers) * len(config.terrains) * len(config.speeds)
+    bar = tqdm(total=total, desc="eval cells", unit="cell", disable=not progress)
+    for name, make in controllers.items():
+        controller = make()
+        for terrain in config.terrains:
+            for speed in config.speeds:
+                result = run_cell(controller, terrain, speed, config)
+                for e in result:
+                    e["controller"] = name
+                episodes += result
+                cells.append({"controller": name, "terrain": terrain, "speed": speed, **cell_metrics(result)})
+                bar.set_postfix(last=f"{name} {terrain} {speed}: {cells[-1]['success_rate']:.0%}")
+                bar.update(1)
+    bar.close()
+    return {
+        "config": {**vars(replace(config, perturb=None)), "perturb": vars(config.perturb)},
+        "cells": cells,
+        "episodes": episodes,
+    }

@@ -1,0 +1,144 @@
+import numpy as np
+import pytest
+import torch
+
+from diffusion import checkpoint
+from diffusion.config import DiffusionConfig, TrainConfig
+from diffusion.fast_sampler import FastSampler
+from diffusion.model import BCNet, DiffusionNet
+from diffusion.normalizer import Normalizer
+from diffusion.samplers import ddim_sample, ddpm_sample
+from diffusion.schedule import make_schedule
+from diffusion.train import NoiseLoss, train
+from eval.bench_data import synthetic_dataset
+
+SMALL = DiffusionConfig(
+    obs_dim=4,
+    action_dim=1,
+    latent_hidden=16,
+    latent_dim=8,
+    denoiser_hidden=64,
+    denoiser_layers=3,
+    time_embedding=16,
+    steps=30,
+)
+
+
+def test_terminal_alpha_bar_is_near_zero_and_the_paper_schedule_is_not():
+    assert make_schedule(DiffusionConfig()).alpha_bar[-1] < 1e-3
+    paper = make_schedule(DiffusionConfig(beta_scale_to=0))
+    assert paper.alpha_bar[-1] == pytest.approx(0.545, abs=0.01)  # the trap the field notes describe
+
+
+def test_posterior_matches_the_closed_form():
+    s = make_schedule(DiffusionConfig())
+    rng = np.random.default_rng(0)
+    for t in [1, 10, 59]:
+        x0, xt = rng.normal(size=6), rng.normal(size=6)
+        # Gaussian product: q(x_{t-1}|x_t, x0) ∝ q(x_t|x_{t-1}) q(x_{t-1}|x0)
+        a_t, ab_prev = s.alphas[t], s.alpha_bar[t - 1]
+        precision = a_t / s.betas[t] + 1 / (1 - ab_prev)
+        mean = (np.sqrt(a_t) * xt / s.betas[t] + np.sqrt(ab_prev) * x0 / (1 - ab_prev)) / precision
+        np.testing.assert_allclose(s.posterior_c0[t] * x0 + s.posterior_ct[t] * xt, mean, rtol=1e-10)
+        assert s.posterior_var[t] == pytest.approx(1 / precision, rel=1e-10)
+
+
+def test_schedule_against_diffusers_when_installed():
+    diffusers = pytest.importorskip("diffusers")
+    cfg = DiffusionConfig()
+    s = make_schedule(cfg)
+    scale = cfg.beta_scale_to / cfg.steps
+    ref = diffusers.DDPMScheduler(
+        num_train_timesteps=cfg.steps,
+        beta_start=cfg.beta_start * scale,
+        beta_end=cfg.beta_end * scale,
+        beta_schedule="linear",
+    )
+    np.testing.assert_allclose(s.alpha_bar, ref.alphas_cumprod.numpy(), rtol=1e-5)
+
+
+@pytest.mark.parametrize("sampler", ["ddpm", "ddim4", "ddim10", "ddpm_deterministic"])
+def test_fast_path_equals_the_reference(sampler):
+    torch.manual_seed(0)
+    cfg = DiffusionConfig()
+    net, s = DiffusionNet(cfg).eval(), make_schedule(cfg)
+    obs = torch.randn(1, 150)
+    steps = {"ddpm": 60, "ddim4": 4, "ddim10": 10, "ddpm_deterministic": 60}[sampler]
+    noise = torch.randn(steps + 1, 1, 6)
+    if sampler.startswith("ddim"):
+        ref = ddim_sample(net, s, obs, steps=steps, noise=noise)
+        fast = FastSampler(net, s, ddim_steps=steps).sample(obs[0].numpy(), noise[:, 0].numpy())
+    else:
+        det = sampler.endswith("deterministic")
+        ref = ddpm_sample(net, s, obs, noise=noise, deterministic=det)
+        fast = FastSampler(net, s).sample(obs[0].numpy(), noise[:, 0].numpy(), deterministic=det)
+    assert np.abs(fast - ref[0].numpy()).max() < 1e-4
+
+
+def test_batched_sampling_is_per_robot():
+    torch.manual_seed(0)
+    net, s = DiffusionNet(DiffusionConfig()).eval(), make_schedule(DiffusionConfig())
+    obs, noise = torch.randn(3, 150), torch.randn(61, 3, 6)
+    batch = ddpm_sample(net, s, obs, noise=noise)
+    one = ddpm_sample(net, s, obs[1:2], noise=noise[:, 1:2])
+    np.testing.assert_allclose(batch[1], one[0], atol=1e-6)
+
+
+def _bimodal(n=4096, seed=0):
+    rng = np.random.default_rng(seed)
+    obs = np.tile([0.5, -0.2, 0.1, 0.3], (n, 1)).astype(np.float32)
+    actions = rng.choice([-0.8, 0.8], size=(n, 1)).astype(np.float32) + rng.normal(0, 0.03, (n, 1)).astype(np.float32)
+    return torch.as_tensor(obs), torch.as_tensor(actions)
+
+
+def test_diffusion_reproduces_both_modes_where_bc_averages():
+    torch.manual_seed(0)
+    obs, actions = _bimodal()
+    net, bc = DiffusionNet(SMALL), BCNet(SMALL)
+    loss_fn = NoiseLoss(SMALL)
+    opt, opt_bc = torch.optim.Adam(net.parameters(), 2e-3), torch.optim.Adam(bc.parameters(), 2e-3)
+    for _ in range(1500):
+        i = torch.randint(0, len(obs), (256,))
+        loss = loss_fn(net, obs[i], actions[i])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        loss_bc = torch.mean((bc(obs[i]) - actions[i]) ** 2)
+        opt_bc.zero_grad()
+        loss_bc.backward()
+        opt_bc.step()
+    samples = ddpm_sample(net.eval(), make_schedule(SMALL), obs[:400], generator=torch.Generator().manual_seed(1))
+    upper = float((samples > 0.4).float().mean())
+    lower = float((samples < -0.4).float().mean())
+    assert 0.25 < upper < 0.75 and 0.25 < lower < 0.75 and upper + lower > 0.9
+    assert abs(float(bc(obs[:1]))) < 0.3  # the MSE baseline sits between the modes
+
+
+def test_training_lowers_the_loss_is_seeded_and_round_trips(tmp_path):
+    data = synthetic_dataset(tmp_path / "demo.h5", 6000, "rl", 0, episode_steps=300)
+    cfg = TrainConfig(epochs=3, batch_size=500, lr=1e-3, save_every=1, lr_warmup_steps=1)
+    first = train(data, tmp_path / "a", cfg, progress=False)
+    again = train(data, tmp_path / "b", cfg, progress=False)
+    kind, net, normalizer, info, payload = checkpoint.load(tmp_path / "a" / "latest.pt")
+    assert kind == "diffusion" and info["epoch"] == 3 and (tmp_path / "a" / "curve.png").exists()
+    curve = info["curve"]
+    assert curve[-1]["train_mse"] < curve[0]["train_mse"]
+    assert first["best_val_mse"] == again["best_val_mse"]  # same seed, same model
+    _, net_b, *_ = checkpoint.load(tmp_path / "b" / "latest.pt")
+    for a, b in zip(net.state_dict().values(), net_b.state_dict().values(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    state = torch.load(tmp_path / "a" / "latest.pt", weights_only=True)  # no code execution
+    assert set(state) >= {"model", "normalizer", "config_json", "ema"}
+    assert isinstance(normalizer, Normalizer) and normalizer.action_low.shape == (6,)
+    resumed = TrainConfig(epochs=4, batch_size=500, lr=1e-3, save_every=1, lr_warmup_steps=1)
+    train(data, tmp_path / "a", resumed, resume=str(tmp_path / "a" / "latest.pt"), progress=False)
+    assert checkpoint.load(tmp_path / "a" / "latest.pt")[3]["epoch"] == 4
+
+
+def test_bad_checkpoint_is_a_clear_error(tmp_path):
+    from biro_model.errors import ConfigError
+
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(ConfigError, match="not a readable checkpoint"):
+        checkpoint.load(bad)
