@@ -51,11 +51,26 @@ def _bench(args) -> int:
 
         result = bench_env(num_envs=args.envs, seconds=args.seconds, seed=args.seed)
         met = result["ratio"] >= result["target_ratio"]
-    else:
+    elif args.what == "data":
         from eval.bench_data import bench_data
 
         result = bench_data(steps=args.steps, seed=args.seed)
         met = result["merge_s"] <= result["target_merge_s"] and result["load_peak_over_disk"] <= 2.0
+    elif args.what == "sampler":
+        from eval.bench_models import bench_sampler
+
+        result = bench_sampler(seconds=args.seconds, seed=args.seed)
+        met = result["speedup"] >= result["target_speedup"] and result["max_abs_diff"] <= 1e-4
+    elif args.what == "train":
+        from eval.bench_models import bench_train
+
+        result = bench_train(seconds=args.seconds, seed=args.seed)
+        met = result["fraction"] >= result["target_fraction"]
+    else:
+        from eval.bench_models import bench_rl
+
+        result = bench_rl(num_envs=args.envs if args.envs != 256 else 1024, seed=args.seed)
+        met = True
     if args.json:
         print(json.dumps(dict(result, target_met=met), indent=2))
     else:
@@ -108,6 +123,137 @@ def _data_info(args) -> int:
     return 0
 
 
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError as error:
+        raise ConfigError(f"expected comma-separated numbers, found {text!r}") from error
+
+
+def _specs(text: str) -> tuple[str, ...]:
+    """Terrain specs separated by ';' or by ',' before a known kind (keys use ',' inside a spec)."""
+    from biro_model.terrain_spec import KINDS
+
+    parts, current = [], ""
+    for piece in text.replace(";", ",").split(","):
+        if piece.split(":")[0].strip() in KINDS and current:
+            parts.append(current)
+            current = piece
+        else:
+            current = f"{current},{piece}" if current else piece
+    if current:
+        parts.append(current)
+    return tuple(p.strip() for p in parts if p.strip())
+
+
+def _rl_train(args) -> int:
+    from dataclasses import replace
+
+    from rl_teacher.config import RLEnvConfig
+    from rl_teacher.train import TrainConfig, train
+
+    env = replace(RLEnvConfig(), num_envs=args.envs)
+    config = TrainConfig(
+        iterations=args.iterations,
+        seed=args.seed,
+        out_dir=args.out,
+        save_every=args.save_every,
+        resume=args.resume,
+        env=env,
+    )
+    summary = train(config, progress=not args.json)
+    print(
+        json.dumps(summary, indent=2, default=str)
+        if args.json
+        else f"done: {summary['out_dir']}, {summary['iterations']} iterations, {summary['wall_s']:.0f} s"
+    )
+    return 0
+
+
+def _record_config(args):
+    from biro_model.demo_recorder import RecordConfig
+
+    return RecordConfig(
+        speeds=_floats(args.speeds),
+        terrains=_specs(args.terrains),
+        steps_per_cell=args.steps,
+        seed=args.seed,
+        action_noise=args.action_noise,
+        control_hz=args.control_hz,
+        num_envs=args.envs,
+        episode_s=args.episode_s,
+    )
+
+
+def _rl_demos(args) -> int:
+    from biro_model.demo_recorder import record_demos
+    from rl_teacher.policy import DEFAULT_CHECKPOINT, RLController
+    from rl_teacher.train import code_revision
+
+    checkpoint = args.checkpoint or str(DEFAULT_CHECKPOINT)
+    RLController(checkpoint)  # fail early on a bad checkpoint
+    if args.control_hz != 50.0:
+        print(f"note: the RL teacher was trained at 50 Hz; recording at {args.control_hz} Hz as asked")
+    source = {"kind": "rl", "checkpoint": checkpoint, "code": code_revision()}
+    report = record_demos(
+        lambda n, rate: RLController(checkpoint),
+        _record_config(args),
+        args.out,
+        source,
+        overwrite=args.overwrite,
+        progress=not args.json,
+    )
+    print(json.dumps(report, indent=2) if args.json else f"wrote {report['path']}: {report['steps']} steps")
+    return 0
+
+
+def _train(args) -> int:
+    from diffusion.config import TrainConfig
+    from diffusion.train import train
+
+    config = TrainConfig(
+        epochs=args.epochs,
+        batch_size=args.batch,
+        lr=args.lr,
+        seed=args.seed,
+        save_every=args.save_every,
+        ema_decay=args.ema,
+    )
+    summary = train(args.data, args.out, config, kind=args.kind, resume=args.resume, progress=not args.json)
+    print(json.dumps(summary, indent=2) if args.json else f"done: {summary}")
+    return 0
+
+
+def _eval(args) -> int:
+    from pathlib import Path
+
+    from biro_model.perturbations import parse_perturbations
+    from eval.controllers import parse_controller
+    from eval.evaluate import EvalConfig, evaluate
+    from eval.report import plot_results, table_markdown, write_json
+
+    controllers = dict(parse_controller(spec, args.seed) for spec in args.controller)
+    config = EvalConfig(
+        terrains=_specs(args.terrains),
+        speeds=_floats(args.speeds),
+        episodes=args.episodes,
+        duration=args.duration,
+        seed=args.seed,
+        perturb=parse_perturbations(args.perturb),
+    )
+    results = evaluate(controllers, config, progress=not args.json)
+    out = Path(args.out)
+    write_json(out / "results.json", results)
+    (out / "table.md").write_text(table_markdown(results))
+    plot_results(results, out / "results.png")
+    if args.json:
+        print(json.dumps({"cells": results["cells"], "out": str(out)}, indent=2))
+    else:
+        print(table_markdown(results))
+        print(f"wrote {out / 'results.json'}, {out / 'table.md'}, {out / 'results.png'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="birodiff", description="BiRoDiff: diffusion policies for bipedal walking")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -147,8 +293,67 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_data_info)
 
+    p = sub.add_parser("rl-train", help="train the PPO teacher (rsl-rl-lib) in MuJoCo")
+    p.add_argument("--iterations", type=int, default=1500)
+    p.add_argument("--envs", type=int, default=1024)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs/rl")
+    p.add_argument("--save-every", type=int, default=50)
+    p.add_argument("--resume", help="checkpoint to continue from (e.g. runs/rl/latest.pt)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_rl_train)
+
+    def demo_args(p):
+        p.add_argument("--speeds", default="0.3,1.0")
+        p.add_argument("--terrains", default="flat,slope:deg=5.7,slope:deg=10.2")
+        p.add_argument("--steps", type=int, default=2000, help="steps per (speed, terrain) cell")
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--action-noise", type=float, default=0.0, help="DART noise std on executed actions (rad)")
+        p.add_argument("--control-hz", type=float, default=50.0)
+        p.add_argument("--envs", type=int, default=16, help="robots in parallel per cell")
+        p.add_argument("--episode-s", type=float, default=20.0)
+        p.add_argument("--out", required=True)
+        p.add_argument("--overwrite", action="store_true")
+        p.add_argument("--json", action="store_true")
+
+    p = sub.add_parser("rl-demos", help="record demonstrations of the RL teacher")
+    p.add_argument("--checkpoint")
+    demo_args(p)
+    p.set_defaults(run=_rl_demos)
+
+    p = sub.add_parser("train", help="train the diffusion policy (or the BC baseline) on demos")
+    p.add_argument("--data", required=True)
+    p.add_argument("--kind", choices=["diffusion", "bc"], default="diffusion")
+    p.add_argument("--epochs", type=int, default=200)
+    p.add_argument("--batch", type=int, default=4000)
+    p.add_argument("--lr", type=float, default=1e-4)
+    p.add_argument("--ema", type=float, default=0.995)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--save-every", type=int, default=25)
+    p.add_argument("--out", required=True)
+    p.add_argument("--resume")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_train)
+
+    p = sub.add_parser("eval", help="closed-loop evaluation of controllers on terrains and speeds")
+    p.add_argument(
+        "--controller",
+        action="append",
+        required=True,
+        help="rl[:CKPT], diffusion[:CKPT][?sampler=ddim&steps=10], bc, mpc, stand",
+    )
+    p.add_argument("--terrains", default="flat,slope:deg=5.7,slope:deg=10.2")
+    p.add_argument("--speeds", default="0.3,1.0")
+    p.add_argument("--episodes", type=int, default=5)
+    p.add_argument("--duration", type=float, default=60.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--perturb", default="", help="e.g. friction=0.5:1.25,push=0.5,obs_noise=1,delay=1")
+    p.add_argument("--out", required=True)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_eval)
+
     p = sub.add_parser("bench", help="benchmarks")
-    p.add_argument("what", choices=["env", "data"])
+    p.add_argument("what", choices=["env", "data", "sampler", "train", "rl"])
     p.add_argument("--steps", type=int, default=500_000, help="bench data: total steps of the pair")
     p.add_argument("--envs", type=int, default=256)
     p.add_argument("--seconds", type=float, default=3.0)

@@ -63,7 +63,7 @@ def run_cell(
             speed_sum += vx * live_now
             error_sum += np.abs(vx - speed) * live_now
             counted += live_now
-        last_x = np.where(live_now, info["base_pos"][:, 0], last_x)
+        last_x = np.where(live_now, step_info["base_pos"][:, 0], last_x)  # before any same-step reset
         if record:
             trajectory.append(env.physics.qpos.copy())
         alive = live_now

@@ -1,0 +1,134 @@
+"""Benchmarks of the learned parts: ``bench sampler``, ``bench train``, ``bench rl``.
+
+Each measures a baseline in the same run (eager reference, dense matmul peak, parts of PPO).
+Single-core numbers pin torch and numba to one thread.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+
+
+def _timeit(fn, seconds: float = 1.0, min_runs: int = 5) -> float:
+    """Median seconds per call over repeated runs."""
+    fn()
+    times, start = [], time.perf_counter()
+    while time.perf_counter() - start < seconds or len(times) < min_runs:
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def bench_sampler(seconds: float = 2.0, seed: int = 0) -> dict:
+    from diffusion.config import DiffusionConfig
+    from diffusion.fast_sampler import FastSampler
+    from diffusion.model import DiffusionNet
+    from diffusion.samplers import ddpm_sample
+    from diffusion.schedule import make_schedule
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        torch.manual_seed(seed)
+        cfg = DiffusionConfig()
+        net, schedule = DiffusionNet(cfg).eval(), make_schedule(cfg)
+        obs, noise = torch.randn(1, cfg.obs_dim), torch.randn(cfg.steps + 1, 1, cfg.action_dim)
+        fast, ddim = FastSampler(net, schedule), FastSampler(net, schedule, ddim_steps=10)
+        reference_s = _timeit(lambda: ddpm_sample(net, schedule, obs, noise=noise), seconds)
+        fast_s = _timeit(lambda: fast.sample(obs[0].numpy(), noise[:, 0].numpy()), seconds)
+        ddim_s = _timeit(lambda: ddim.sample(obs[0].numpy(), noise[:11, 0].numpy()), seconds)
+        ref = ddpm_sample(net, schedule, obs, noise=noise)[0].numpy()
+        diff = float(np.abs(fast.sample(obs[0].numpy(), noise[:, 0].numpy()) - ref).max())
+        torch.set_num_threads(threads)
+        batch = torch.randn(256, cfg.obs_dim)
+        batch_noise = torch.randn(cfg.steps + 1, 256, cfg.action_dim)
+        batch_s = _timeit(lambda: ddpm_sample(net, schedule, batch, noise=batch_noise), seconds, 3)
+    finally:
+        torch.set_num_threads(threads)
+    return {
+        "reference_ms": reference_s * 1e3,
+        "fast_ms": fast_s * 1e3,
+        "speedup": reference_s / fast_s,
+        "max_abs_diff": diff,
+        "ddim10_ms": ddim_s * 1e3,
+        "batch256_actions_per_s": 256 / batch_s,
+        "control_hz_possible": 1.0 / fast_s,
+        "target_speedup": 15.0,
+    }
+
+
+def bench_train(seconds: float = 5.0, seed: int = 0) -> dict:
+    """Training samples/s at batch 4000 and the fraction of this machine's dense-matmul FLOP rate."""
+    from diffusion.config import DiffusionConfig
+    from diffusion.model import DiffusionNet
+    from diffusion.train import NoiseLoss
+
+    torch.manual_seed(seed)
+    cfg, batch = DiffusionConfig(), 4000
+    net = DiffusionNet(cfg)
+    loss_fn = NoiseLoss(cfg)
+    optimizer = torch.optim.Adam(net.parameters(), 1e-4)
+    obs, act = torch.randn(batch, cfg.obs_dim), torch.rand(batch, cfg.action_dim) * 2 - 1
+
+    def step():
+        loss = loss_fn(net, obs, act)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+
+    step_s = _timeit(step, seconds, 5)
+    params = sum(p.numel() for n, p in net.named_parameters() if n.endswith("weight"))
+    model_flops = 6 * params * batch  # forward 2 + backward 4 FLOPs per weight and sample
+    n = 1024
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    matmul_s = _timeit(lambda: a @ b, 1.0, 10)
+    matmul_gflops = 2 * n**3 / matmul_s / 1e9
+    model_gflops = model_flops / step_s / 1e9
+    return {
+        "samples_per_s": batch / step_s,
+        "model_gflops": model_gflops,
+        "matmul_gflops": matmul_gflops,
+        "fraction": model_gflops / matmul_gflops,
+        "threads": torch.get_num_threads(),
+        "target_fraction": 0.6,
+    }
+
+
+def bench_rl(iterations: int = 3, num_envs: int = 1024, seed: int = 0) -> dict:
+    """PPO samples/s: env stepping (with the policy's inference), the update, and both together."""
+    from rl_teacher.config import PPOConfig, RLEnvConfig
+    from rl_teacher.train import build_algorithm
+    from rl_teacher.vec_env import BoltVecEnv
+
+    torch.manual_seed(seed)
+    env = BoltVecEnv(RLEnvConfig(num_envs=num_envs), seed=seed)
+    ppo = PPOConfig()
+    alg = build_algorithm(env, ppo)
+    obs = env.get_observations()
+    collect, update = [], []
+    for _ in range(iterations):
+        t0 = time.perf_counter()
+        with torch.inference_mode():
+            for _ in range(ppo.num_steps_per_env):
+                actions = alg.act(obs)
+                obs, reward, dones, extras = env.step(actions)
+                alg.process_env_step(obs, reward, dones, extras)
+            alg.compute_returns(obs)
+        t1 = time.perf_counter()
+        alg.update()
+        update.append(time.perf_counter() - t1)
+        collect.append(t1 - t0)
+    samples = ppo.num_steps_per_env * env.num_envs
+    c, u = float(np.median(collect)), float(np.median(update))
+    return {
+        "num_envs": env.num_envs,
+        "samples_per_iteration": samples,
+        "env_samples_per_s": samples / c,
+        "update_samples_per_s": samples / u,
+        "total_samples_per_s": samples / (c + u),
+        "iteration_s": c + u,
+    }

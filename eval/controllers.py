@@ -1,0 +1,82 @@
+"""Controller specs for the command line: ``rl[:CKPT]``, ``diffusion[:CKPT][?sampler=ddim&steps=10]``,
+``bc[:CKPT]``, ``mpc``, ``stand``. Checkpoints default to the shipped ones under checkpoints/."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from urllib.parse import parse_qs
+
+import numpy as np
+
+from biro_model.controller import Controller
+from biro_model.errors import ConfigError
+from biro_model.robot_config import RobotConfig
+
+CHECKPOINTS = Path(__file__).resolve().parent.parent / "checkpoints"
+DEFAULTS = {
+    "rl": CHECKPOINTS / "rl" / "policy.pt",
+    "diffusion": CHECKPOINTS / "diffusion_merged" / "policy.pt",
+    "bc": CHECKPOINTS / "bc_merged" / "policy.pt",
+}
+ALIASES = {  # shipped variants by name
+    "diffusion_mpc": CHECKPOINTS / "diffusion_mpc" / "policy.pt",
+    "diffusion_rl": CHECKPOINTS / "diffusion_rl" / "policy.pt",
+}
+
+
+class StandController:
+    """Holds the default pose: the no-controller baseline (a point-foot biped falls)."""
+
+    name = "stand"
+
+    def __init__(self, robot: RobotConfig | None = None):
+        self.q0 = np.asarray((robot or RobotConfig()).default_joint_pos)
+
+    def reset(self, ids: np.ndarray) -> None:
+        pass
+
+    def act(self, observations: np.ndarray, info: dict | None = None) -> np.ndarray:
+        return np.tile(self.q0, (len(observations), 1))
+
+
+def parse_controller(spec: str, seed: int = 0) -> tuple[str, Callable[[], Controller]]:
+    """-> (label, factory)."""
+    head, _, query = spec.partition("?")
+    kind, _, path = head.partition(":")
+    options = {k: v[-1] for k, v in parse_qs(query).items()}
+    if kind in ALIASES and not path:
+        kind, path = "diffusion", str(ALIASES[kind])
+    if kind == "stand":
+        return "stand", StandController
+    if kind == "rl":
+        from rl_teacher.policy import RLController
+
+        ckpt = path or str(DEFAULTS["rl"])
+        return spec, lambda: RLController(ckpt)
+    if kind in ("diffusion", "bc"):
+        from diffusion.policy import DiffusionController
+
+        ckpt = path or str(DEFAULTS[kind])
+        sampler = options.get("sampler", "ddpm")
+        if sampler not in ("ddpm", "ddim"):
+            raise ConfigError(f"controller {spec!r}: sampler expected ddpm or ddim, found {sampler!r}")
+        steps = int(options.get("steps", 10))
+        deterministic = options.get("deterministic", "0") in ("1", "true")
+        robot = RobotConfig()
+        return spec, lambda: DiffusionController(
+            ckpt,
+            sampler=sampler,
+            steps=steps,
+            deterministic=deterministic,
+            seed=seed,
+            joint_lower=np.asarray(robot.joint_lower),
+            joint_upper=np.asarray(robot.joint_upper),
+        )
+    if kind == "mpc":
+        try:
+            from mpc_teacher.controller import MPCController
+        except ImportError as error:
+            raise ConfigError("controller 'mpc': the optimal-control teacher is not available yet") from error
+        return "mpc", MPCController
+    raise ConfigError(f"controller {spec!r}: expected rl, diffusion, bc, mpc or stand (with :CKPT and ?options)")

@@ -1,0 +1,127 @@
+"""Evaluation outputs: results.json, the paper's Table III side by side with ours, and plots."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from biro_model.terrain_spec import parse_terrain
+
+# The paper's Table III (diffusion policy on Stoch BiRo): per speed and terrain kind.
+PAPER_TABLE = {
+    1.0: {
+        "flat": "ok",
+        "slope": "up to 18.4 deg",
+        "rough": "20 s",
+        "rough_slope": "up to 13.0 deg (25 s)",
+        "steps": "ok",
+        "discrete": "25 s",
+    },
+    0.3: {
+        "flat": "ok",
+        "slope": "up to 16.7 deg",
+        "rough": "ok",
+        "rough_slope": "fail",
+        "steps": "fail",
+        "discrete": "ok",
+    },
+}
+KINDS = ("flat", "slope", "rough", "rough_slope", "steps", "discrete")
+
+
+def write_json(path: Path, payload: dict) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(payload, indent=2))
+    os.replace(tmp, path)
+    return path
+
+
+def _ours(cells: list[dict], controller: str, kind: str, speed: float, sweeps: dict | None) -> str:
+    if sweeps and (controller, kind, speed) in sweeps:
+        best = sweeps[(controller, kind, speed)]
+        return f"up to {best} deg" if best is not None else "fail"
+    rows = [
+        c
+        for c in cells
+        if c["controller"] == controller and c["speed"] == speed and parse_terrain(c["terrain"]).kind == kind
+    ]
+    if not rows:
+        return "-"
+    parts = []
+    for c in rows:
+        label = "ok" if c["success_rate"] == 1.0 else f"{c['success_rate']:.0%}, mean {c['survival_mean_s']:.0f} s"
+        spec = parse_terrain(c["terrain"])
+        parts.append(label if kind in ("flat", "rough", "steps", "discrete") else f"{spec.deg:g} deg: {label}")
+    return "; ".join(parts)
+
+
+def table_markdown(results: dict, sweeps: dict | None = None) -> str:
+    cells = results["cells"]
+    controllers = list(dict.fromkeys(c["controller"] for c in cells))
+    speeds = sorted({c["speed"] for c in cells}, reverse=True)
+    duration = results["config"]["duration"]
+    lines = [
+        f"Closed-loop results, {results['config']['episodes']} episodes per cell, {duration:g} s each "
+        "(ok = every episode survived the whole duration). Paper: its Table III (Stoch BiRo).",
+        "",
+    ]
+    header = "| controller | speed | " + " | ".join(KINDS) + " |"
+    lines += [header, "|" + "---|" * (len(KINDS) + 2)]
+    for speed in speeds:
+        paper = PAPER_TABLE.get(speed)
+        if paper:
+            lines.append(f"| paper (diffusion) | {speed:g} m/s | " + " | ".join(paper[k] for k in KINDS) + " |")
+        for name in controllers:
+            lines.append(
+                f"| {name} | {speed:g} m/s | " + " | ".join(_ours(cells, name, k, speed, sweeps) for k in KINDS) + " |"
+            )
+    lines += [
+        "",
+        "| controller | terrain | speed | success | survival mean / min (s) | speed (m/s) | error (m/s) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for c in cells:
+        lines.append(
+            f"| {c['controller']} | {c['terrain']} | {c['speed']:g} | {c['success_rate']:.0%} | "
+            f"{c['survival_mean_s']:.1f} / {c['survival_min_s']:.1f} | {c['speed_mean']:.3f} | "
+            f"{c['speed_error_mean']:.3f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def plot_results(results: dict, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cells = results["cells"]
+    controllers = list(dict.fromkeys(c["controller"] for c in cells))
+    terrains = list(dict.fromkeys(c["terrain"] for c in cells))
+    speeds = sorted({c["speed"] for c in cells})
+    fig, axes = plt.subplots(len(speeds), 2, figsize=(12, 3.2 * len(speeds)), squeeze=False)
+    width = 0.8 / max(len(controllers), 1)
+    x = np.arange(len(terrains))
+    for row, speed in enumerate(speeds):
+        for k, name in enumerate(controllers):
+            pick = {c["terrain"]: c for c in cells if c["controller"] == name and c["speed"] == speed}
+            surv = [pick[t]["survival_mean_s"] if t in pick else np.nan for t in terrains]
+            err = [pick[t]["speed_error_mean"] if t in pick else np.nan for t in terrains]
+            axes[row, 0].bar(x + k * width, surv, width, label=name)
+            axes[row, 1].bar(x + k * width, err, width, label=name)
+        for col, title in enumerate(["mean survival (s)", "speed-tracking error (m/s)"]):
+            ax = axes[row, col]
+            ax.set_title(f"{title} at {speed:g} m/s")
+            ax.set_xticks(x + width * (len(controllers) - 1) / 2, terrains, rotation=20, fontsize=7)
+            ax.grid(alpha=0.3, axis="y")
+        axes[row, 0].legend(fontsize=7)
+    fig.tight_layout()
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path

@@ -1,0 +1,116 @@
+import numpy as np
+import pytest
+import torch
+
+from biro_model.contract import STATE_SLICES
+from rl_teacher import rewards
+from rl_teacher.config import RewardParams, RLEnvConfig
+from rl_teacher.vec_env import BoltVecEnv
+
+SMALL = RLEnvConfig(num_envs=8, episode_s=0.3)
+
+
+def test_vec_env_honours_the_rsl_rl_contract():
+    env = BoltVecEnv(SMALL, seed=0)
+    obs = env.get_observations()
+    assert obs["policy"].shape == (8, 150) and obs["privileged"].shape[0] == 8
+    assert env.num_actions == 6 and env.max_episode_length == 15
+    saw_timeout = False
+    for step in range(20):
+        obs, reward, dones, extras = env.step(torch.zeros(8, 6))
+        assert reward.shape == (8,) and dones.shape == (8,) and "time_outs" in extras
+        time_outs = extras["time_outs"].bool()
+        assert torch.all(dones[time_outs] == 1)  # a time-out is a done, flagged for bootstrapping
+        if time_outs.any():
+            saw_timeout = True
+            done = time_outs.numpy()
+            assert np.all(env.episode_length_buf.numpy()[done] == 0)  # reset in the same step
+            history = obs["policy"].numpy()[done].reshape(-1, 5, 30)
+            np.testing.assert_array_equal(history[:, 0], history[:, -1])
+            assert any(k.startswith("/reward/") for k in extras["log"])
+    assert saw_timeout
+
+
+def _inputs(**overrides):
+    n = 2
+    states = np.zeros((n, 30))
+    states[:, STATE_SLICES["projected_grav"]] = [0, 0, -1]
+    info = {
+        "base_lin_vel_world": np.zeros((n, 3)),
+        "base_pos": np.tile([0, 0, 0.31], (n, 1)),
+        "terrain_height": np.zeros(n),
+        "joint_torque": np.zeros((n, 6)),
+        "foot_contact": np.ones((n, 2), bool),
+        "foot_pos": np.array([[[0, 0.05, 0], [0, -0.05, 0]]] * n),
+        "base_quat": np.tile([1.0, 0, 0, 0], (n, 1)),
+    }
+    base = dict(
+        states=states,
+        raw_action=np.zeros((n, 6)),
+        prev_raw_action=np.zeros((n, 6)),
+        info=info,
+        first_contact=np.zeros((n, 2), bool),
+        air_time=np.zeros((n, 2)),
+        foot_vel=np.zeros((n, 2, 3)),
+        joint_pos=np.zeros((n, 6)),
+        joint_lower=-np.ones(6),
+        joint_upper=np.ones(6),
+        default_joint_pos=np.zeros(6),
+        terrain_rate=np.zeros(n),
+        terminated=np.zeros(n, bool),
+        params=RewardParams(),
+    )
+    base.update(overrides)
+    return rewards.RewardInputs(**base)
+
+
+def test_reward_terms_on_hand_made_states():
+    x = _inputs()
+    x.states[0, STATE_SLICES["base_lin_vel"]] = [1.0, 0, 0]
+    x.states[:, STATE_SLICES["command"]] = [1.0, 0, 0]
+    tracking = rewards.tracking_lin_vel(x)
+    assert tracking[0] == pytest.approx(1.0) and tracking[1] == pytest.approx(np.exp(-1 / 0.15))
+    assert np.all(rewards.orientation(x) == 0)
+    x.states[1, STATE_SLICES["projected_grav"]] = [0.6, 0, -0.8]
+    assert rewards.orientation(x)[1] == pytest.approx(0.36)
+    # Touchdown after 0.35 s in the air: reward 0.35 - 0.25 on that foot when commanded to move.
+    x = _inputs(first_contact=np.array([[True, False], [False, False]]), air_time=np.full((2, 2), 0.35))
+    x.states[:, STATE_SLICES["command"]] = [0.5, 0, 0]
+    np.testing.assert_allclose(rewards.feet_air_time(x), [0.1, 0.0])
+    # Single stance: exactly one foot on the ground.
+    x.info["foot_contact"] = np.array([[True, False], [True, True]])
+    np.testing.assert_array_equal(rewards.single_stance(x), [1.0, 0.0])
+    # Crossed feet (left foot right of the right foot) are penalised by the overlap.
+    x.info["foot_pos"] = np.array([[[0, -0.02, 0], [0, 0.02, 0]], [[0, 0.05, 0], [0, -0.05, 0]]])
+    np.testing.assert_allclose(rewards.feet_crossing(x), [0.06 + 0.04, 0.0])
+    # Joint limits: beyond 90 % of the half range.
+    x = _inputs(joint_pos=np.array([[0.95, 0, 0, 0, 0, 0], [0.5, 0, 0, 0, 0, 0]]))
+    np.testing.assert_allclose(rewards.joint_limits(x), [0.05, 0.0])
+    # Walking up a slope is not vertical bouncing.
+    x = _inputs(terrain_rate=np.array([0.2, 0.0]))
+    x.info["base_lin_vel_world"][:, 2] = 0.2
+    np.testing.assert_allclose(rewards.lin_vel_z(x), [0.0, 0.04])
+
+
+def test_total_reward_clips_at_zero_before_the_termination_penalty():
+    x = _inputs(terminated=np.array([True, False]))
+    x.info["joint_torque"][:] = 2.0
+    total, parts = rewards.total_reward(x, {"torques": -1.0, "termination": -10.0}, dt=0.02)
+    np.testing.assert_allclose(total, [-0.2, 0.0])
+    np.testing.assert_allclose(parts["torques"], [-0.48, -0.48])
+
+
+def test_two_iteration_training_smoke(tmp_path):
+    from dataclasses import replace
+
+    from rl_teacher.config import PPOConfig
+    from rl_teacher.train import TrainConfig, train
+
+    ppo = replace(PPOConfig(), num_steps_per_env=8, actor_hidden=(32, 32), critic_hidden=(32, 32))
+    config = TrainConfig(iterations=2, out_dir=str(tmp_path), save_every=1, env=replace(SMALL, num_envs=16), ppo=ppo)
+    summary = train(config, progress=False)
+    assert summary["iterations"] == 2 and (tmp_path / "latest.pt").exists() and (tmp_path / "curve.png").exists()
+    state = torch.load(tmp_path / "latest.pt", weights_only=True)
+    assert state["iteration"] == 1
+    resumed = train(replace(config, iterations=3, resume=str(tmp_path / "latest.pt")), progress=False)
+    assert resumed["final"]["iteration"] == 2
