@@ -16,7 +16,7 @@ def test_vec_env_honours_the_rsl_rl_contract():
     assert obs["policy"].shape == (8, 150) and obs["privileged"].shape[0] == 8
     assert env.num_actions == 6 and env.max_episode_length == 15
     saw_timeout = False
-    for step in range(20):
+    for _ in range(20):
         obs, reward, dones, extras = env.step(torch.zeros(8, 6))
         assert reward.shape == (8,) and dones.shape == (8,) and "time_outs" in extras
         time_outs = extras["time_outs"].bool()
