@@ -97,7 +97,7 @@ def _record_cell(make_controller, walk, terrain, speed, seed, config, rate, writ
     for _ in range(config.max_rounds):
         if kept >= config.steps_per_cell:
             break
-        env.set_command(np.array([speed, 0.0, 0.0]))  # heading 0 at spawn: no yaw correction yet
+        env.set_command(np.array([0.0, 0.0, 0.0]))  # the operator ramps the speed up from rest
         obs = env.reset()
         controller.reset(np.arange(n))
         info = env.info()
@@ -118,7 +118,7 @@ def _record_cell(make_controller, walk, terrain, speed, seed, config, rate, writ
             for _ in range(n)
         ]
         alive = np.ones(n, dtype=bool)
-        for _step in range(env.max_episode_steps):
+        for step in range(env.max_episode_steps):
             clean = controller.act(obs, info)
             executed = clean + (noise_rng.normal(0, config.action_noise, clean.shape) if config.action_noise else 0)
             state_before = env.states.copy()
@@ -139,7 +139,9 @@ def _record_cell(make_controller, walk, terrain, speed, seed, config, rate, writ
             if np.any(terminated | truncated):
                 controller.reset(step_info["done_ids"])
             info = env.info()
-            env.set_command(steer_command(speed, info["base_quat"]))
+            env.set_command(
+                steer_command(speed, info["base_quat"], time=(step + 1) * env.control_dt, lane_y=info["base_pos"][:, 1])
+            )
             if not alive.any() or truncated.any():
                 break
         for i in np.flatnonzero(alive):

@@ -220,4 +220,6 @@ class BatchWalkEnv:
             "joint_torque": self.physics.actuator_force[:, self.index.actuators].copy(),
             "terrain_height": self.scene.terrain.height_at(base_pos[:, 0], base_pos[:, 1]),
             "command": self.command.copy(),
+            "qpos": qpos.copy(),  # full MuJoCo state, for teachers that read privileged state
+            "qvel": qvel.copy(),
         }

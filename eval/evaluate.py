@@ -38,7 +38,7 @@ def run_cell(
     walk = WalkConfig(terrain=terrain, episode_s=config.duration, perturb=config.perturb)
     n = config.episodes
     env = BatchWalkEnv(walk, num_envs=n, seed=config.seed)
-    env.set_command(np.array([speed, 0.0, 0.0]))
+    env.set_command(np.array([0.0, 0.0, 0.0]))  # the operator ramps the speed up from rest
     obs = env.reset()
     controller.reset(np.arange(n))
     info = env.info()
@@ -67,7 +67,9 @@ def run_cell(
         if record:
             trajectory.append(env.physics.qpos.copy())
         alive = live_now
-        env.set_command(steer_command(speed, info["base_quat"]))
+        env.set_command(
+            steer_command(speed, info["base_quat"], time=(step + 1) * env.control_dt, lane_y=info["base_pos"][:, 1])
+        )
         if not alive.any() or truncated.any():
             break
     episodes = []

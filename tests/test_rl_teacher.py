@@ -114,3 +114,12 @@ def test_two_iteration_training_smoke(tmp_path):
     assert state["iteration"] == 1
     resumed = train(replace(config, iterations=3, resume=str(tmp_path / "latest.pt")), progress=False)
     assert resumed["final"]["iteration"] == 2
+
+
+def test_shipped_checkpoint_walks_5_s_on_flat():
+    from eval.evaluate import EvalConfig, run_cell
+    from rl_teacher.policy import RLController
+
+    episodes = run_cell(RLController(), "flat", 0.3, EvalConfig(episodes=2, duration=5.0))
+    assert all(e["survived"] for e in episodes)
+    assert all(e["distance_m"] > 0.5 for e in episodes)  # it walks (ramping up to 0.3 m/s), not stands

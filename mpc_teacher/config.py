@@ -1,0 +1,58 @@
+"""Config of the optimal-control teacher: gait timing, step QP weights, whole-body QP gains."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from biro_model.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    # Gait and footstep QP (DCM / LIP, reactive_planners-style)
+    step_time: float = 0.16  # s, nominal step duration
+    step_time_min: float = 0.14
+    step_time_max: float = 0.40
+    step_width: float = 0.10  # m between the feet, lateral
+    max_step_length: float = 0.30  # m from the stance foot, sagittal
+    max_step_lateral: float = 0.22  # m
+    min_step_lateral: float = 0.05  # m: the swing foot stays on its own side (no leg-leg collision model)
+    weight_step: float = 1.0  # cost weights of the step QP
+    weight_time: float = 10.0
+    weight_offset: float = 1000.0
+    # Swing foot and body
+    swing_height: float = 0.05  # m apex above the higher of lift-off and touchdown ground
+    base_height: float = 0.31  # m above the terrain under the base
+    # Whole-body QP tasks: PD gains (1/s^2, 1/s) and weights
+    kp_base_height: float = 150.0
+    kd_base_height: float = 15.0
+    kp_orientation: float = 200.0
+    kd_orientation: float = 20.0
+    kp_swing: float = 400.0
+    kd_swing: float = 35.0
+    kp_posture: float = 20.0
+    kd_posture: float = 3.0
+    weight_base: float = 10.0
+    weight_orientation: float = 10.0
+    weight_swing: float = 30.0
+    weight_posture: float = 0.05
+    weight_force: float = 1e-4
+    friction: float = 0.6  # friction coefficient assumed by the QP (below the terrain's 1.0)
+    min_normal_force: float = 0.5  # N under the stance foot
+    touchdown_fraction: float = 0.6  # contact after this share of the step ends the swing early
+    ik_iterations: int = 3
+    swing_lead: float = 0.85  # the swing reference lands at this share of the step
+    max_acceleration: float = 0.5  # m/s^2: the command is ramped (a step to 1 m/s from rest falls)
+    speed_integral: float = 1.0  # 1/s, outer-loop integral gain on the forward-speed error
+    speed_filter_s: float = 0.4  # s, time constant of the measured-speed filter (a stride)
+    speed_bias_max: float = 0.6  # m/s
+    dcm_from_base: bool = True  # DCM from the base's motion (True) or the whole-body CoM (False)
+
+    def __post_init__(self) -> None:
+        if not 0 < self.step_time_min <= self.step_time <= self.step_time_max:
+            raise ConfigError(
+                f"MPCConfig.step_time: expected step_time_min <= step_time <= step_time_max, found "
+                f"{self.step_time_min}, {self.step_time}, {self.step_time_max}"
+            )
+        if self.friction <= 0 or self.base_height <= 0:
+            raise ConfigError("MPCConfig.friction/base_height: expected > 0")
