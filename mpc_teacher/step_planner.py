@@ -11,7 +11,8 @@ from the next foot at touchdown:
          step length / width bounds around the stance foot, tau in [e^{omega T_min'}, e^{omega T_max}]
 Steady walking at speed v with step width W: L = v T_nom, b_nom = (L / (tau_nom - 1),
 -+ W / (tau_nom + 1)) (anchor: machines-in-motion/reactive_planners, dcm_vrp_planner). Solved
-by CasADi's active-set QP solver (qrqp) through casadi.qpsol, warm-started from the last solution; the status is checked.
+by CasADi's active-set QP solver (qrqp) through casadi.qpsol, warm-started from the last
+solution; the status is checked.
 All quantities are in the heading frame of the robot (x forward).
 """
 
