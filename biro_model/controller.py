@@ -4,7 +4,9 @@
     targets = controller.act(observations, info)   (N, 150) contract observations -> (N, 6) rad
 
 ``info`` is BatchWalkEnv.info(): privileged simulator state that a teacher may read (document
-what it reads); learned policies use only the observations.
+what it reads); learned policies use only the observations. A controller that needs the env
+itself (a model-based teacher reading the terrain map) may define ``bind(env)``, called once per
+env before its first reset.
 """
 
 from __future__ import annotations

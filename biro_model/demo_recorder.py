@@ -92,6 +92,8 @@ def _record_cell(make_controller, walk, terrain, speed, seed, config, rate, writ
     n = config.num_envs
     env = BatchWalkEnv(replace(walk, terrain=terrain), num_envs=n, seed=seed)
     controller = make_controller(n, rate)
+    if hasattr(controller, "bind"):
+        controller.bind(env)
     noise_rng = np.random.default_rng(seed + 1)
     kept, falls = 0, 0
     for _ in range(config.max_rounds):

@@ -39,6 +39,8 @@ def run_cell(
     n = config.episodes
     env = BatchWalkEnv(walk, num_envs=n, seed=config.seed)
     env.set_command(np.array([0.0, 0.0, 0.0]))  # the operator ramps the speed up from rest
+    if hasattr(controller, "bind"):
+        controller.bind(env)
     obs = env.reset()
     controller.reset(np.arange(n))
     info = env.info()

@@ -41,7 +41,8 @@ class MPCConfig:
     min_normal_force: float = 0.5  # N under the stance foot
     touchdown_fraction: float = 0.6  # contact after this share of the step ends the swing early
     ik_iterations: int = 3
-    swing_lead: float = 0.85  # the swing reference lands at this share of the step
+    damping_compensation: float = 0.0  # Kd qd_ref feed-forward share on the swing leg (1.0 and 0.5 measured worse)
+    swing_lead: float = 1.0  # the swing reference lands at this share of the step (0.75, 0.85 measured worse)
     max_acceleration: float = 0.5  # m/s^2: the command is ramped (a step to 1 m/s from rest falls)
     speed_integral: float = 1.0  # 1/s, outer-loop integral gain on the forward-speed error
     speed_filter_s: float = 0.4  # s, time constant of the measured-speed filter (a stride)

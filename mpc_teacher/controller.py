@@ -103,8 +103,13 @@ class MPCController:
         }
         self._fresh = np.ones(num, dtype=bool)
 
-    def bind_terrain(self, terrain: Terrain) -> None:
-        self.terrain = terrain
+    def bind(self, env) -> None:
+        """Read the env's terrain height map, control period and robot count (privileged, documented)."""
+        self.terrain = env.scene.terrain
+        self.control_dt = env.control_dt
+        if len(self.states) != env.num_envs:
+            self.states = [GaitState() for _ in range(env.num_envs)]
+            self._fresh = np.ones(env.num_envs, dtype=bool)
 
     def reset(self, ids: np.ndarray) -> None:
         for i in np.atleast_1d(ids):
@@ -184,7 +189,15 @@ class MPCController:
         plan_feet[st.swing] = pos
         base_des = np.array([qpos[0], qpos[1], base_z])
         q_plan = self.body.inverse_kinematics(q, base_des, rot_des, plan_feet)
-        target = q_plan + result.tau / self.kp
+        # PD torque = Kp (target - q) - Kd qd: fold in the QP torque and cancel the damping at the
+        # joint velocity predicted for the middle of the control interval.
+        # The swing leg's joint-rate reference (from the foot's): the PD then tracks position AND rate,
+        # Kp (q_plan - q) + Kd (qd_ref - qd) + tau, instead of damping the swing to a lag.
+        qd_ref = np.zeros(6)
+        if result.foot_jacobians is not None:
+            legs = slice(3 * st.swing, 3 * st.swing + 3)
+            qd_ref[legs] = self.body.leg_joint_velocity(result.foot_jacobians[st.swing], st.swing, v, vel)
+        target = q_plan + (result.tau + c.damping_compensation * self.kd * qd_ref) / self.kp
         # Gait clock: touchdown ends the step (early if the foot lands after touchdown_fraction).
         st.t += self.control_dt
         landed = contact[st.swing] and st.t > c.touchdown_fraction * st.duration

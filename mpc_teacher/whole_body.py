@@ -33,6 +33,7 @@ class WholeBodyResult:
     qdd: np.ndarray  # (12,)
     forces: np.ndarray  # (3 * contacts,)
     success: bool
+    foot_jacobians: list[np.ndarray] | None = None  # (3, 12) per foot, world-aligned
 
 
 class WholeBody:
@@ -137,11 +138,19 @@ class WholeBody:
         )
         if x is None or not np.all(np.isfinite(x)):
             self.failures += 1
-            return WholeBodyResult(self.last_tau.copy(), np.zeros(model.nv), np.zeros(nc), False)
+            return WholeBodyResult(self.last_tau.copy(), np.zeros(model.nv), np.zeros(nc), False, jac)
         qdd, forces = x[: model.nv], x[model.nv :]
         tau = mass[6:] @ qdd + nle[6:] - jc[:, 6:].T @ forces
         self.last_tau = tau
-        return WholeBodyResult(tau, qdd, forces, True)
+        return WholeBodyResult(tau, qdd, forces, True, jac)
+
+    @staticmethod
+    def leg_joint_velocity(jacobian: np.ndarray, leg: int, v: np.ndarray, foot_velocity: np.ndarray) -> np.ndarray:
+        """Joint rates (3,) of ``leg`` that give the foot ``foot_velocity`` (world) with the base moving at v[:6]."""
+        cols = 6 + 3 * leg + np.arange(3)
+        j_leg = jacobian[:, cols]
+        rest = foot_velocity - jacobian[:, :6] @ v[:6]
+        return np.linalg.solve(j_leg.T @ j_leg + 1e-4 * np.eye(3), j_leg.T @ rest)
 
     def inverse_kinematics(
         self, q: np.ndarray, base_pos: np.ndarray, rot_des: np.ndarray, feet_world: np.ndarray
