@@ -46,16 +46,17 @@ def record_demos(
     overwrite: bool = False,
     progress: bool = True,
     walk: WalkConfig | None = None,
+    workers: int = 1,
 ) -> dict:
+    """Record every cell (in parallel processes with ``workers`` > 1) and write them in cell order,
+    so the same seed gives the same file whatever the number of workers."""
     rate = ControlRate(control_hz=config.control_hz)
-    walk = walk or WalkConfig()
-    walk = replace(walk, rate=rate, episode_s=config.episode_s)
-    seeds = {"seed": config.seed}
+    walk = replace(walk or WalkConfig(), rate=rate, episode_s=config.episode_s)
     meta = build_metadata(
         walk.robot,
         rate,
         source,
-        seeds,
+        {"seed": config.seed},
         config.action_noise,
         extra={
             "cells": {
@@ -66,17 +67,36 @@ def record_demos(
         },
     )
     writer = DatasetWriter(out, meta, overwrite=overwrite)
-    report = {"cells": []}
-    total = len(config.speeds) * len(config.terrains) * config.steps_per_cell
-    bar = tqdm(total=total, desc=f"{source.get('kind', 'demos')} demos", unit="step", disable=not progress)
+    cells = [
+        (terrain, speed, config.seed + 100_000 * k)
+        for k, (terrain, speed) in enumerate((t, v) for t in config.terrains for v in config.speeds)
+    ]
+    jobs = [(make_controller, walk, terrain, speed, seed, config, rate) for terrain, speed, seed in cells]
+    report = {"cells": [], "workers": workers}
+    bar = tqdm(total=len(cells), desc=f"{source.get('kind', 'demos')} demo cells", unit="cell", disable=not progress)
     try:
-        cell_index = 0
-        for terrain in config.terrains:
-            for speed in config.speeds:
-                cell_seed = config.seed + 100_000 * cell_index
-                cell_index += 1
-                kept, falls = _record_cell(make_controller, walk, terrain, speed, cell_seed, config, rate, writer, bar)
-                report["cells"].append({"terrain": terrain, "speed": speed, "steps": kept, "fallen_episodes": falls})
+        if workers > 1:
+            import multiprocessing
+
+            with multiprocessing.get_context("fork").Pool(workers) as pool:
+                results = []
+                for result in pool.imap(_record_cell_job, jobs):
+                    results.append(result)
+                    bar.update(1)
+        else:
+            results = []
+            for job in jobs:
+                results.append(_record_cell_job(job))
+                bar.update(1)
+        for (terrain, speed, _), (episodes, falls, stats) in zip(cells, results, strict=True):
+            for steps, seed in episodes:
+                writer.append_episode(
+                    steps, source=source.get("kind", "unknown"), terrain=terrain, speed=speed, seed=seed
+                )
+            kept = sum(len(steps["states"]) for steps, _ in episodes)
+            report["cells"].append(
+                {"terrain": terrain, "speed": speed, "steps": kept, "fallen_episodes": falls, **stats}
+            )
         bar.close()
         path = writer.close({"record_report": report})
     except BaseException:
@@ -88,14 +108,19 @@ def record_demos(
     return report
 
 
-def _record_cell(make_controller, walk, terrain, speed, seed, config, rate, writer, bar) -> tuple[int, int]:
+def _record_cell_job(job) -> tuple[list, int, dict]:
+    return _record_cell(*job)
+
+
+def _record_cell(make_controller, walk, terrain, speed, seed, config, rate) -> tuple[list, int, dict]:
+    """-> (episodes [(steps dict, seed)], fallen episodes, controller statistics)."""
     n = config.num_envs
     env = BatchWalkEnv(replace(walk, terrain=terrain), num_envs=n, seed=seed)
     controller = make_controller(n, rate)
     if hasattr(controller, "bind"):
         controller.bind(env)
     noise_rng = np.random.default_rng(seed + 1)
-    kept, falls = 0, 0
+    kept, falls, episodes = 0, 0, []
     for _ in range(config.max_rounds):
         if kept >= config.steps_per_cell:
             break
@@ -150,10 +175,7 @@ def _record_cell(make_controller, walk, terrain, speed, seed, config, rate, writ
             if kept >= config.steps_per_cell:
                 break
             take = min(len(buffers[i]["states"]), config.steps_per_cell - kept)
-            steps = {k: np.asarray(v[:take]) for k, v in buffers[i].items()}
-            writer.append_episode(
-                steps, source=writer.metadata["source"]["kind"], terrain=terrain, speed=speed, seed=seed + i
-            )
+            episodes.append(({k: np.asarray(v[:take]) for k, v in buffers[i].items()}, seed + i))
             kept += take
-            bar.update(take)
-    return kept, falls
+    stats = controller.statistics() if hasattr(controller, "statistics") else {}
+    return episodes, falls, stats

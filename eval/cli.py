@@ -207,6 +207,30 @@ def _rl_demos(args) -> int:
     return 0
 
 
+def _mpc_demos(args) -> int:
+    import hashlib
+    from functools import partial
+
+    from biro_model.demo_recorder import record_demos
+    from mpc_teacher.config import MPCConfig
+    from mpc_teacher.controller import make_mpc
+    from rl_teacher.train import code_revision
+
+    config_hash = hashlib.sha256(json.dumps(vars(MPCConfig()), sort_keys=True).encode()).hexdigest()[:16]
+    source = {"kind": "mpc", "config_hash": config_hash, "config": vars(MPCConfig()), "code": code_revision()}
+    report = record_demos(
+        partial(make_mpc),
+        _record_config(args),
+        args.out,
+        source,
+        overwrite=args.overwrite,
+        progress=not args.json,
+        workers=args.workers,
+    )
+    print(json.dumps(report, indent=2) if args.json else f"wrote {report['path']}: {report['steps']} steps")
+    return 0
+
+
 def _train(args) -> int:
     from diffusion.config import TrainConfig
     from diffusion.train import train
@@ -320,6 +344,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint")
     demo_args(p)
     p.set_defaults(run=_rl_demos)
+
+    p = sub.add_parser("mpc-demos", help="record demonstrations of the optimal-control teacher")
+    p.add_argument("--workers", type=int, default=2, help="cells recorded in parallel processes")
+    demo_args(p)
+    p.set_defaults(run=_mpc_demos)
 
     p = sub.add_parser("train", help="train the diffusion policy (or the BC baseline) on demos")
     p.add_argument("--data", required=True)

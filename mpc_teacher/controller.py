@@ -116,6 +116,19 @@ class MPCController:
             self.states[int(i)] = GaitState(duration=self.config.step_time)
             self._fresh[int(i)] = True
 
+    def statistics(self) -> dict:
+        """Solver statistics: solves, failures (each fell back safely), compute times (ms)."""
+        step_ms, solve_ms = np.array(self.stats["step_ms"] or [0.0]), np.array(self.stats["solve_ms"] or [0.0])
+        return {
+            "step_qp_solves": self.stats["step_solves"],
+            "step_qp_failures": self.stats["step_failures"],
+            "wbc_qp_solves": self.stats["wbc_solves"],
+            "wbc_qp_failures": self.stats["wbc_failures"],
+            "step_ms_median": float(np.median(step_ms)),
+            "step_ms_p99": float(np.percentile(step_ms, 99)),
+            "solve_ms_median": float(np.median(solve_ms)),
+        }
+
     def _height(self, x: float, y: float) -> float:
         return float(self.terrain.height_at(np.array([x]), np.array([y]))[0]) if self.terrain else 0.0
 
@@ -209,3 +222,8 @@ class MPCController:
             st.target = st.lift_off.copy()
             self.planner.x0 = np.zeros(5)
         return np.clip(target, self.lower, self.upper)
+
+
+def make_mpc(num: int, rate) -> MPCController:
+    """A picklable factory for demo recording (the env binds terrain and rate)."""
+    return MPCController(num, control_dt=rate.control_dt)
