@@ -20,12 +20,13 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+TERRAINS := flat,slope:deg=10.2,rough,rough_slope,steps,discrete
 demo: $(STAMP)
 	$(BIN)/birodiff model-check
-	@for spec in flat slope:deg=10.2 rough rough_slope steps discrete; do \
-	  $(BIN)/birodiff terrain-render $$spec -o $(OUT)/terrain_$${spec%%:*}.png || exit 1; done
-	$(BIN)/birodiff rollout --terrain flat --seconds 3 --video $(OUT)/stand_flat.mp4
-	$(BIN)/birodiff bench env --seconds 2
+	$(BIN)/birodiff eval --controller diffusion --controller rl --controller mpc --controller bc \
+	  --terrains $(TERRAINS) --speeds 0.3,1.0 --episodes 2 --duration 10 --out $(OUT)
+	$(BIN)/birodiff eval --controller diffusion --terrains $(TERRAINS) --speeds 1.0 --episodes 1 \
+	  --duration 10 --video gif --out $(OUT)/gifs
 
 test: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .

@@ -14,6 +14,8 @@ from diffusion.fast_sampler import FastSampler
 from diffusion.samplers import ddim_sample, ddpm_sample
 from diffusion.schedule import make_schedule
 
+FAST_MAX_BATCH = 16  # beyond this many robots the batched PyTorch sampler is faster
+
 
 class DiffusionController:
     def __init__(
@@ -26,6 +28,7 @@ class DiffusionController:
         joint_lower=None,
         joint_upper=None,
         fast: bool = True,
+        fixed_noise: bool = False,
     ):
         self.kind, self.net, self.normalizer, self.info, _ = checkpoint.load(path)
         self.name = f"{self.kind}:{path}"
@@ -33,12 +36,19 @@ class DiffusionController:
         self.schedule = make_schedule(self.net.config) if self.kind == "diffusion" else None
         self.generator = torch.Generator().manual_seed(seed)
         self.lower, self.upper = joint_lower, joint_upper
+        self.fixed_noise = fixed_noise  # one noise draw per robot and episode: a consistent mode choice
+        self._noise = None
         self.fast = None
         if fast and self.kind == "diffusion":
             self.fast = FastSampler(self.net, self.schedule, ddim_steps=steps if sampler == "ddim" else None)
 
-    def reset(self, ids: np.ndarray) -> None:  # stateless: the observation carries the history
-        pass
+    def reset(self, ids: np.ndarray) -> None:
+        """The observation carries the history; only a fixed-noise policy redraws its noise."""
+        if self._noise is not None:
+            ids = np.atleast_1d(ids)
+            self._noise[:, ids] = torch.randn(
+                (self._noise.shape[0], len(ids), self._noise.shape[2]), generator=self.generator
+            )
 
     def act(self, observations: np.ndarray, info: dict | None = None) -> np.ndarray:
         obs = self.normalizer.obs(torch.as_tensor(observations, dtype=torch.float32))
@@ -47,7 +57,12 @@ class DiffusionController:
                 action = self.net(obs)
         else:
             n_noise = (self.schedule.steps if self.sampler == "ddpm" else self.steps) + 1
-            noise = torch.randn((n_noise, len(obs), self.net.config.action_dim), generator=self.generator)
+            if self.fixed_noise:
+                if self._noise is None or self._noise.shape[1] != len(obs):
+                    self._noise = torch.randn((n_noise, len(obs), self.net.config.action_dim), generator=self.generator)
+                noise = self._noise
+            else:
+                noise = torch.randn((n_noise, len(obs), self.net.config.action_dim), generator=self.generator)
             if self.fast is not None and len(obs) == 1:
                 action = torch.as_tensor(self.fast.sample(obs[0].numpy(), noise[:, 0].numpy(), self.deterministic))[
                     None

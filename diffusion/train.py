@@ -145,7 +145,7 @@ def train(
                 with torch.no_grad():
                     for p_ema, p in zip(ema.parameters(), net.parameters(), strict=True):
                         p_ema.lerp_(p, 1.0 - cfg.ema_decay)
-            total += float(loss) * len(obs)
+            total += float(loss.detach()) * len(obs)
             count += len(obs)
         net.eval()
         val = validate(ema if ema is not None else net)

@@ -132,3 +132,31 @@ def bench_rl(iterations: int = 3, num_envs: int = 1024, seed: int = 0) -> dict:
         "total_samples_per_s": samples / (c + u),
         "iteration_s": c + u,
     }
+
+
+def bench_mpc(seconds: float = 10.0, seed: int = 0, terrain: str = "flat", speed: float = 0.5) -> dict:
+    """Compute per control step of the optimal-control teacher on one core, walking in MuJoCo."""
+    from eval.evaluate import EvalConfig, run_cell
+    from mpc_teacher.controller import MPCController
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        controller = MPCController()
+        episodes = run_cell(controller, terrain, speed, EvalConfig(episodes=1, duration=seconds, seed=seed))
+    finally:
+        torch.set_num_threads(threads)
+    stats = controller.statistics()
+    return {
+        "terrain": terrain,
+        "speed": speed,
+        "steps": stats["step_qp_solves"],
+        "step_ms_median": stats["step_ms_median"],
+        "step_ms_p99": stats["step_ms_p99"],
+        "solve_ms_median": stats["solve_ms_median"],
+        "failed_solves": stats["step_qp_failures"] + stats["wbc_qp_failures"],
+        "survived": episodes[0]["survived"],
+        "budget_ms": 20.0,
+        "target_median_ms": 5.0,
+        "target_p99_ms": 20.0,
+    }

@@ -66,6 +66,11 @@ def _bench(args) -> int:
 
         result = bench_train(seconds=args.seconds, seed=args.seed)
         met = result["fraction"] >= result["target_fraction"]
+    elif args.what == "mpc":
+        from eval.bench_models import bench_mpc
+
+        result = bench_mpc(seconds=max(args.seconds, 5.0), seed=args.seed)
+        met = result["step_ms_median"] <= 5.0 and result["step_ms_p99"] <= 20.0
     else:
         from eval.bench_models import bench_rl
 
@@ -265,8 +270,12 @@ def _eval(args) -> int:
         seed=args.seed,
         perturb=parse_perturbations(args.perturb),
     )
-    results = evaluate(controllers, config, progress=not args.json)
     out = Path(args.out)
+    sweeps = tuple(args.sweep or ())
+    results = evaluate(
+        controllers, config, progress=not args.json, sweeps=sweeps, video_dir=out / "videos" if args.video else None
+    )
+    results["command"] = "birodiff " + " ".join(sys.argv[1:])
     write_json(out / "results.json", results)
     (out / "table.md").write_text(table_markdown(results))
     plot_results(results, out / "results.png")
@@ -275,6 +284,19 @@ def _eval(args) -> int:
     else:
         print(table_markdown(results))
         print(f"wrote {out / 'results.json'}, {out / 'table.md'}, {out / 'results.png'}")
+    return 0
+
+
+def _pipeline(args) -> int:
+    from eval.pipeline import run_pipeline
+    from eval.report import table_markdown
+
+    results = run_pipeline(args.preset, args.out, seed=args.seed, progress=not args.json)
+    if args.json:
+        print(json.dumps({"cells": results["cells"], "pipeline": results["pipeline"]}, indent=2, default=str))
+    else:
+        print(table_markdown(results))
+        print(f"pipeline {args.preset}: {results['pipeline']['total_s']:.0f} s, outputs in {args.out}")
     return 0
 
 
@@ -377,12 +399,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=60.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--perturb", default="", help="e.g. friction=0.5:1.25,push=0.5,obs_noise=1,delay=1")
+    p.add_argument("--sweep", action="append", help="find the hardest value survived, e.g. slope:deg=0..25:1")
+    p.add_argument(
+        "--video",
+        nargs="?",
+        const="mp4",
+        choices=["mp4", "gif"],
+        help="a video of episode 0 of every cell under OUT/videos (mp4, or gif)",
+    )
     p.add_argument("--out", required=True)
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_eval)
 
+    p = sub.add_parser("pipeline", help="demos -> merge -> train -> evaluate, with embedded defaults")
+    p.add_argument("--preset", choices=["smoke", "quick", "paper"], default="quick")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs/pipeline")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_pipeline)
+
     p = sub.add_parser("bench", help="benchmarks")
-    p.add_argument("what", choices=["env", "data", "sampler", "train", "rl"])
+    p.add_argument("what", choices=["env", "data", "sampler", "train", "rl", "mpc"])
     p.add_argument("--steps", type=int, default=500_000, help="bench data: total steps of the pair")
     p.add_argument("--envs", type=int, default=256)
     p.add_argument("--seconds", type=float, default=3.0)

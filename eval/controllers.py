@@ -63,6 +63,7 @@ def parse_controller(spec: str, seed: int = 0) -> tuple[str, Callable[[], Contro
             raise ConfigError(f"controller {spec!r}: sampler expected ddpm or ddim, found {sampler!r}")
         steps = int(options.get("steps", 10))
         deterministic = options.get("deterministic", "0") in ("1", "true")
+        fixed_noise = options.get("fixed_noise", "0") in ("1", "true")
         robot = RobotConfig()
         return spec, lambda: DiffusionController(
             ckpt,
@@ -70,6 +71,7 @@ def parse_controller(spec: str, seed: int = 0) -> tuple[str, Callable[[], Contro
             steps=steps,
             deterministic=deterministic,
             seed=seed,
+            fixed_noise=fixed_noise,
             joint_lower=np.asarray(robot.joint_lower),
             joint_upper=np.asarray(robot.joint_upper),
         )

@@ -67,7 +67,7 @@ def run_cell(
             counted += live_now
         last_x = np.where(live_now, step_info["base_pos"][:, 0], last_x)  # before any same-step reset
         if record:
-            trajectory.append(env.physics.qpos.copy())
+            trajectory.append(np.where(live_now[:, None], step_info["qpos"], np.nan))
         alive = live_now
         env.set_command(
             steer_command(speed, info["base_quat"], time=(step + 1) * env.control_dt, lane_y=info["base_pos"][:, 1])
@@ -109,24 +109,87 @@ def cell_metrics(episodes: list[dict]) -> dict:
     }
 
 
-def evaluate(controllers: dict[str, Callable[[], Controller]], config: EvalConfig, progress: bool = True) -> dict:
-    cells, episodes = [], []
-    total = len(controllers) * len(config.terrains) * len(config.speeds)
+def parse_sweep(text: str) -> tuple[str, str, np.ndarray]:
+    """``slope:deg=0..25:1`` -> (base spec "slope", key "deg", values 0, 1, ..., 25)."""
+    from biro_model.errors import ConfigError
+
+    kind, _, rest = text.partition(":")
+    key, eq, span = rest.partition("=")
+    lo, dots, tail = span.partition("..")
+    hi, _, step = tail.partition(":")
+    try:
+        values = np.arange(float(lo), float(hi) + 1e-9, float(step or 1.0))
+    except ValueError as error:
+        raise ConfigError(f"--sweep {text!r}: expected KIND:key=LO..HI:STEP, e.g. slope:deg=0..25:1") from error
+    if not (eq and dots) or len(values) == 0:
+        raise ConfigError(f"--sweep {text!r}: expected KIND:key=LO..HI:STEP, e.g. slope:deg=0..25:1")
+    return kind, key.strip(), values
+
+
+def sweep(controller: Controller, text: str, speed: float, config: EvalConfig) -> dict:
+    """The hardest value of the swept parameter that every episode survives for the whole duration
+    (values scanned upward; the scan stops at the first value with a fall)."""
+    kind, key, values = parse_sweep(text)
+    tried, best = [], None
+    for value in values:
+        result = cell_metrics(run_cell(controller, f"{kind}:{key}={value:g}", speed, config))
+        tried.append({"value": float(value), **result})
+        if result["success_rate"] < 1.0:
+            break
+        best = float(value)
+    return {"sweep": text, "kind": kind, "key": key, "speed": speed, "hardest_survived": best, "tried": tried}
+
+
+def evaluate(
+    controllers: dict[str, Callable[[], Controller]],
+    config: EvalConfig,
+    progress: bool = True,
+    sweeps: tuple[str, ...] = (),
+    video_dir=None,
+    video_format: str = "mp4",
+) -> dict:
+    cells, episodes, sweep_results = [], [], []
+    total = len(controllers) * len(config.speeds) * (len(config.terrains) + len(sweeps))
     bar = tqdm(total=total, desc="eval cells", unit="cell", disable=not progress)
     for name, make in controllers.items():
         controller = make()
         for terrain in config.terrains:
             for speed in config.speeds:
-                result = run_cell(controller, terrain, speed, config)
+                if video_dir is not None:
+                    result, trajectory, env = run_cell(controller, terrain, speed, config, record=True)
+                    _write_video(video_dir, name, terrain, speed, trajectory, env, video_format)
+                else:
+                    result = run_cell(controller, terrain, speed, config)
                 for e in result:
                     e["controller"] = name
                 episodes += result
                 cells.append({"controller": name, "terrain": terrain, "speed": speed, **cell_metrics(result)})
                 bar.set_postfix(last=f"{name} {terrain} {speed}: {cells[-1]['success_rate']:.0%}")
                 bar.update(1)
+        for text in sweeps:
+            for speed in config.speeds:
+                found = sweep(controller, text, speed, config)
+                sweep_results.append({"controller": name, **found})
+                bar.set_postfix(last=f"{name} {text} {speed}: up to {found['hardest_survived']}")
+                bar.update(1)
     bar.close()
     return {
         "config": {**vars(replace(config, perturb=None)), "perturb": vars(config.perturb)},
         "cells": cells,
         "episodes": episodes,
+        "sweeps": sweep_results,
     }
+
+
+def _write_video(folder, name: str, terrain: str, speed: float, trajectory: np.ndarray, env, fmt: str) -> None:
+    """Episode 0 of the cell as MP4 (25 frames/s) or GIF (12.5 frames/s), until its fall or the end."""
+    from pathlib import Path
+
+    from biro_model.render import Renderer, write_video
+
+    renderer = Renderer(env.scene)
+    stride = max(int(round(1.0 / ((25.0 if fmt == "mp4" else 12.5) * env.control_dt))), 1)
+    frames = [renderer.frame(q[0]) for q in trajectory[::stride] if np.all(np.isfinite(q[0]))]  # until a fall
+    renderer.close()
+    safe = f"{name}_{terrain}_{speed:g}".replace(":", "-").replace("=", "").replace(",", "_").replace("/", "_")
+    write_video(frames, Path(folder) / f"{safe}.{fmt}", fps=1.0 / (stride * env.control_dt))

@@ -43,7 +43,7 @@ def write_json(path: Path, payload: dict) -> Path:
 def _ours(cells: list[dict], controller: str, kind: str, speed: float, sweeps: dict | None) -> str:
     if sweeps and (controller, kind, speed) in sweeps:
         best = sweeps[(controller, kind, speed)]
-        return f"up to {best} deg" if best is not None else "fail"
+        return f"up to {best:g} deg" if best is not None else "fail"
     rows = [
         c
         for c in cells
@@ -59,8 +59,9 @@ def _ours(cells: list[dict], controller: str, kind: str, speed: float, sweeps: d
     return "; ".join(parts)
 
 
-def table_markdown(results: dict, sweeps: dict | None = None) -> str:
+def table_markdown(results: dict) -> str:
     cells = results["cells"]
+    sweeps = {(s["controller"], s["kind"], s["speed"]): s["hardest_survived"] for s in results.get("sweeps", [])}
     controllers = list(dict.fromkeys(c["controller"] for c in cells))
     speeds = sorted({c["speed"] for c in cells}, reverse=True)
     duration = results["config"]["duration"]

@@ -1,0 +1,148 @@
+"""``birodiff pipeline --preset smoke|quick|paper``: MPC demos, RL demos (shipped RL checkpoint),
+merge with checks, train the diffusion policy, evaluate: one command with embedded defaults.
+
+The optimal-control teacher is recorded only in the cells where it walks (flat at both speeds,
+slopes at 0.3 m/s: see mpc_teacher); the RL teacher in all six. The merge is balanced per cell.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, replace
+from functools import partial
+from pathlib import Path
+
+from biro_model.dataset_merge import merge_datasets
+from biro_model.demo_recorder import RecordConfig, record_demos
+from diffusion.config import TrainConfig
+from diffusion.train import train
+from eval.controllers import parse_controller
+from eval.evaluate import EvalConfig, evaluate
+from eval.report import plot_results, table_markdown, write_json
+
+
+@dataclass(frozen=True)
+class Preset:
+    steps_per_cell: int
+    episode_s: float
+    envs: int
+    epochs: int
+    batch: int
+    eval_episodes: int
+    eval_duration: float
+    eval_terrains: tuple[str, ...]
+    eval_speeds: tuple[float, ...] = (0.3, 1.0)
+
+
+PRESETS = {
+    "smoke": Preset(
+        steps_per_cell=150,
+        episode_s=3.0,
+        envs=2,
+        epochs=2,
+        batch=500,
+        eval_episodes=1,
+        eval_duration=3.0,
+        eval_terrains=("flat",),
+        eval_speeds=(0.3,),
+    ),
+    "quick": Preset(
+        steps_per_cell=4000,
+        episode_s=10.0,
+        envs=8,
+        epochs=30,
+        batch=4000,
+        eval_episodes=3,
+        eval_duration=20.0,
+        eval_terrains=("flat", "slope:deg=10.2", "rough", "rough_slope", "steps", "discrete"),
+    ),
+    # The paper's scale: 500,500 pairs (6 RL cells and 4 MPC cells of ~50,000), its evaluation set.
+    "paper": Preset(
+        steps_per_cell=50_050,
+        episode_s=20.0,
+        envs=16,
+        epochs=200,
+        batch=4000,
+        eval_episodes=10,
+        eval_duration=60.0,
+        eval_terrains=("flat", "slope:deg=10.2", "slope:deg=18.4", "rough", "rough_slope", "steps", "discrete"),
+    ),
+}
+RL_CELLS = (("flat", "slope:deg=5.7", "slope:deg=10.2"), (0.3, 1.0))
+MPC_CELLS = ((("flat",), (0.3, 1.0)), (("slope:deg=5.7", "slope:deg=10.2"), (0.3,)))
+
+
+def run_pipeline(preset: str, out: str | Path, seed: int = 0, progress: bool = True) -> dict:
+    from mpc_teacher.controller import make_mpc
+    from rl_teacher.policy import DEFAULT_CHECKPOINT, RLController
+    from rl_teacher.train import code_revision
+
+    p = PRESETS[preset]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    timings, start = {}, time.time()
+    base = RecordConfig(
+        steps_per_cell=p.steps_per_cell, episode_s=p.episode_s, num_envs=p.envs, seed=seed, action_noise=0.03
+    )
+    data = out / "data"
+    parts = []
+    for k, (terrains, speeds) in enumerate(MPC_CELLS):
+        path = data / f"mpc_{k}.h5"
+        record_demos(
+            partial(make_mpc),
+            replace(base, terrains=terrains, speeds=speeds, seed=seed + k),
+            path,
+            {"kind": "mpc", "code": code_revision()},
+            overwrite=True,
+            progress=progress,
+            workers=2,
+        )
+        parts.append(path)
+    timings["mpc_demos_s"] = time.time() - start
+    t0 = time.time()
+    rl_path = data / "rl.h5"
+    checkpoint = str(DEFAULT_CHECKPOINT)
+    record_demos(
+        lambda n, rate: RLController(checkpoint),
+        replace(base, terrains=RL_CELLS[0], speeds=RL_CELLS[1], seed=seed + 10),
+        rl_path,
+        {"kind": "rl", "checkpoint": checkpoint, "code": code_revision()},
+        overwrite=True,
+        progress=progress,
+    )
+    parts.append(rl_path)
+    timings["rl_demos_s"] = time.time() - t0
+    t0 = time.time()
+    merged = merge_datasets(parts, data / "merged.h5", balance="none", overwrite=True)
+    timings["merge_s"] = time.time() - t0
+    t0 = time.time()
+    summary = train(
+        data / "merged.h5",
+        out / "diffusion",
+        TrainConfig(epochs=p.epochs, batch_size=p.batch, lr=1e-3, seed=seed, save_every=max(p.epochs // 4, 1)),
+        progress=progress,
+    )
+    timings["train_s"] = time.time() - t0
+    t0 = time.time()
+    controllers = dict(
+        [parse_controller(f"diffusion:{out / 'diffusion' / 'best.pt'}", seed), parse_controller("rl", seed)]
+    )
+    config = EvalConfig(
+        terrains=p.eval_terrains, speeds=p.eval_speeds, episodes=p.eval_episodes, duration=p.eval_duration, seed=seed
+    )
+    results = evaluate(controllers, config, progress=progress)
+    timings["eval_s"] = time.time() - t0
+    results["command"] = f"birodiff pipeline --preset {preset} --seed {seed} --out {out}"
+    results["pipeline"] = {
+        "preset": preset,
+        "timings": timings,
+        "total_s": time.time() - start,
+        "merged_steps": merged.steps,
+        "train": summary,
+    }
+    write_json(out / "results.json", results)
+    (out / "table.md").write_text(table_markdown(results))
+    plot_results(results, out / "results.png")
+    (out / "pipeline.json").write_text(json.dumps(results["pipeline"], indent=2, default=str))
+    return results

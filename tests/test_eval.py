@@ -1,0 +1,93 @@
+import json
+
+import numpy as np
+import pytest
+
+from biro_model.errors import ConfigError
+from eval.cli import main
+from eval.controllers import StandController
+from eval.evaluate import EvalConfig, cell_metrics, parse_sweep, run_cell
+
+
+def test_cell_metrics_on_hand_made_episodes():
+    episodes = [
+        {"survival_s": 60.0, "survived": True, "speed_mean": 1.0, "speed_error_mean": 0.05, "fall_cause": "none"},
+        {"survival_s": 20.0, "survived": False, "speed_mean": 0.8, "speed_error_mean": 0.25, "fall_cause": "tilt"},
+    ]
+    m = cell_metrics(episodes)
+    assert m["episodes"] == 2 and m["success_rate"] == 0.5
+    assert m["survival_mean_s"] == 40.0 and m["survival_min_s"] == 20.0
+    assert m["speed_mean"] == pytest.approx(0.9) and m["speed_error_mean"] == pytest.approx(0.15)
+    assert m["fall_causes"] == ["tilt"]
+
+
+def test_holding_the_default_pose_falls_and_is_reported_with_its_cause():
+    episodes = run_cell(StandController(), "flat", 0.3, EvalConfig(episodes=3, duration=5.0))
+    assert all(not e["survived"] and e["survival_s"] < 2.0 for e in episodes)
+    assert {e["fall_cause"] for e in episodes} <= {"base_low", "tilt", "body_contact"}
+
+
+def test_sweep_spec_parsing():
+    kind, key, values = parse_sweep("slope:deg=0..25:5")
+    assert (kind, key) == ("slope", "deg") and values.tolist() == [0, 5, 10, 15, 20, 25]
+    with pytest.raises(ConfigError, match="sweep"):
+        parse_sweep("slope:deg=steep")
+
+
+def test_results_json_schema_and_table(tmp_path, capsys):
+    out = tmp_path / "eval"
+    code = main(
+        [
+            "eval",
+            "--controller",
+            "stand",
+            "--terrains",
+            "flat,rough",
+            "--speeds",
+            "0.3",
+            "--episodes",
+            "2",
+            "--duration",
+            "2",
+            "--sweep",
+            "slope:deg=0..4:2",
+            "--video",
+            "--out",
+            str(out),
+            "--json",
+        ]
+    )
+    assert code == 0
+    results = json.loads((out / "results.json").read_text())
+    keys = {
+        "controller",
+        "terrain",
+        "speed",
+        "episodes",
+        "success_rate",
+        "survival_mean_s",
+        "survival_min_s",
+        "speed_mean",
+        "speed_error_mean",
+    }
+    assert len(results["cells"]) == 2 and all(keys <= set(c) for c in results["cells"])
+    assert len(results["episodes"]) == 4 and {"survival_s", "distance_m", "fall_cause"} <= set(results["episodes"][0])
+    assert results["sweeps"][0]["hardest_survived"] is None  # falls even on flat ground
+    table = (out / "table.md").read_text()
+    assert "paper (diffusion)" in table and "up to 16.7 deg" in table and "| stand | 0.3 m/s |" in table
+    assert (out / "results.png").exists() and len(list((out / "videos").glob("*.mp4"))) == 2
+
+
+def test_unknown_controller_is_a_clear_error(tmp_path, capsys):
+    assert main(["eval", "--controller", "pid", "--out", str(tmp_path)]) == 2
+    assert "controller 'pid'" in capsys.readouterr().err
+
+
+def test_pipeline_smoke(tmp_path):
+    from eval.pipeline import run_pipeline
+
+    results = run_pipeline("smoke", tmp_path / "smoke", progress=False)
+    assert results["pipeline"]["merged_steps"] > 0
+    assert {c["controller"].split(":")[0] for c in results["cells"]} == {"diffusion", "rl"}
+    assert (tmp_path / "smoke" / "table.md").exists() and (tmp_path / "smoke" / "diffusion" / "best.pt").exists()
+    assert np.isfinite(results["pipeline"]["total_s"])
