@@ -215,7 +215,7 @@ class BatchWalkEnv:
             "base_lin_vel": world_to_base(qpos[:, 3:7], qvel[:, 0:3]),
             "foot_contact": sensors[:, self.index.foot_contact] > 0,
             "foot_force": np.linalg.norm(sensors[:, self.index.foot_force], axis=-1),
-            "foot_pos": sensors[:, self.index.foot_pos],
+            "foot_pos": sensors[:, self.index.foot_pos],  # sensors: from the last physics step's start (5 ms)
             "body_contact": np.any(sensors[:, self.index.fall_contact] > 0, axis=1),
             "joint_torque": self.physics.actuator_force[:, self.index.actuators].copy(),
             "terrain_height": self.scene.terrain.height_at(base_pos[:, 0], base_pos[:, 1]),

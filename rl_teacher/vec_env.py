@@ -17,6 +17,7 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from biro_model.contract import ACTION_DIM, ControlRate
+from biro_model.kinematics import BatchKinematics
 from biro_model.walk_batch import BatchWalkEnv, WalkConfig
 from rl_teacher.config import RLEnvConfig
 from rl_teacher.rewards import RewardInputs, total_reward
@@ -50,6 +51,8 @@ class BoltVecEnv(VecEnv):
         self.default_joint_pos = first.default_joint_pos
         self.joint_lower, self.joint_upper = first.joint_lower, first.joint_upper
         self.rng = np.random.default_rng(seed + 10**6)
+        # Foot positions and CoM for rewards and the critic come from the Pinocchio model.
+        self.kinematics = BatchKinematics(first.config.robot)
         n = self.num_envs
         self.raw_action = np.zeros((n, ACTION_DIM))
         self.air_time = np.zeros((n, 2))
@@ -76,9 +79,10 @@ class BoltVecEnv(VecEnv):
 
     def _gather_info(self, infos: list[dict] | None = None) -> dict:
         infos = infos or [g.info() for g in self.groups]
-        return {
-            k: np.concatenate([i[k] for i in infos]) for k in infos[0] if k not in ("final_observation", "done_ids")
-        }
+        skip = ("final_observation", "done_ids")
+        info = {k: np.concatenate([i[k] for i in infos]) for k in infos[0] if k not in skip}
+        info["foot_pos"], info["com"] = self.kinematics.feet_and_com(info["qpos"])
+        return info
 
     def _resample(self, ids: np.ndarray) -> None:
         c = self.cfg.commands

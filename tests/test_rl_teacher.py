@@ -123,3 +123,19 @@ def test_shipped_checkpoint_walks_5_s_on_flat():
     episodes = run_cell(RLController(), "flat", 0.3, EvalConfig(episodes=2, duration=5.0))
     assert all(e["survived"] for e in episodes)
     assert all(e["distance_m"] > 0.5 for e in episodes)  # it walks (ramping up to 0.3 m/s), not stands
+
+
+def test_reward_kinematics_come_from_pinocchio_and_match_the_physics():
+    env = BoltVecEnv(SMALL, seed=0)
+    for _ in range(5):
+        env.step(torch.randn(8, 6) * 0.3)
+    import mujoco
+
+    scene = env.groups[0].scene
+    data = mujoco.MjData(scene.model)
+    for i in range(env.groups[0].num_envs):  # MuJoCo's own kinematics at the same states
+        data.qpos[:] = env._info["qpos"][i]
+        mujoco.mj_kinematics(scene.model, data)
+        sites = [data.site_xpos[scene.model.site(f"{f}_site").id] for f in scene.robot.foot_frames]
+        np.testing.assert_allclose(env._info["foot_pos"][i], sites, atol=1e-9)
+    assert env._info["com"].shape == (8, 3)
