@@ -32,4 +32,30 @@ test: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .
 	$(BIN)/pytest
 
-.PHONY: install demo test
+# The recipe of the shipped checkpoints (about 1 h 15 min on 2 CPU cores after the RL teacher):
+# demos of both teachers in the training cells (Table I: flat and 5.7/10.2 deg slopes at 0.3 and
+# 1.0 m/s; the MPC teacher only where it walks), merged with checks, then the four trainings.
+DATA ?= runs/data
+RUNS ?= runs/train
+CELLS := --episode-s 5 --steps 25000 --seed
+data: $(STAMP)
+	$(BIN)/birodiff rl-demos --terrains flat,slope:deg=5.7,slope:deg=10.2 --speeds 0.3,1.0 \
+	  --action-noise 0.05 --envs 16 $(CELLS) 10 --out $(DATA)/rl.h5 --overwrite
+	$(BIN)/birodiff mpc-demos --terrains flat --speeds 0.3,1.0 --action-noise 0.03 --envs 8 \
+	  $(CELLS) 0 --out $(DATA)/mpc_flat.h5 --overwrite
+	$(BIN)/birodiff mpc-demos --terrains slope:deg=5.7,slope:deg=10.2 --speeds 0.3 --action-noise 0.03 \
+	  --envs 8 $(CELLS) 1 --out $(DATA)/mpc_slopes.h5 --overwrite
+	$(BIN)/birodiff merge $(DATA)/rl.h5 $(DATA)/mpc_flat.h5 $(DATA)/mpc_slopes.h5 -o $(DATA)/merged.h5 --overwrite
+	$(BIN)/birodiff merge $(DATA)/mpc_flat.h5 $(DATA)/mpc_slopes.h5 -o $(DATA)/mpc.h5 --overwrite
+
+TRAIN := --epochs 150 --lr 1e-3 --seed 0
+checkpoints: data
+	$(BIN)/birodiff train --data $(DATA)/merged.h5 $(TRAIN) --out $(RUNS)/diffusion_merged
+	$(BIN)/birodiff train --data $(DATA)/rl.h5 $(TRAIN) --out $(RUNS)/diffusion_rl
+	$(BIN)/birodiff train --data $(DATA)/mpc.h5 $(TRAIN) --out $(RUNS)/diffusion_mpc
+	$(BIN)/birodiff train --kind bc --data $(DATA)/merged.h5 $(TRAIN) --out $(RUNS)/bc_merged
+	for name in diffusion_merged diffusion_rl diffusion_mpc bc_merged; do \
+	  $(BIN)/birodiff ship --run $(RUNS)/$$name --out checkpoints/$$name \
+	    --command-line "make checkpoints ($$name)" || exit 1; done
+
+.PHONY: install demo test data checkpoints

@@ -33,12 +33,23 @@ EXAMPLE_ROBOT_DATA = "example-robot-data:"
 
 @dataclass(frozen=True)
 class ContactConfig:
-    """Foot contact. Only small foot spheres (and fall-detection primitives) collide."""
+    """Foot contact. Only small foot spheres (and fall-detection primitives) collide.
+
+    Stiffness: MuJoCo's default soft contact (solref 0.02 s, solimp 0.9/0.95) let Bolt's 1.6 cm
+    foot sink up to 1.9 cm into the ground at touchdown (measured while walking at 0.3 m/s). A
+    heightfield makes 3-9 contacts per foot where a plane or box makes one, each as stiff as a
+    single one, so the ground felt several times stiffer there: a policy trained on that soft plane
+    fell within 1.4 s on a perfectly flat heightfield. The stiffest stable setting at the 5 ms
+    physics step (time constant = 2 x step, impedance 0.95..0.99) halves the sinking to ~1 cm at
+    touchdown and makes one and many contacts behave alike: the same policy then walks on flat
+    heightfields, rough ground and rough slopes.
+    """
 
     foot_radius: float = 0.016  # m, radius of Bolt's spherical foot mesh
     friction: float = 1.0  # sliding friction of the foot against the ground (ground has priority)
-    solref_timeconst: float = 0.02  # s, >= 2 x physics step (MuJoCo stability rule)
+    solref_timeconst: float = 0.01  # s, >= 2 x physics step (MuJoCo's stability rule, checked by the scene)
     solref_dampratio: float = 1.0
+    solimp: tuple[float, float, float, float, float] = (0.95, 0.99, 0.001, 0.5, 2.0)  # MuJoCo solimp
 
 
 @dataclass(frozen=True)
@@ -90,6 +101,11 @@ class RobotConfig:
             raise ConfigError(f"RobotConfig.foot_frames: expected 2 (left, right), found {len(self.foot_frames)}")
         if self.contact.foot_radius <= 0:
             raise ConfigError(f"ContactConfig.foot_radius: expected > 0, found {self.contact.foot_radius}")
+        dmin, dmax = self.contact.solimp[:2]
+        if len(self.contact.solimp) != 5 or not 0 < dmin <= dmax < 1:
+            raise ConfigError(
+                f"ContactConfig.solimp: expected 5 values with 0 < dmin <= dmax < 1, found {self.contact.solimp}"
+            )
 
     @property
     def urdf_path(self) -> Path:

@@ -8,6 +8,7 @@ import mujoco
 import numpy as np
 
 from biro_model.contract import ControlRate
+from biro_model.errors import ConfigError
 from biro_model.mujoco_model import RobotIndex, load_robot_spec
 from biro_model.robot_config import RobotConfig
 from biro_model.terrain import Terrain, build_terrain
@@ -42,6 +43,11 @@ def build_scene(
 ) -> Scene:
     robot = robot or RobotConfig()
     rate = rate or ControlRate()
+    if robot.contact.solref_timeconst < 2 * rate.physics_dt:
+        raise ConfigError(
+            f"ContactConfig.solref_timeconst: expected >= 2 x ControlRate.physics_dt = {2 * rate.physics_dt} s "
+            f"(MuJoCo's stability rule), found {robot.contact.solref_timeconst} s"
+        )
     spec = load_robot_spec(robot)
     spec.option.timestep = rate.physics_dt
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST

@@ -86,6 +86,7 @@ def build_terrain(spec: TerrainSpec, world: mujoco.MjsBody, mj_spec: mujoco.MjSp
         priority=1,  # the terrain's friction and condim win in every contact
         friction=[contact.friction, 0.005, 0.0001],
         solref=[contact.solref_timeconst, contact.solref_dampratio],
+        solimp=list(contact.solimp),
         group=TERRAIN_GROUP,
         material="terrain",
     )

@@ -45,6 +45,24 @@ def _rollout(args) -> int:
     return 0
 
 
+def _ship(args) -> int:
+    from eval.ship import add_evaluation, ship_rl, ship_run
+
+    if args.run_path is None:
+        if args.evaluation is None or args.controller is None:
+            raise ConfigError("ship: expected --run, or --evaluation with --controller to update a manifest")
+        print(f"wrote {add_evaluation(args.out, args.evaluation, args.controller)}")
+        return 0
+    if args.kind == "rl":
+        out = ship_rl(args.run_path, args.out, args.command_line)
+        if args.evaluation:
+            add_evaluation(out, args.evaluation, args.controller or "rl")
+    else:
+        out = ship_run(args.run_path, args.out, args.command_line, args.evaluation, args.controller)
+    print(f"shipped {args.run_path} -> {out}")
+    return 0
+
+
 def _bench(args) -> int:
     if args.what == "env":
         from eval.bench_env import bench_env
@@ -417,6 +435,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/pipeline")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_pipeline)
+
+    p = sub.add_parser("ship", help="make a shipped checkpoint folder (policy + manifest) from a run")
+    p.add_argument("--run", dest="run_path", help="training folder (its best.pt) or a .pt; rl-train: its model_N.pt/latest.pt")
+    p.add_argument("--out", required=True, help="the shipped folder, e.g. checkpoints/diffusion_merged")
+    p.add_argument("--kind", choices=["diffusion", "rl"], default="diffusion", help="diffusion covers bc too")
+    p.add_argument("--command-line", default="", help="the command that trained the run, for the manifest")
+    p.add_argument("--evaluation", help="an eval results.json whose cells go into the manifest")
+    p.add_argument("--controller", help="the controller's name in that results.json")
+    p.set_defaults(run=_ship)
 
     p = sub.add_parser("bench", help="benchmarks")
     p.add_argument("what", choices=["env", "data", "sampler", "train", "rl", "mpc"])

@@ -125,6 +125,17 @@ def test_shipped_checkpoint_walks_5_s_on_flat():
     assert all(e["distance_m"] > 0.5 for e in episodes)  # it walks (ramping up to 0.3 m/s), not stands
 
 
+def test_shipped_checkpoint_walks_on_a_flat_heightfield_as_on_the_plane():
+    # A heightfield makes several contacts per foot where the plane makes one; with soft contacts
+    # this made the ground several times stiffer and the plane-trained teacher fell within 1.4 s.
+    from eval.evaluate import EvalConfig, run_cell
+    from rl_teacher.policy import RLController
+
+    episodes = run_cell(RLController(), "rough:amp=0", 0.3, EvalConfig(episodes=2, duration=5.0))
+    assert all(e["survived"] for e in episodes)
+    assert all(e["distance_m"] > 0.5 for e in episodes)
+
+
 def test_reward_kinematics_come_from_pinocchio_and_match_the_physics():
     env = BoltVecEnv(SMALL, seed=0)
     for _ in range(5):

@@ -126,3 +126,13 @@ def test_discrete_blocks_from_the_compiled_model():
     edges = np.flatnonzero(np.abs(np.diff(row)) > 1e-9)
     widths = np.diff(edges) * 0.02
     assert widths.min() >= 0.3 - 0.021 and widths.max() <= 0.6 + 0.021
+
+
+def test_contact_softer_than_the_physics_step_allows_is_refused():
+    from biro_model.robot_config import ContactConfig, RobotConfig
+    from biro_model.scene import build_scene
+
+    with pytest.raises(ConfigError, match="solref_timeconst"):
+        build_scene(RobotConfig(contact=ContactConfig(solref_timeconst=0.005)))
+    with pytest.raises(ConfigError, match="solimp"):
+        RobotConfig(contact=ContactConfig(solimp=(0.99, 0.9, 0.001, 0.5, 2.0)))

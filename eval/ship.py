@@ -1,0 +1,150 @@
+"""``birodiff ship``: turn a training run into a shipped checkpoint folder under ``checkpoints/``.
+
+A shipped diffusion/BC folder holds ``policy.pt`` (the run's best checkpoint reduced to the
+weights used at run time: the EMA weights where the run kept them, the normaliser, the config;
+no optimiser state), ``curve.csv``/``curve.png`` and ``manifest.json``: what data, which command,
+seed, epochs, wall clock, final losses, the code revision and, once measured, the closed-loop
+evaluation (``--evaluation results.json`` copies that controller's cells in).
+
+Every file is written to a temporary name and renamed, so a failed ship leaves the previous
+folder as it was.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import shutil
+from pathlib import Path
+
+import torch
+
+from biro_model.errors import ConfigError
+from diffusion import checkpoint
+from rl_teacher.train import code_revision
+
+
+def _write_json(path: Path, payload: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(payload, indent=2, default=str) + "\n")
+    os.replace(tmp, path)
+
+
+def machine() -> str:
+    return f"{os.cpu_count()}-core {platform.machine()} CPU ({platform.processor() or 'unknown model'}), no GPU"
+
+
+def evaluation_cells(results_path: str | Path, controller: str) -> dict:
+    """The cells of ``controller`` in an ``eval`` results.json, with its protocol."""
+    path = Path(results_path)
+    if not path.exists():
+        raise ConfigError(f"{path}: no such evaluation results file")
+    results = json.loads(path.read_text())
+    cells = [c for c in results.get("cells", []) if c.get("controller") == controller]
+    if not cells:
+        found = sorted({c.get("controller") for c in results.get("cells", [])})
+        raise ConfigError(f"{path}: no cells of controller {controller!r} (found {found})")
+    return {"results": str(path), "config": results.get("config"), "cells": cells}
+
+
+def ship_run(
+    run: str | Path,
+    out: str | Path,
+    command: str,
+    evaluation: str | Path | None = None,
+    controller: str | None = None,
+) -> Path:
+    """Ship ``run`` (a training folder with best.pt, or a .pt file) to the folder ``out``."""
+    run = Path(run)
+    best = run if run.suffix == ".pt" else run / "best.pt"
+    kind, model, normalizer, info, payload = checkpoint.load(best, use_ema=True)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    from diffusion.config import DiffusionConfig
+
+    config = DiffusionConfig(**json.loads(payload["config_json"]))
+    checkpoint.save(out / "policy.pt", kind, config, model, normalizer, info)
+    for name in ("curve.csv", "curve.png"):
+        if (best.parent / name).exists():
+            tmp = out / (name + ".tmp")
+            shutil.copyfile(best.parent / name, tmp)
+            os.replace(tmp, out / name)
+    curve = info.get("curve", [])
+    manifest = {
+        "artefact": str(out / "policy.pt"),
+        "kind": kind,
+        "weights": "EMA at the best validation epoch" if "ema" in payload else "the best validation epoch",
+        "command": command,
+        "data": info.get("data"),
+        "data_digest": info.get("data_digest"),
+        "data_source": info.get("source"),
+        "train_samples": info.get("train_samples"),
+        "val_samples": info.get("val_samples"),
+        "split": info.get("split"),
+        "seed": info.get("train_config", {}).get("seed"),
+        "epochs": len(curve),
+        "best_epoch": info.get("epoch"),
+        "train_config": info.get("train_config"),
+        "wall_clock_s": curve[-1]["wall_s"] if curve else None,
+        "machine": machine(),
+        "final_train_mse": info.get("final_train_mse"),
+        "final_val_mse": info.get("final_val_mse"),
+        "best_val_mse": info.get("best_val"),
+        "code_revision": code_revision(),
+        "evaluation": None,
+    }
+    if (out / "manifest.json").exists() and evaluation is None:
+        old = json.loads((out / "manifest.json").read_text())
+        if old.get("data_digest") == manifest["data_digest"] and old.get("best_epoch") == manifest["best_epoch"]:
+            manifest["evaluation"] = old.get("evaluation")  # the same weights keep their measurement
+    if evaluation is not None:
+        manifest["evaluation"] = evaluation_cells(evaluation, controller or kind)
+    _write_json(out / "manifest.json", manifest)
+    return out
+
+
+def add_evaluation(folder: str | Path, evaluation: str | Path, controller: str) -> Path:
+    """Copy ``controller``'s cells of an evaluation into ``folder``/manifest.json (any shipped kind)."""
+    path = Path(folder) / "manifest.json"
+    if not path.exists():
+        raise ConfigError(f"{path}: no manifest to add the evaluation to")
+    manifest = json.loads(path.read_text())
+    manifest["evaluation"] = evaluation_cells(evaluation, controller)
+    _write_json(path, manifest)
+    return path
+
+
+def ship_rl(run_checkpoint: str | Path, out: str | Path, command: str) -> Path:
+    """Ship an rl-train checkpoint (full state: resumable) with a manifest."""
+    src = Path(run_checkpoint)
+    if not src.exists():
+        raise ConfigError(f"{src}: no such RL checkpoint")
+    state = torch.load(src, weights_only=True)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / "policy.pt.tmp"
+    shutil.copyfile(src, tmp)
+    os.replace(tmp, out / "policy.pt")
+    for name in ("curve.csv", "curve.png"):
+        if (src.parent / name).exists():
+            shutil.copyfile(src.parent / name, out / (name + ".tmp"))
+            os.replace(out / (name + ".tmp"), out / name)
+    config = json.loads(state["config_json"])
+    manifest = {
+        "artefact": str(out / "policy.pt"),
+        "kind": "rl",
+        "what": "RL teacher: PPO (rsl-rl-lib) actor MLP with empirical obs normalisation; input = the contract "
+        "observation (150), output a, joint targets = default + 0.5 a",
+        "command": command,
+        "seed": config.get("seed"),
+        "iterations": int(state["iteration"]) + 1,
+        "wall_clock_s": float(state["wall_s"]),
+        "machine": machine(),
+        "train_config": config,
+        "extra": json.loads(state.get("extra_json", "{}")),
+        "code_revision": code_revision(),
+        "evaluation": None,
+    }
+    _write_json(out / "manifest.json", manifest)
+    return out
