@@ -305,6 +305,24 @@ def _eval(args) -> int:
     return 0
 
 
+def _report(args) -> int:
+    from pathlib import Path
+
+    from eval.report import combine_results, plot_results, table_markdown, write_json
+
+    results = combine_results(args.results)
+    out = Path(args.out)
+    write_json(out / "results.json", results)
+    (out / "table.md").write_text(table_markdown(results))
+    plot_results(results, out / "results.png")
+    if args.json:
+        print(json.dumps({"cells": results["cells"], "out": str(out)}, indent=2))
+    else:
+        print(table_markdown(results))
+        print(f"wrote {out / 'results.json'}, {out / 'table.md'}, {out / 'results.png'}")
+    return 0
+
+
 def _pipeline(args) -> int:
     from eval.pipeline import run_pipeline
     from eval.report import table_markdown
@@ -429,6 +447,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_eval)
 
+    p = sub.add_parser("report", help="one table and plot from several eval results.json of one protocol")
+    p.add_argument("results", nargs="+", help="results.json files written by birodiff eval")
+    p.add_argument("--out", required=True)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_report)
+
     p = sub.add_parser("pipeline", help="demos -> merge -> train -> evaluate, with embedded defaults")
     p.add_argument("--preset", choices=["smoke", "quick", "paper"], default="quick")
     p.add_argument("--seed", type=int, default=0)
@@ -437,7 +461,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(run=_pipeline)
 
     p = sub.add_parser("ship", help="make a shipped checkpoint folder (policy + manifest) from a run")
-    p.add_argument("--run", dest="run_path", help="training folder (its best.pt) or a .pt; rl-train: its model_N.pt/latest.pt")
+    p.add_argument("--run", dest="run_path", help="training folder (its best.pt) or a .pt (rl: model_N.pt)")
     p.add_argument("--out", required=True, help="the shipped folder, e.g. checkpoints/diffusion_merged")
     p.add_argument("--kind", choices=["diffusion", "rl"], default="diffusion", help="diffusion covers bc too")
     p.add_argument("--command-line", default="", help="the command that trained the run, for the manifest")

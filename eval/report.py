@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from biro_model.errors import ConfigError
 from biro_model.terrain_spec import parse_terrain
 
 # The paper's Table III (diffusion policy on Stoch BiRo): per speed and terrain kind.
@@ -38,6 +39,49 @@ def write_json(path: Path, payload: dict) -> Path:
     tmp.write_text(json.dumps(payload, indent=2))
     os.replace(tmp, path)
     return path
+
+
+def combine_results(paths: list[str | Path]) -> dict:
+    """Several ``eval`` results.json files of the same protocol -> one results dict.
+
+    The protocol (episodes, duration, seed, perturbations, warm-up) must agree: a table that mixes
+    60-s and 10-s cells would read as one measurement. A (controller, terrain, speed) cell measured
+    twice keeps the later file's.
+    """
+    if not paths:
+        raise ConfigError("report: expected at least one results.json")
+    protocol_keys = ("episodes", "duration", "seed", "perturb", "warmup_s")
+    combined, reference, cells, sweeps = None, None, {}, {}
+    for path in map(Path, paths):
+        if not path.exists():
+            raise ConfigError(f"{path}: no such results file")
+        try:
+            results = json.loads(path.read_text())
+            config = results["config"]
+            results["cells"]
+        except (json.JSONDecodeError, KeyError, TypeError) as error:
+            raise ConfigError(f"{path}: not an eval results.json ({error})") from error
+        protocol = {k: config.get(k) for k in protocol_keys}
+        if reference is None:
+            reference, combined = (path, protocol), {"config": dict(config), "episodes": [], "commands": []}
+        else:
+            for key in protocol_keys:
+                if protocol[key] != reference[1][key]:
+                    raise ConfigError(
+                        f"{path}: config {key!r} is {protocol[key]!r}, but {reference[0]} has "
+                        f"{reference[1][key]!r}: only results of one protocol combine"
+                    )
+        for c in results["cells"]:
+            cells[(c["controller"], c["terrain"], c["speed"])] = c
+        for sw in results.get("sweeps", []):
+            sweeps[(sw["controller"], sw.get("kind"), sw["speed"])] = sw
+        combined["episodes"] += results.get("episodes", [])
+        combined["commands"].append(results.get("command", str(path)))
+    combined["cells"] = list(cells.values())
+    combined["sweeps"] = list(sweeps.values())
+    combined["config"]["terrains"] = list(dict.fromkeys(c["terrain"] for c in combined["cells"]))
+    combined["config"]["speeds"] = sorted({c["speed"] for c in combined["cells"]})
+    return combined
 
 
 def _ours(cells: list[dict], controller: str, kind: str, speed: float, sweeps: dict | None) -> str:

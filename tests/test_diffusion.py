@@ -22,6 +22,10 @@ SMALL = DiffusionConfig(
     time_embedding=16,
     steps=30,
 )
+# The contract's sizes (150 -> 6) with small networks: fast to train in a test.
+SMALL_CONTRACT = DiffusionConfig(
+    latent_hidden=16, latent_dim=8, denoiser_hidden=32, denoiser_layers=2, time_embedding=16
+)
 
 
 def test_terminal_alpha_bar_is_near_zero_and_the_paper_schedule_is_not():
@@ -142,3 +146,24 @@ def test_bad_checkpoint_is_a_clear_error(tmp_path):
     bad.write_bytes(b"not a checkpoint")
     with pytest.raises(ConfigError, match="not a readable checkpoint"):
         checkpoint.load(bad)
+
+
+def test_ship_keeps_the_run_time_weights_and_writes_a_manifest(tmp_path):
+    import json
+
+    from eval.ship import ship_run
+
+    data = synthetic_dataset(tmp_path / "demo.h5", 3000, "rl", 0, episode_steps=300)
+    cfg = TrainConfig(epochs=2, batch_size=500, lr=1e-3, save_every=1, lr_warmup_steps=1)
+    train(data, tmp_path / "run", cfg, model_cfg=SMALL_CONTRACT, progress=False)
+    out = ship_run(tmp_path / "run", tmp_path / "shipped", "birodiff train ...")
+    shipped = torch.load(out / "policy.pt", weights_only=True)
+    assert "optimizer" not in shipped and "ema" not in shipped  # run-time weights only
+    _, ema_net, *_ = checkpoint.load(tmp_path / "run" / "best.pt", use_ema=True)
+    _, shipped_net, *_ = checkpoint.load(out / "policy.pt")
+    for a, b in zip(ema_net.state_dict().values(), shipped_net.state_dict().values(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["command"] == "birodiff train ..." and manifest["epochs"] == 2
+    assert manifest["data_digest"] and manifest["best_val_mse"] > 0 and manifest["evaluation"] is None
+    assert (out / "curve.png").exists() and not list(out.glob("*.tmp"))

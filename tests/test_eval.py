@@ -91,3 +91,19 @@ def test_pipeline_smoke(tmp_path):
     assert {c["controller"].split(":")[0] for c in results["cells"]} == {"diffusion", "rl"}
     assert (tmp_path / "smoke" / "table.md").exists() and (tmp_path / "smoke" / "diffusion" / "best.pt").exists()
     assert np.isfinite(results["pipeline"]["total_s"])
+
+
+def test_report_combines_results_of_one_protocol_and_refuses_mixed_ones(tmp_path, capsys):
+    def run(name, terrains, duration):
+        args = ["eval", "--controller", "stand", "--terrains", terrains, "--speeds", "0.3", "--episodes", "1"]
+        assert main(args + ["--duration", duration, "--out", str(tmp_path / name), "--json"]) == 0
+        return str(tmp_path / name / "results.json")
+
+    a, b, c = run("a", "flat", "1"), run("b", "rough", "1"), run("c", "flat", "2")
+    assert main(["report", a, b, "--out", str(tmp_path / "ab"), "--json"]) == 0
+    combined = json.loads((tmp_path / "ab" / "results.json").read_text())
+    assert [cell["terrain"] for cell in combined["cells"]] == ["flat", "rough"]
+    assert len(combined["episodes"]) == 2 and (tmp_path / "ab" / "table.md").exists()
+    capsys.readouterr()
+    assert main(["report", a, c, "--out", str(tmp_path / "ac")]) == 2
+    assert "'duration' is 2.0" in capsys.readouterr().err
