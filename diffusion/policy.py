@@ -1,7 +1,8 @@
 """The diffusion policy (and the BC baseline) as a controller: observations in, joint targets out.
 
-Sampling is batched over robots with the reference PyTorch samplers, and uses the compiled fast
-path for a single robot (the real-time case). Noise comes from a seeded generator.
+Sampling uses the compiled fast path for one robot (the real-time case) and its layer-by-layer
+batched form for up to FAST_MAX_BATCH robots (an evaluation cell), and the reference PyTorch
+samplers beyond. Noise comes from a seeded generator.
 """
 
 from __future__ import annotations
@@ -67,6 +68,8 @@ class DiffusionController:
                 action = torch.as_tensor(self.fast.sample(obs[0].numpy(), noise[:, 0].numpy(), self.deterministic))[
                     None
                 ]
+            elif self.fast is not None and len(obs) <= FAST_MAX_BATCH:
+                action = torch.as_tensor(self.fast.sample_batch(obs.numpy(), noise.numpy(), self.deterministic))
             elif self.sampler == "ddpm":
                 action = ddpm_sample(self.net, self.schedule, obs, noise=noise, deterministic=self.deterministic)
             else:

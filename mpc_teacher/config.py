@@ -44,7 +44,9 @@ class MPCConfig:
     damping_compensation: float = 0.0  # Kd qd_ref feed-forward share on the swing leg (1.0 and 0.5 measured worse)
     swing_lead: float = 1.0  # the swing reference lands at this share of the step (0.75, 0.85 measured worse)
     max_acceleration: float = 0.5  # m/s^2: the command is ramped (a step to 1 m/s from rest falls)
-    speed_integral: float = 0.5  # 1/s, outer-loop integral gain on the forward-speed error (1.0 overshoots to 1.5 m/s and falls at 1 m/s on the stiff contact)
+    # 1/s, outer-loop integral gain on the forward-speed error (1.0 overshot to 1.5 m/s and fell at
+    # 1 m/s on flat ground once the contact was stiff: the ramp's lag winds the integral up).
+    speed_integral: float = 0.5
     speed_filter_s: float = 0.4  # s, time constant of the measured-speed filter (a stride)
     speed_bias_max: float = 0.6  # m/s
     dcm_from_base: bool = True  # DCM from the base's motion (True) or the whole-body CoM (False)

@@ -66,17 +66,20 @@ def test_fast_path_equals_the_reference(sampler):
     torch.manual_seed(0)
     cfg = DiffusionConfig()
     net, s = DiffusionNet(cfg).eval(), make_schedule(cfg)
-    obs = torch.randn(1, 150)
+    obs = torch.randn(5, 150)
     steps = {"ddpm": 60, "ddim4": 4, "ddim10": 10, "ddpm_deterministic": 60}[sampler]
-    noise = torch.randn(steps + 1, 1, 6)
+    noise = torch.randn(steps + 1, 5, 6)
+    det = sampler.endswith("deterministic")
     if sampler.startswith("ddim"):
         ref = ddim_sample(net, s, obs, steps=steps, noise=noise)
-        fast = FastSampler(net, s, ddim_steps=steps).sample(obs[0].numpy(), noise[:, 0].numpy())
+        fast = FastSampler(net, s, ddim_steps=steps)
     else:
-        det = sampler.endswith("deterministic")
         ref = ddpm_sample(net, s, obs, noise=noise, deterministic=det)
-        fast = FastSampler(net, s).sample(obs[0].numpy(), noise[:, 0].numpy(), deterministic=det)
-    assert np.abs(fast - ref[0].numpy()).max() < 1e-4
+        fast = FastSampler(net, s)
+    one = fast.sample(obs[0].numpy(), noise[:, 0].numpy(), deterministic=det)
+    assert np.abs(one - ref[0].numpy()).max() < 1e-4
+    batch = fast.sample_batch(obs.numpy(), noise.numpy(), deterministic=det)  # an evaluation cell's robots
+    assert batch.shape == (5, 6) and np.abs(batch - ref.numpy()).max() < 1e-4
 
 
 def test_batched_sampling_is_per_robot():
@@ -167,3 +170,15 @@ def test_ship_keeps_the_run_time_weights_and_writes_a_manifest(tmp_path):
     assert manifest["command"] == "birodiff train ..." and manifest["epochs"] == 2
     assert manifest["data_digest"] and manifest["best_val_mse"] > 0 and manifest["evaluation"] is None
     assert (out / "curve.png").exists() and not list(out.glob("*.tmp"))
+
+
+def test_split_first_layer_equals_the_concatenated_input():
+    from diffusion.model import sinusoidal_embedding
+
+    torch.manual_seed(0)
+    cfg = DiffusionConfig()
+    net = DiffusionNet(cfg)
+    x, z = torch.randn(64, cfg.action_dim), torch.randn(64, cfg.latent_dim)
+    t = torch.randint(0, cfg.steps, (64,))
+    joined = torch.cat([x, z, sinusoidal_embedding(t, cfg.time_embedding)], dim=1)
+    torch.testing.assert_close(net.denoise(x, z, t), net.denoiser(joined), rtol=1e-5, atol=1e-6)
