@@ -58,7 +58,9 @@ class DiffusionNet(nn.Module):
         a, z = self.config.action_dim, self.config.latent_dim
         weight = first.weight  # (hidden, a + z + time_embedding)
         table = self.time_table() @ weight[:, a + z :].T  # (steps, hidden)
-        h = noisy_action @ weight[:, :a].T + latent @ weight[:, a : a + z].T + table[t] + first.bias
+        # index_select: its backward (index_add) sums rows in a fixed order, so training stays bit-reproducible.
+        time = torch.index_select(table, 0, t)
+        h = noisy_action @ weight[:, :a].T + latent @ weight[:, a : a + z].T + time + first.bias
         return self.denoiser[1:](h)
 
     def time_table(self) -> torch.Tensor:
