@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from biro_model.errors import ConfigError
@@ -291,7 +292,13 @@ def _eval(args) -> int:
     out = Path(args.out)
     sweeps = tuple(args.sweep or ())
     results = evaluate(
-        controllers, config, progress=not args.json, sweeps=sweeps, video_dir=out / "videos" if args.video else None
+        controllers,
+        config,
+        progress=not args.json,
+        sweeps=sweeps,
+        video_dir=out / "videos" if args.video else None,
+        video_format=args.video or "mp4",
+        workers=args.workers or os.cpu_count(),
     )
     results["command"] = "birodiff " + " ".join(sys.argv[1:])
     write_json(out / "results.json", results)
@@ -443,6 +450,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["mp4", "gif"],
         help="a video of episode 0 of every cell under OUT/videos (mp4, or gif)",
     )
+    p.add_argument("--workers", type=int, default=0, help="cells in parallel processes (0: one per core)")
     p.add_argument("--out", required=True)
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_eval)

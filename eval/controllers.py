@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from urllib.parse import parse_qs
 
@@ -53,7 +54,7 @@ def parse_controller(spec: str, seed: int = 0) -> tuple[str, Callable[[], Contro
         from rl_teacher.policy import RLController
 
         ckpt = path or str(DEFAULTS["rl"])
-        return spec, lambda: RLController(ckpt)
+        return spec, partial(RLController, ckpt)
     if kind in ("diffusion", "bc"):
         from diffusion.policy import DiffusionController
 
@@ -65,7 +66,8 @@ def parse_controller(spec: str, seed: int = 0) -> tuple[str, Callable[[], Contro
         deterministic = options.get("deterministic", "0") in ("1", "true")
         fixed_noise = options.get("fixed_noise", "0") in ("1", "true")
         robot = RobotConfig()
-        return spec, lambda: DiffusionController(
+        return spec, partial(
+            DiffusionController,
             ckpt,
             sampler=sampler,
             steps=steps,

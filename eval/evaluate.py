@@ -140,6 +140,28 @@ def sweep(controller: Controller, text: str, speed: float, config: EvalConfig) -
     return {"sweep": text, "kind": kind, "key": key, "speed": speed, "hardest_survived": best, "tried": tried}
 
 
+def _cell_task(name, make, terrain, speed, config, video_dir, video_format) -> list[dict]:
+    """One (controller, terrain, speed) cell: its episodes, and its video when asked for."""
+    controller = make()
+    if video_dir is not None:
+        result, trajectory, env = run_cell(controller, terrain, speed, config, record=True)
+        _write_video(video_dir, name, terrain, speed, trajectory, env, video_format)
+    else:
+        result = run_cell(controller, terrain, speed, config)
+    for e in result:
+        e["controller"] = name
+    return result
+
+
+def _sweep_task(name, make, text, speed, config) -> dict:
+    return {"controller": name, **sweep(make(), text, speed, config)}
+
+
+def _run(task):
+    kind, args = task
+    return _cell_task(*args) if kind == "cell" else _sweep_task(*args)
+
+
 def evaluate(
     controllers: dict[str, Callable[[], Controller]],
     config: EvalConfig,
@@ -147,38 +169,60 @@ def evaluate(
     sweeps: tuple[str, ...] = (),
     video_dir=None,
     video_format: str = "mp4",
+    workers: int = 1,
 ) -> dict:
-    cells, episodes, sweep_results = [], [], []
-    total = len(controllers) * len(config.speeds) * (len(config.terrains) + len(sweeps))
-    bar = tqdm(total=total, desc="eval cells", unit="cell", disable=not progress)
+    """Every cell (and sweep) of every controller. ``workers`` > 1 runs cells in that many processes
+    (the factories must then be picklable: classes or functools.partial, as parse_controller's are);
+    the results are identical to a serial run's, in the same order."""
+    tasks = []
     for name, make in controllers.items():
-        controller = make()
         for terrain in config.terrains:
             for speed in config.speeds:
-                if video_dir is not None:
-                    result, trajectory, env = run_cell(controller, terrain, speed, config, record=True)
-                    _write_video(video_dir, name, terrain, speed, trajectory, env, video_format)
-                else:
-                    result = run_cell(controller, terrain, speed, config)
-                for e in result:
-                    e["controller"] = name
-                episodes += result
-                cells.append({"controller": name, "terrain": terrain, "speed": speed, **cell_metrics(result)})
-                bar.set_postfix(last=f"{name} {terrain} {speed}: {cells[-1]['success_rate']:.0%}")
-                bar.update(1)
+                tasks.append(("cell", (name, make, terrain, speed, config, video_dir, video_format)))
         for text in sweeps:
             for speed in config.speeds:
-                found = sweep(controller, text, speed, config)
-                sweep_results.append({"controller": name, **found})
-                bar.set_postfix(last=f"{name} {text} {speed}: up to {found['hardest_survived']}")
-                bar.update(1)
+                tasks.append(("sweep", (name, make, text, speed, config)))
+    bar = tqdm(total=len(tasks), desc="eval cells", unit="cell", disable=not progress)
+    outputs = [None] * len(tasks)
+
+    def done(k: int, output) -> None:
+        outputs[k] = output
+        kind, args = tasks[k]
+        if kind == "cell":
+            bar.set_postfix(last=f"{args[0]} {args[2]} {args[3]}: {cell_metrics(output)['success_rate']:.0%}")
+        else:
+            bar.set_postfix(last=f"{args[0]} {args[2]} {args[3]}: up to {output['hardest_survived']}")
+        bar.update(1)
+
+    if workers > 1 and len(tasks) > 1:
+        import multiprocessing
+
+        # spawn: a fresh interpreter per worker (torch's and MuJoCo's threads do not survive fork).
+        with multiprocessing.get_context("spawn").Pool(min(workers, len(tasks))) as pool:
+            for k, output in pool.imap_unordered(_indexed, list(enumerate(tasks))):
+                done(k, output)
+    else:
+        for k, task in enumerate(tasks):
+            done(k, _run(task))
     bar.close()
+    cells, episodes, sweep_results = [], [], []
+    for (kind, args), output in zip(tasks, outputs, strict=True):
+        if kind == "cell":
+            episodes += output
+            cells.append({"controller": args[0], "terrain": args[2], "speed": args[3], **cell_metrics(output)})
+        else:
+            sweep_results.append(output)
     return {
         "config": {**vars(replace(config, perturb=None)), "perturb": vars(config.perturb)},
         "cells": cells,
         "episodes": episodes,
         "sweeps": sweep_results,
     }
+
+
+def _indexed(item):
+    k, task = item
+    return k, _run(task)
 
 
 def _write_video(folder, name: str, terrain: str, speed: float, trajectory: np.ndarray, env, fmt: str) -> None:

@@ -8,6 +8,7 @@ slopes at 0.3 m/s: see mpc_teacher); the RL teacher in all six. The merge is bal
 from __future__ import annotations
 
 import json
+import os
 import time
 from dataclasses import dataclass, replace
 from functools import partial
@@ -131,7 +132,7 @@ def run_pipeline(preset: str, out: str | Path, seed: int = 0, progress: bool = T
     config = EvalConfig(
         terrains=p.eval_terrains, speeds=p.eval_speeds, episodes=p.eval_episodes, duration=p.eval_duration, seed=seed
     )
-    results = evaluate(controllers, config, progress=progress)
+    results = evaluate(controllers, config, progress=progress, workers=os.cpu_count() or 1)
     timings["eval_s"] = time.time() - t0
     results["command"] = f"birodiff pipeline --preset {preset} --seed {seed} --out {out}"
     results["pipeline"] = {

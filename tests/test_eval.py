@@ -107,3 +107,15 @@ def test_report_combines_results_of_one_protocol_and_refuses_mixed_ones(tmp_path
     capsys.readouterr()
     assert main(["report", a, c, "--out", str(tmp_path / "ac")]) == 2
     assert "'duration' is 2.0" in capsys.readouterr().err
+
+
+def test_cells_in_parallel_processes_give_the_serial_results():
+    from eval.controllers import parse_controller
+    from eval.evaluate import EvalConfig, evaluate
+
+    controllers = dict([parse_controller("stand"), parse_controller("rl")])
+    config = EvalConfig(terrains=("flat", "rough"), speeds=(0.3,), episodes=2, duration=1.5)
+    serial = evaluate(controllers, config, progress=False, workers=1)
+    parallel = evaluate(controllers, config, progress=False, workers=2)
+    assert parallel["cells"] == serial["cells"] and parallel["episodes"] == serial["episodes"]
+    assert [c["controller"] for c in parallel["cells"]] == ["stand", "stand", "rl", "rl"]
