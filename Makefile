@@ -58,4 +58,16 @@ checkpoints: data
 	  $(BIN)/birodiff ship --run $(RUNS)/$$name --out checkpoints/$$name \
 	    --command-line "make checkpoints ($$name)" || exit 1; done
 
-.PHONY: install demo test data checkpoints
+# The results table of the README (docs/results/): the six controllers on the paper's evaluation set.
+# EPISODES=10 is the issue's full default set; the shipped table used 5.
+EPISODES ?= 5
+CONTROLLERS := --controller diffusion --controller diffusion_rl --controller diffusion_mpc --controller bc \
+  --controller rl --controller mpc
+table: $(STAMP)
+	$(BIN)/birodiff eval $(CONTROLLERS) --terrains flat,slope:deg=5.7,slope:deg=10.2,$(TERRAINS_UNSEEN) \
+	  --speeds 0.3,1.0 --episodes $(EPISODES) --duration 60 --sweep slope:deg=12..24:2 --out docs/results/table
+	$(BIN)/birodiff eval --controller diffusion --terrains $(TERRAINS) --speeds 1.0 --episodes 1 \
+	  --duration 8 --video gif --out docs/results/gifs
+TERRAINS_UNSEEN := rough,rough_slope,steps,discrete
+
+.PHONY: install demo test data checkpoints table
