@@ -45,7 +45,11 @@ def write_video(frames: list[np.ndarray], path: str | Path, fps: float) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".tmp" + path.suffix)
     if path.suffix == ".gif":
-        imageio.mimsave(tmp, frames, duration=1000.0 / fps, loop=0)
+        # GIFs are for pages (a README): half resolution by 2 x 2 averaging, about 4x smaller files.
+        small = [f[: f.shape[0] // 2 * 2, : f.shape[1] // 2 * 2] for f in frames]
+        small = [f.reshape(f.shape[0] // 2, 2, f.shape[1] // 2, 2, -1).mean(axis=(1, 3)) for f in small]
+        small = [f.astype(np.uint8) for f in small]
+        imageio.mimsave(tmp, small, duration=1000.0 / fps, loop=0)
     elif path.suffix == ".mp4":
         imageio.mimsave(tmp, frames, fps=fps, codec="libx264", quality=7, macro_block_size=8)
     else:

@@ -37,7 +37,7 @@ def run_cell(
 ) -> list[dict]:
     walk = WalkConfig(terrain=terrain, episode_s=config.duration, perturb=config.perturb)
     n = config.episodes
-    env = BatchWalkEnv(walk, num_envs=n, seed=config.seed)
+    env = BatchWalkEnv(walk, num_envs=n, seed=config.seed, nthread=_env_threads)
     env.set_command(np.array([0.0, 0.0, 0.0]))  # the operator ramps the speed up from rest
     if hasattr(controller, "bind"):
         controller.bind(env)
@@ -140,6 +140,18 @@ def sweep(controller: Controller, text: str, speed: float, config: EvalConfig) -
     return {"sweep": text, "kind": kind, "key": key, "speed": speed, "hardest_survived": best, "tried": tried}
 
 
+_env_threads = 0  # MuJoCo batch threads per cell: all cores serially, one in a parallel worker
+
+
+def _worker_init() -> None:
+    """One thread per worker process: the workers already fill the cores."""
+    global _env_threads
+    import torch
+
+    _env_threads = 1
+    torch.set_num_threads(1)
+
+
 def _cell_task(name, make, terrain, speed, config, video_dir, video_format) -> list[dict]:
     """One (controller, terrain, speed) cell: its episodes, and its video when asked for."""
     controller = make()
@@ -198,7 +210,7 @@ def evaluate(
         import multiprocessing
 
         # spawn: a fresh interpreter per worker (torch's and MuJoCo's threads do not survive fork).
-        with multiprocessing.get_context("spawn").Pool(min(workers, len(tasks))) as pool:
+        with multiprocessing.get_context("spawn").Pool(min(workers, len(tasks)), _worker_init) as pool:
             for k, output in pool.imap_unordered(_indexed, list(enumerate(tasks))):
                 done(k, output)
     else:

@@ -41,6 +41,12 @@ def write_json(path: Path, payload: dict) -> Path:
     return path
 
 
+def parse_sweep_top(text: str) -> float:
+    from eval.evaluate import parse_sweep
+
+    return float(parse_sweep(text)[2][-1])
+
+
 def combine_results(paths: list[str | Path]) -> dict:
     """Several ``eval`` results.json files of the same protocol -> one results dict.
 
@@ -86,8 +92,12 @@ def combine_results(paths: list[str | Path]) -> dict:
 
 def _ours(cells: list[dict], controller: str, kind: str, speed: float, sweeps: dict | None) -> str:
     if sweeps and (controller, kind, speed) in sweeps:
-        best = sweeps[(controller, kind, speed)]
-        return f"up to {best:g} deg" if best is not None else "fail"
+        found = sweeps[(controller, kind, speed)]
+        best, tried = found["hardest_survived"], [t["value"] for t in found.get("tried", [])]
+        if best is None:
+            return f"fails at {tried[0]:g} deg" if tried else "fail"
+        top = tried and best == tried[-1] and found.get("sweep") and best >= parse_sweep_top(found["sweep"])
+        return f"up to {best:g} deg" + (" (top of the sweep)" if top else "")
     rows = [
         c
         for c in cells
@@ -105,7 +115,7 @@ def _ours(cells: list[dict], controller: str, kind: str, speed: float, sweeps: d
 
 def table_markdown(results: dict) -> str:
     cells = results["cells"]
-    sweeps = {(s["controller"], s["kind"], s["speed"]): s["hardest_survived"] for s in results.get("sweeps", [])}
+    sweeps = {(s["controller"], s["kind"], s["speed"]): s for s in results.get("sweeps", [])}
     controllers = list(dict.fromkeys(c["controller"] for c in cells))
     speeds = sorted({c["speed"] for c in cells}, reverse=True)
     duration = results["config"]["duration"]

@@ -8,10 +8,12 @@ them without executing code.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
 import subprocess
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -64,7 +66,9 @@ def save_checkpoint(path: Path, alg: PPO, iteration: int, config: TrainConfig, w
 def build_algorithm(env: BoltVecEnv, ppo: PPOConfig) -> PPO:
     cfg = ppo.runner_dict()
     cfg["multi_gpu"] = None
-    return PPO.construct_algorithm(env.get_observations(), env, cfg, "cpu")
+    # rsl-rl prints the networks to stdout; keep stdout for results (a --json consumer reads it).
+    with contextlib.redirect_stdout(sys.stderr):
+        return PPO.construct_algorithm(env.get_observations(), env, cfg, "cpu")
 
 
 def train(config: TrainConfig, progress: bool = True) -> dict:
