@@ -45,7 +45,8 @@ def evaluation_cells(results_path: str | Path, controller: str) -> dict:
     if not cells:
         found = sorted({c.get("controller") for c in results.get("cells", [])})
         raise ConfigError(f"{path}: no cells of controller {controller!r} (found {found})")
-    return {"results": str(path), "config": results.get("config"), "cells": cells}
+    sweeps = [s for s in results.get("sweeps", []) if s.get("controller") == controller]
+    return {"results": str(path), "config": results.get("config"), "cells": cells, "sweeps": sweeps}
 
 
 def ship_run(
