@@ -32,7 +32,7 @@ test: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .
 	$(BIN)/pytest
 
-# The recipe of the shipped checkpoints (about 1 h 15 min on 2 CPU cores after the RL teacher):
+# The recipe of the shipped checkpoints (about 30 min on 2 idle CPU cores, after the RL teacher):
 # demos of both teachers in the training cells (Table I: flat and 5.7/10.2 deg slopes at 0.3 and
 # 1.0 m/s; the MPC teacher only where it walks), merged with checks, then the four trainings.
 DATA ?= runs/data
@@ -58,16 +58,19 @@ checkpoints: data
 	  $(BIN)/birodiff ship --run $(RUNS)/$$name --out checkpoints/$$name \
 	    --command-line "make checkpoints ($$name)" || exit 1; done
 
-# The results table of the README (docs/results/): the six controllers on the paper's evaluation set.
+# The results table of the README (docs/results/): the six controllers on the paper's evaluation set,
+# and the GIFs (make gifs).
 # EPISODES=10 is the issue's full default set; the shipped table used 5.
 EPISODES ?= 5
 CONTROLLERS := --controller diffusion --controller diffusion_rl --controller diffusion_mpc --controller bc \
   --controller rl --controller mpc
+TABLE_OUT ?= docs/results/table
 table: $(STAMP)
 	$(BIN)/birodiff eval $(CONTROLLERS) --terrains flat,slope:deg=5.7,slope:deg=10.2,$(TERRAINS_UNSEEN) \
-	  --speeds 0.3,1.0 --episodes $(EPISODES) --duration 60 --sweep slope:deg=12..24:2 --out docs/results/table
+	  --speeds 0.3,1.0 --episodes $(EPISODES) --duration 60 --sweep slope:deg=12..24:2 --out $(TABLE_OUT)
+gifs: $(STAMP)
 	$(BIN)/birodiff eval --controller diffusion --terrains $(TERRAINS) --speeds 1.0 --episodes 1 \
 	  --duration 6 --video gif --out docs/results/gifs
 TERRAINS_UNSEEN := rough,rough_slope,steps,discrete
 
-.PHONY: install demo test data checkpoints table
+.PHONY: install demo test data checkpoints table gifs

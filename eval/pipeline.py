@@ -48,11 +48,14 @@ PRESETS = {
         eval_terrains=("flat",),
         eval_speeds=(0.3,),
     ),
+    # The shipped checkpoints' scale (250,000 pairs, 150 epochs) with a short evaluation. Smaller
+    # recipes measured worse: 30 epochs on 4,000 steps per cell fell at once everywhere, 100 epochs
+    # on 10,000 steps per cell walked a third of the episodes.
     "quick": Preset(
-        steps_per_cell=4000,
-        episode_s=10.0,
+        steps_per_cell=25_000,
+        episode_s=5.0,
         envs=8,
-        epochs=30,
+        epochs=150,
         batch=4000,
         eval_episodes=3,
         eval_duration=20.0,
