@@ -278,7 +278,6 @@ def _eval(args) -> int:
     from biro_model.perturbations import parse_perturbations
     from eval.controllers import parse_controller
     from eval.evaluate import EvalConfig, evaluate
-    from eval.report import plot_results, table_markdown, write_json
 
     controllers = dict(parse_controller(spec, args.seed) for spec in args.controller)
     config = EvalConfig(
@@ -301,33 +300,27 @@ def _eval(args) -> int:
         workers=args.workers or os.cpu_count(),
     )
     results["command"] = "birodiff " + " ".join(sys.argv[1:])
-    write_json(out / "results.json", results)
-    (out / "table.md").write_text(table_markdown(results))
-    plot_results(results, out / "results.png")
-    if args.json:
+    return _print_results(results, out, args.json)
+
+
+def _print_results(results: dict, out, as_json: bool) -> int:
+    from eval.report import table_markdown, write_outputs
+
+    paths = write_outputs(results, out)
+    if as_json:
         print(json.dumps({"cells": results["cells"], "out": str(out)}, indent=2))
     else:
         print(table_markdown(results))
-        print(f"wrote {out / 'results.json'}, {out / 'table.md'}, {out / 'results.png'}")
+        print("wrote " + ", ".join(str(p) for p in paths.values()))
     return 0
 
 
 def _report(args) -> int:
     from pathlib import Path
 
-    from eval.report import combine_results, plot_results, table_markdown, write_json
+    from eval.report import combine_results
 
-    results = combine_results(args.results)
-    out = Path(args.out)
-    write_json(out / "results.json", results)
-    (out / "table.md").write_text(table_markdown(results))
-    plot_results(results, out / "results.png")
-    if args.json:
-        print(json.dumps({"cells": results["cells"], "out": str(out)}, indent=2))
-    else:
-        print(table_markdown(results))
-        print(f"wrote {out / 'results.json'}, {out / 'table.md'}, {out / 'results.png'}")
-    return 0
+    return _print_results(combine_results(args.results), Path(args.out), args.json)
 
 
 def _pipeline(args) -> int:

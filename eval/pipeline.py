@@ -20,7 +20,7 @@ from diffusion.config import TrainConfig
 from diffusion.train import train
 from eval.controllers import parse_controller
 from eval.evaluate import EvalConfig, evaluate
-from eval.report import plot_results, table_markdown, write_json
+from eval.report import write_outputs
 
 
 @dataclass(frozen=True)
@@ -145,8 +145,6 @@ def run_pipeline(preset: str, out: str | Path, seed: int = 0, progress: bool = T
         "merged_steps": merged.steps,
         "train": summary,
     }
-    write_json(out / "results.json", results)
-    (out / "table.md").write_text(table_markdown(results))
-    plot_results(results, out / "results.png")
+    write_outputs(results, out)
     (out / "pipeline.json").write_text(json.dumps(results["pipeline"], indent=2, default=str))
     return results

@@ -41,6 +41,18 @@ def write_json(path: Path, payload: dict) -> Path:
     return path
 
 
+def write_outputs(results: dict, out: str | Path) -> dict[str, Path]:
+    """results.json, table.md and results.png in ``out`` (each written atomically)."""
+    out = Path(out)
+    paths = {"results": out / "results.json", "table": out / "table.md", "plot": out / "results.png"}
+    write_json(paths["results"], results)
+    tmp = out / "table.md.tmp"
+    tmp.write_text(table_markdown(results))
+    os.replace(tmp, paths["table"])
+    plot_results(results, paths["plot"])
+    return paths
+
+
 def parse_sweep_top(text: str) -> float:
     from eval.evaluate import parse_sweep
 
