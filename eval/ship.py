@@ -22,13 +22,16 @@ import torch
 
 from biro_model.errors import ConfigError
 from diffusion import checkpoint
+from eval.report import write_json
 from rl_teacher.train import code_revision
 
 
-def _write_json(path: Path, payload: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(payload, indent=2, default=str) + "\n")
-    os.replace(tmp, path)
+def _copy_curve(run_dir: Path, out: Path) -> None:
+    for name in ("curve.csv", "curve.png"):
+        if (run_dir / name).exists():
+            tmp = out / (name + ".tmp")
+            shutil.copyfile(run_dir / name, tmp)
+            os.replace(tmp, out / name)
 
 
 def machine() -> str:
@@ -62,15 +65,8 @@ def ship_run(
     kind, model, normalizer, info, payload = checkpoint.load(best, use_ema=True)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    from diffusion.config import DiffusionConfig
-
-    config = DiffusionConfig(**json.loads(payload["config_json"]))
-    checkpoint.save(out / "policy.pt", kind, config, model, normalizer, info)
-    for name in ("curve.csv", "curve.png"):
-        if (best.parent / name).exists():
-            tmp = out / (name + ".tmp")
-            shutil.copyfile(best.parent / name, tmp)
-            os.replace(tmp, out / name)
+    checkpoint.save(out / "policy.pt", kind, model.config, model, normalizer, info)
+    _copy_curve(best.parent, out)
     curve = info.get("curve", [])
     manifest = {
         "artefact": str(out / "policy.pt"),
@@ -101,7 +97,7 @@ def ship_run(
             manifest["evaluation"] = old.get("evaluation")  # the same weights keep their measurement
     if evaluation is not None:
         manifest["evaluation"] = evaluation_cells(evaluation, controller or kind)
-    _write_json(out / "manifest.json", manifest)
+    write_json(out / "manifest.json", manifest)
     return out
 
 
@@ -112,7 +108,7 @@ def add_evaluation(folder: str | Path, evaluation: str | Path, controller: str) 
         raise ConfigError(f"{path}: no manifest to add the evaluation to")
     manifest = json.loads(path.read_text())
     manifest["evaluation"] = evaluation_cells(evaluation, controller)
-    _write_json(path, manifest)
+    write_json(path, manifest)
     return path
 
 
@@ -127,10 +123,7 @@ def ship_rl(run_checkpoint: str | Path, out: str | Path, command: str) -> Path:
     tmp = out / "policy.pt.tmp"
     shutil.copyfile(src, tmp)
     os.replace(tmp, out / "policy.pt")
-    for name in ("curve.csv", "curve.png"):
-        if (src.parent / name).exists():
-            shutil.copyfile(src.parent / name, out / (name + ".tmp"))
-            os.replace(out / (name + ".tmp"), out / name)
+    _copy_curve(src.parent, out)
     config = json.loads(state["config_json"])
     manifest = {
         "artefact": str(out / "policy.pt"),
@@ -147,5 +140,5 @@ def ship_rl(run_checkpoint: str | Path, out: str | Path, command: str) -> Path:
         "code_revision": code_revision(),
         "evaluation": None,
     }
-    _write_json(out / "manifest.json", manifest)
+    write_json(out / "manifest.json", manifest)
     return out
