@@ -32,7 +32,8 @@ test: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .
 	$(BIN)/pytest
 
-# The recipe of the shipped checkpoints (about 30 min on 2 idle CPU cores, after the RL teacher):
+# The recipe of the shipped checkpoints (measured here: data 2 min; the four trainings 39 min,
+# sharing the 2 CPU cores with evaluations):
 # demos of both teachers in the training cells (Table I: flat and 5.7/10.2 deg slopes at 0.3 and
 # 1.0 m/s; the MPC teacher only where it walks), merged with checks, then the four trainings.
 DATA ?= runs/data

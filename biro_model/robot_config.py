@@ -41,7 +41,7 @@ class ContactConfig:
     single one, so the ground felt several times stiffer there: a policy trained on that soft plane
     fell within 1.4 s on a perfectly flat heightfield. The stiffest stable setting at the 5 ms
     physics step (time constant = 2 x step, impedance 0.95..0.99) halves the sinking to ~1 cm at
-    touchdown and makes one and many contacts behave alike: the same policy then walks on flat
+    touchdown (0.3 m/s) and makes one and many contacts behave alike: the same policy then walks on flat
     heightfields, rough ground and rough slopes.
     """
 

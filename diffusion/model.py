@@ -51,15 +51,19 @@ class DiffusionNet(nn.Module):
 
             W [x; z; e_t] + b = W_x x + W_z z + (E W_e^T)[t] + b
 
-        E (steps, 128) is the embedding of every step, so the time block costs one (steps, 128) x
-        (128, 256) product per call instead of (B, 128) x (128, 256): 7% of the network's FLOPs.
+        E (steps, 128) is the embedding of every step. For a training batch (B > steps) the time
+        block costs one (steps, 128) x (128, 256) product instead of (B, 128) x (128, 256): 7% of the
+        network's FLOPs; a small sampling batch gathers its rows of E first, the cheaper order there.
         """
         first = self.denoiser[0]
         a, z = self.config.action_dim, self.config.latent_dim
         weight = first.weight  # (hidden, a + z + time_embedding)
-        table = self.time_table() @ weight[:, a + z :].T  # (steps, hidden)
+        w_time = weight[:, a + z :]
         # index_select: its backward (index_add) sums rows in a fixed order, so training stays bit-reproducible.
-        time = torch.index_select(table, 0, t)
+        if len(t) > self.config.steps:
+            time = torch.index_select(self.time_table() @ w_time.T, 0, t)  # (steps, hidden) -> (B, hidden)
+        else:
+            time = torch.index_select(self.time_table(), 0, t) @ w_time.T  # (B, 128) -> (B, hidden)
         h = noisy_action @ weight[:, :a].T + latent @ weight[:, a : a + z].T + time + first.bias
         return self.denoiser[1:](h)
 

@@ -1,8 +1,8 @@
 """The diffusion policy (and the BC baseline) as a controller: observations in, joint targets out.
 
-Sampling uses the compiled fast path for one robot (the real-time case) and its layer-by-layer
-batched form for up to FAST_MAX_BATCH robots (an evaluation cell), and the reference PyTorch
-samplers beyond. Noise comes from a seeded generator.
+Sampling uses the compiled fast path: for one robot (the real-time case), and robot by robot for
+up to FAST_MAX_BATCH robots (an evaluation cell); the batched PyTorch samplers beyond. Noise comes
+from a seeded generator.
 """
 
 from __future__ import annotations

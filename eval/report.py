@@ -108,7 +108,7 @@ def _ours(cells: list[dict], controller: str, kind: str, speed: float, sweeps: d
         best, tried = found["hardest_survived"], [t["value"] for t in found.get("tried", [])]
         if best is None:
             return f"fails at {tried[0]:g} deg" if tried else "fail"
-        top = tried and best == tried[-1] and found.get("sweep") and best >= parse_sweep_top(found["sweep"])
+        top = "sweep" in found and best >= parse_sweep_top(found["sweep"])
         return f"up to {best:g} deg" + (" (top of the sweep)" if top else "")
     rows = [
         c

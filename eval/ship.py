@@ -35,7 +35,8 @@ def _copy_curve(run_dir: Path, out: Path) -> None:
 
 
 def machine() -> str:
-    return f"{os.cpu_count()}-core {platform.machine()} CPU ({platform.processor() or 'unknown model'}), no GPU"
+    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU"
+    return f"{os.cpu_count()}-core {platform.machine()} CPU ({platform.processor() or 'unknown model'}), {gpu}"
 
 
 def evaluation_cells(results_path: str | Path, controller: str) -> dict:
