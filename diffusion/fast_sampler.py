@@ -5,8 +5,11 @@ Per network (once):  E[t] = W1_e @ emb(t) + b1 for all T steps  (the time embedd
 Per control step:    z = M(obs); c = W1_z @ z  (the latent's share, once, not T times).
 Per denoising step:  h = gelu(W1_x @ x + c + E[t]); 6 x h = gelu(W h + b); eps = W_out h + b_out;
                      x0 = clamp((x - sqrt(1 - abar) eps) / sqrt(abar)); x = c0 x0 + ct x + sigma n.
-Compiled with numba (float32); GELU's erf by a vectorisable rational approximation (< 1e-7). Matches the
-PyTorch reference sampler to ~1e-6 for the same noise.
+Compiled with numba (float32). The 256-wide layers (the first and the six hidden ones, ~99% of the
+multiply-adds) go through ``simd_dense``: a register-blocked kernel with GELU fused, the weights
+64-byte aligned and the width padded to whole vectors. GELU's erf by a rational approximation
+(< 1e-7). Matches the PyTorch reference sampler to ~1e-6 for the same noise; measured 0.8-1.0 ms per
+60-step action on one core here, 20-24x the eager reference (``birodiff bench sampler``).
 """
 
 from __future__ import annotations
@@ -19,49 +22,14 @@ from numba import njit
 
 from diffusion.model import DiffusionNet, sinusoidal_embedding
 from diffusion.schedule import Schedule
-
-SQRT_HALF = 1.0 / math.sqrt(2.0)
-
-
-# erf(x) ~ x P(x^2) / Q(x^2) on [-4, 4] (+-1 beyond in float32): the rational approximation used by
-# Eigen/XLA for float erf; measured max |error| 6.5e-8 against math.erf. No exp, so it vectorises.
-ERF_P = (
-    -1.60960333262415e-02,
-    -2.95459980854025e-03,
-    -7.34990630326855e-04,
-    -5.69250639462346e-05,
-    -2.10102402082508e-06,
-    2.77068142495902e-08,
-    -2.72614225801306e-10,
-)
-ERF_Q = (
-    -1.42647390514189e-02,
-    -7.37332916720468e-03,
-    -1.68282697438203e-03,
-    -2.13374055278905e-04,
-    -1.45660718464996e-05,
-)
-
-
-@njit(cache=True, fastmath=True, inline="always")
-def _gelu(v):
-    """Exact GELU 0.5 v (1 + erf(v / sqrt 2)), in place."""
-    p0, p1, p2, p3, p4, p5, p6 = ERF_P
-    q0, q1, q2, q3, q4 = ERF_Q
-    for i in range(v.shape[0]):
-        u = min(max(v[i] * SQRT_HALF, -4.0), 4.0)
-        u2 = u * u
-        p = u * (p0 + u2 * (p1 + u2 * (p2 + u2 * (p3 + u2 * (p4 + u2 * (p5 + u2 * p6))))))
-        q = q0 + u2 * (q1 + u2 * (q2 + u2 * (q3 + u2 * q4)))
-        v[i] = 0.5 * v[i] * (1.0 + p / q)
+from diffusion.simd_dense import SQRT_HALF, aligned, dense_gelu, padded_width
 
 
 @njit(cache=True, fastmath=True, inline="always")
 def _dense(weight_t, bias, x, out):
-    """out = W x + b with W stored transposed (in, out): column updates vectorise over out.
+    """out = W x + b with W stored transposed (in, out), for the narrow output layer (256 -> 6).
 
-    Eight input rows per pass over ``out``: out is loaded and stored once per 8 multiply-adds
-    instead of once per 1 (1.6x faster than one row per pass, measured on 256 x 256).
+    Eight input rows per pass over ``out``: out is loaded and stored once per 8 multiply-adds.
     """
     n_in, n_out = weight_t.shape
     out[:] = bias
@@ -103,19 +71,16 @@ def _sample(
     width = hidden_b.shape[1]
     h = np.empty(width, dtype=np.float32)
     g = np.empty(width, dtype=np.float32)
+    first_bias = np.empty(width, dtype=np.float32)
     eps = np.empty(x.shape[0], dtype=np.float32)
     for k in range(timesteps.shape[0]):
         t = timesteps[k]
         for i in range(width):
-            h[i] = latent_part[i] + time_part[t, i]
-        for j in range(x.shape[0]):
-            for i in range(width):
-                h[i] += w_x[j, i] * x[j]
-        _gelu(h)
+            first_bias[i] = latent_part[i] + time_part[t, i]
+        dense_gelu(w_x, first_bias, x, h)
         for layer in range(hidden_w.shape[0]):
-            _dense(hidden_w[layer], hidden_b[layer], h, g)
-            _gelu(g)
-            h[:] = g
+            dense_gelu(hidden_w[layer], hidden_b[layer], h, g)
+            h, g = g, h
         _dense(out_w, out_b, h, eps)
         for j in range(x.shape[0]):
             x0 = (x[j] - sqrt_one_minus[k] * eps[j]) / sqrt_abar[k]
@@ -142,14 +107,22 @@ class FastSampler:
         layers = _linears(net.denoiser)
         first = layers[0]
         a, z = cfg.action_dim, cfg.latent_dim
+        # The hidden width padded to whole SIMD vectors: padded units have zero weights and bias, so
+        # their pre-activation is 0, gelu(0) = 0, and they add nothing downstream.
+        width = padded_width(cfg.denoiser_hidden)
+        pad = lambda m, rows, cols: np.pad(m, ((0, rows - m.shape[0]), (0, cols - m.shape[1])))  # noqa: E731
         w1 = f32(first.weight)
-        self.w_x, self.w_z = np.ascontiguousarray(w1[:, :a].T), np.ascontiguousarray(w1[:, a : a + z])
+        self.w_x = aligned(pad(w1[:, :a].T, a, width))  # (a, width)
+        self.w_z = pad(w1[:, a : a + z], width, z)  # (width, z)
         steps = np.arange(schedule.steps)
         embedding = sinusoidal_embedding(torch.as_tensor(steps), cfg.time_embedding).numpy().astype(np.float32)
-        self.time_part = np.ascontiguousarray(embedding @ w1[:, a + z :].T + f32(first.bias), dtype=np.float32)
-        self.hidden_w = np.ascontiguousarray(np.stack([f32(m.weight).T for m in layers[1:-1]]))  # (layers, in, out)
-        self.hidden_b = np.stack([f32(m.bias) for m in layers[1:-1]])
-        self.out_w, self.out_b = np.ascontiguousarray(f32(layers[-1].weight).T), f32(layers[-1].bias)
+        time_part = embedding @ w1[:, a + z :].T + f32(first.bias)  # (T, hidden)
+        self.time_part = aligned(pad(time_part, schedule.steps, width))
+        hidden = layers[1:-1]
+        self.hidden_w = aligned(np.stack([pad(f32(m.weight).T, width, width) for m in hidden]))  # (layers, in, out)
+        self.hidden_b = aligned(np.stack([np.pad(f32(m.bias), (0, width - cfg.denoiser_hidden)) for m in hidden]))
+        self.out_w = aligned(pad(f32(layers[-1].weight).T, width, a))
+        self.out_b = f32(layers[-1].bias)
         self.clip = float(cfg.clip_sample or 0.0)
         self.action_dim = a
         self._set_schedule(schedule, ddim_steps)
@@ -208,9 +181,9 @@ class FastSampler:
     def sample_batch(self, obs: np.ndarray, noise: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """obs (B, 150) normalised, noise (steps + 1, B, 6) -> actions (B, 6) normalised.
 
-        Robot by robot through the batch-1 kernel: a layer-by-layer batched kernel sharing each weight
-        row across robots measured slower (2.9 vs 1.9 ms per robot at B = 10): at these sizes the
-        kernel is bound by its multiply-adds, not by reading the weights.
+        Robot by robot through the batch-1 kernel, whose 1.5 MB of weights stay in this core's L2
+        from one robot to the next (a layer-by-layer batched numba kernel measured slower than the
+        batch-1 path already before the SIMD kernel: 2.9 vs 1.9 ms per robot at B = 10).
         """
         noise = np.asarray(noise, dtype=np.float32)
         return np.stack([self.sample(o, noise[:, b], deterministic) for b, o in enumerate(obs)])

@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 import torch
+from numba import njit
 
 from diffusion import checkpoint
 from diffusion.config import DiffusionConfig, TrainConfig
@@ -9,6 +10,7 @@ from diffusion.model import BCNet, DiffusionNet
 from diffusion.normalizer import Normalizer
 from diffusion.samplers import ddim_sample, ddpm_sample
 from diffusion.schedule import make_schedule
+from diffusion.simd_dense import TILE, VEC, aligned, dense, dense_gelu
 from diffusion.train import NoiseLoss, train
 from eval.bench_data import synthetic_dataset
 
@@ -80,6 +82,41 @@ def test_fast_path_equals_the_reference(sampler):
     assert np.abs(one - ref[0].numpy()).max() < 1e-4
     batch = fast.sample_batch(obs.numpy(), noise.numpy(), deterministic=det)  # an evaluation cell's robots
     assert batch.shape == (5, 6) and np.abs(batch - ref.numpy()).max() < 1e-4
+
+
+@njit
+def _dense_both(w, b, x, out, out_gelu):
+    dense(w, b, x, out)
+    dense_gelu(w, b, x, out_gelu)
+
+
+@pytest.mark.parametrize("n_in,n_out", [(6, VEC), (37, VEC * TILE), (256, VEC * TILE + 3 * VEC), (5, 2 * VEC * TILE)])
+def test_simd_dense_layer_equals_numpy(n_in, n_out):
+    rng = np.random.default_rng(n_in)
+    w = aligned(rng.normal(size=(n_in, n_out)) / np.sqrt(n_in))
+    b, x = rng.normal(size=n_out).astype(np.float32), rng.normal(size=n_in).astype(np.float32)
+    out, out_gelu = np.full(n_out, np.nan, np.float32), np.full(n_out, np.nan, np.float32)
+    _dense_both(w, b, x, out, out_gelu)
+    ref = x.astype(np.float64) @ w + b
+    np.testing.assert_allclose(out, ref, atol=1e-5)
+    np.testing.assert_allclose(out_gelu, torch.nn.functional.gelu(torch.as_tensor(ref)).numpy(), atol=1e-5)
+
+
+def test_simd_dense_refuses_a_strided_matrix():
+    w = np.zeros((8, 2 * VEC), np.float32)[:, ::2]
+    with pytest.raises(Exception, match="C-contiguous float32"):
+        vec = np.zeros(VEC, np.float32)
+        _dense_both(w, vec, np.zeros(8, np.float32), vec, vec.copy())
+
+
+def test_fast_path_pads_a_width_that_is_not_whole_vectors():
+    torch.manual_seed(1)
+    cfg = DiffusionConfig(denoiser_hidden=VEC + 5, denoiser_layers=3)
+    net, s = DiffusionNet(cfg).eval(), make_schedule(cfg)
+    obs, noise = torch.randn(1, 150), torch.randn(cfg.steps + 1, 1, 6)
+    ref = ddpm_sample(net, s, obs, noise=noise)
+    one = FastSampler(net, s).sample(obs[0].numpy(), noise[:, 0].numpy())
+    assert np.abs(one - ref[0].numpy()).max() < 1e-4
 
 
 def test_batched_sampling_is_per_robot():
