@@ -8,8 +8,10 @@ Per denoising step:  h = gelu(W1_x @ x + c + E[t]); 6 x h = gelu(W h + b); eps =
 Compiled with numba (float32). The 256-wide layers (the first and the six hidden ones, ~99% of the
 multiply-adds) go through ``simd_dense``: a register-blocked kernel with GELU fused, the weights
 64-byte aligned and the width padded to whole vectors. GELU's erf by a rational approximation
-(< 1e-7). Matches the PyTorch reference sampler to ~1e-6 for the same noise; measured 0.8-1.0 ms per
-60-step action on one core here, 20-24x the eager reference (``birodiff bench sampler``).
+(< 1e-7). One loop serves one robot and many: the hidden layers of a batch share each weight load.
+Matches the PyTorch reference sampler to ~1e-6 for the same noise; measured 0.9-1.0 ms per 60-step
+action on one core here, 19-23x the eager reference, and 0.46 ms per action for 10 robots at once
+(``birodiff bench sampler``).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from numba import njit
 
 from diffusion.model import DiffusionNet, sinusoidal_embedding
 from diffusion.schedule import Schedule
-from diffusion.simd_dense import SQRT_HALF, aligned, dense_gelu, padded_width
+from diffusion.simd_dense import SQRT_HALF, aligned, dense_gelu, dense_gelu_batch, padded_width
 
 
 @njit(cache=True, fastmath=True, inline="always")
@@ -68,28 +70,31 @@ def _sample(
     timesteps,
     deterministic,
 ):
-    width = hidden_b.shape[1]
-    h = np.empty(width, dtype=np.float32)
-    g = np.empty(width, dtype=np.float32)
+    """x (B, a) starts as the first noise and ends as the actions; latent_part (B, width)."""
+    batch, width = x.shape[0], hidden_b.shape[1]
+    h = np.empty((batch, width), dtype=np.float32)
+    g = np.empty((batch, width), dtype=np.float32)
     first_bias = np.empty(width, dtype=np.float32)
-    eps = np.empty(x.shape[0], dtype=np.float32)
+    eps = np.empty(x.shape[1], dtype=np.float32)
     for k in range(timesteps.shape[0]):
         t = timesteps[k]
-        for i in range(width):
-            first_bias[i] = latent_part[i] + time_part[t, i]
-        dense_gelu(w_x, first_bias, x, h)
-        for layer in range(hidden_w.shape[0]):
-            dense_gelu(hidden_w[layer], hidden_b[layer], h, g)
+        for r in range(batch):  # first layer: 6 noisy-action inputs on the latent's + time's share
+            for i in range(width):
+                first_bias[i] = latent_part[r, i] + time_part[t, i]
+            dense_gelu(w_x, first_bias, x[r], h[r])
+        for layer in range(hidden_w.shape[0]):  # the robots share each weight load
+            dense_gelu_batch(hidden_w[layer], hidden_b[layer], h, g)
             h, g = g, h
-        _dense(out_w, out_b, h, eps)
-        for j in range(x.shape[0]):
-            x0 = (x[j] - sqrt_one_minus[k] * eps[j]) / sqrt_abar[k]
-            if clip > 0:
-                x0 = min(max(x0, -clip), clip)
-            value = c0[k] * x0 + ct[k] * x[j]
-            if not deterministic and sigma[k] > 0:
-                value += sigma[k] * noise[k + 1, j]
-            x[j] = value
+        for r in range(batch):
+            _dense(out_w, out_b, h[r], eps)
+            for j in range(x.shape[1]):
+                x0 = (x[r, j] - sqrt_one_minus[k] * eps[j]) / sqrt_abar[k]
+                if clip > 0:
+                    x0 = min(max(x0, -clip), clip)
+                value = c0[k] * x0 + ct[k] * x[r, j]
+                if not deterministic and sigma[k] > 0:
+                    value += sigma[k] * noise[k + 1, r, j]
+                x[r, j] = value
     return x
 
 
@@ -147,19 +152,29 @@ class FastSampler:
         self.timesteps = t.astype(np.int64)
 
     def latent(self, obs: np.ndarray) -> np.ndarray:
+        """The latent MLP M: obs (..., 150) -> (..., latent_dim)."""
         h = np.asarray(obs, dtype=np.float32)
         for k, (w, b) in enumerate(self.latent_layers):
-            h = w @ h + b
+            h = h @ w.T + b
             if k < len(self.latent_layers) - 1:
                 h = 0.5 * h * (1.0 + _erf(h * SQRT_HALF))
         return h
 
     def sample(self, obs: np.ndarray, noise: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """obs (150,) normalised, noise (steps + 1, 6) -> action (6,) normalised."""
-        latent_part = (self.w_z @ self.latent(obs)).astype(np.float32)
-        x = np.array(noise[0], dtype=np.float32)
+        noise = np.asarray(noise, dtype=np.float32)
+        return self.sample_batch(np.asarray(obs)[None], noise[:, None], deterministic)[0]
+
+    def sample_batch(self, obs: np.ndarray, noise: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """obs (B, 150) normalised, noise (steps + 1, B, 6) -> actions (B, 6) normalised.
+
+        Each robot's numbers are those of batch 1; the hidden layers take the robots in groups of
+        up to 8 per weight load (0.37 vs 0.72 ms per robot at B = 10 for the hidden layers).
+        """
+        latent_part = np.ascontiguousarray(self.latent(obs) @ self.w_z.T, dtype=np.float32)  # (B, width)
+        noise = np.ascontiguousarray(noise, dtype=np.float32)
         return _sample(
-            x,
+            noise[0].copy(),
             latent_part,
             self.time_part,
             self.w_x,
@@ -172,21 +187,11 @@ class FastSampler:
             self.c0,
             self.ct,
             self.sigma,
-            np.asarray(noise, dtype=np.float32),
+            noise,
             self.clip,
             self.timesteps,
             deterministic,
         )
-
-    def sample_batch(self, obs: np.ndarray, noise: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        """obs (B, 150) normalised, noise (steps + 1, B, 6) -> actions (B, 6) normalised.
-
-        Robot by robot through the batch-1 kernel, whose 1.5 MB of weights stay in this core's L2
-        from one robot to the next (a layer-by-layer batched numba kernel measured slower than the
-        batch-1 path already before the SIMD kernel: 2.9 vs 1.9 ms per robot at B = 10).
-        """
-        noise = np.asarray(noise, dtype=np.float32)
-        return np.stack([self.sample(o, noise[:, b], deterministic) for b, o in enumerate(obs)])
 
 
 _erf = np.vectorize(math.erf, otypes=[np.float32])

@@ -12,6 +12,8 @@ these Xeons and reloads and stores ``out`` on every pass over the inputs. Here a
 
 so the weights stream through once, one fused multiply-add per 16 weights, and nothing else touches
 memory. On a 256 x 256 layer chain this is 2.1x the numba loop (measured, see ``bench sampler``).
+Batch 1 is bound by streaming the weights from L2; ``dense_gelu_batch`` feeds each loaded weight
+vector to up to 8 robots' accumulators, which halves the cost per robot at an evaluation cell's 10.
 Weights should be 64-byte aligned (``aligned``): an unaligned zmm load spans two cache lines, 25%
 slower here. Emitted as LLVM IR through a numba intrinsic, so the callers stay cached numba code.
 """
@@ -57,6 +59,9 @@ def _host_has_avx512() -> bool:
 # Lanes per vector and vectors per register tile: 16 x 16 zmm accumulators (of 32 registers) with
 # AVX-512, 8 x 8 ymm (of 16) otherwise, leaving registers for the broadcast and the loads.
 VEC, TILE = (16, 16) if _host_has_avx512() else (8, 8)
+# Robots per pass of the batched kernel, largest first: each weight vector feeds a group's
+# accumulators (TILE / size vectors per robot), so B robots read the weights ~B / 8 times, not B.
+GROUPS = (8, 4, 2, 1)
 ALIGN = 64
 
 
@@ -70,86 +75,138 @@ def aligned(array: np.ndarray, align: int = ALIGN) -> np.ndarray:
     return out
 
 
-def _emit(context, builder, signature, args, gelu: bool):
-    f32 = ir.FloatType()
-    vty = ir.VectorType(f32, VEC)
-    i32 = ir.IntType(32)
-    arrays = [context.make_array(t)(context, builder, a) for t, a in zip(signature.args, args, strict=True)]
-    w, b, x, out = arrays
-    n_in, n_out = cgutils.unpack_tuple(builder, w.shape, 2)
-    intp = n_out.type
-    const = lambda v: ir.Constant(intp, v)  # noqa: E731
-    splat = lambda v: ir.Constant(vty, [ir.Constant(f32, float(v))] * VEC)  # noqa: E731
-    vfunc = lambda name, n: cgutils.get_or_insert_function(  # noqa: E731
-        builder.module, ir.FunctionType(vty, [vty] * n), f"llvm.{name}.v{VEC}f32"
-    )
-    fma, vmin, vmax = vfunc("fma", 3), vfunc("minnum", 2), vfunc("maxnum", 2)
+class _Emitter:
+    """LLVM IR for out_r = act(W x_r + b) over a group of robots r that share each weight load."""
 
-    zeros = ir.Constant(ir.VectorType(i32, VEC), [0] * VEC)
+    def __init__(self, context, builder, gelu: bool):
+        self.builder, self.gelu = builder, gelu
+        self.f32, self.i32 = ir.FloatType(), ir.IntType(32)
+        self.vty = ir.VectorType(self.f32, VEC)
+        self.intp = context.get_value_type(types.intp)
+        vfunc = lambda name, n: cgutils.get_or_insert_function(  # noqa: E731
+            builder.module, ir.FunctionType(self.vty, [self.vty] * n), f"llvm.{name}.v{VEC}f32"
+        )
+        self.fma, self.vmin, self.vmax = vfunc("fma", 3), vfunc("minnum", 2), vfunc("maxnum", 2)
 
-    def broadcast(scalar):
-        v = builder.insert_element(ir.Constant(vty, ir.Undefined), scalar, ir.Constant(i32, 0))
-        return builder.shuffle_vector(v, ir.Constant(vty, ir.Undefined), zeros)
+    def const(self, value):
+        return ir.Constant(self.intp, value)
 
-    def vptr(data, offset):
-        return builder.bitcast(builder.gep(data, [offset]), vty.as_pointer())
+    def splat(self, value):
+        return ir.Constant(self.vty, [ir.Constant(self.f32, float(value))] * VEC)
 
-    def activation(v):
+    def broadcast(self, scalar):
+        bu, undef = self.builder, ir.Constant(self.vty, ir.Undefined)
+        v = bu.insert_element(undef, scalar, ir.Constant(self.i32, 0))
+        return bu.shuffle_vector(v, undef, ir.Constant(ir.VectorType(self.i32, VEC), [0] * VEC))
+
+    def vptr(self, data, offset):
+        return self.builder.bitcast(self.builder.gep(data, [offset]), self.vty.as_pointer())
+
+    def activation(self, v):
         """GELU 0.5 v (1 + erf(v / sqrt 2)) with the rational erf above (Horner in u^2)."""
-        u = builder.call(vmin, [builder.call(vmax, [builder.fmul(v, splat(SQRT_HALF)), splat(-4.0)]), splat(4.0)])
-        u2 = builder.fmul(u, u)
+        bu, splat = self.builder, self.splat
+        u = bu.call(self.vmin, [bu.call(self.vmax, [bu.fmul(v, splat(SQRT_HALF)), splat(-4.0)]), splat(4.0)])
+        u2 = bu.fmul(u, u)
         p = splat(ERF_P[-1])
         for c in reversed(ERF_P[:-1]):
-            p = builder.call(fma, [u2, p, splat(c)])
+            p = bu.call(self.fma, [u2, p, splat(c)])
         q = splat(ERF_Q[-1])
         for c in reversed(ERF_Q[:-1]):
-            q = builder.call(fma, [u2, q, splat(c)])
-        erf = builder.fdiv(builder.fmul(u, p), q)
-        return builder.fmul(builder.fmul(v, splat(0.5)), builder.fadd(erf, splat(1.0)))
+            q = bu.call(self.fma, [u2, q, splat(c)])
+        erf = bu.fdiv(bu.fmul(u, p), q)
+        return bu.fmul(bu.fmul(v, splat(0.5)), bu.fadd(erf, splat(1.0)))
 
-    def tiles(first, count, width):
-        """``count`` tiles of ``width`` vectors from output index ``first``."""
-        accs = [cgutils.alloca_once(builder, vty) for _ in range(width)]
-        with cgutils.for_range(builder, count) as tile:
-            base = builder.add(first, builder.mul(tile.index, const(VEC * width)))
+    def tiles(self, w, n_in, n_out, b, robots, first, count, width):
+        """``count`` tiles of ``width`` vectors from output ``first``; robots: [(x_ptr, out_ptr)]."""
+        bu, const = self.builder, self.const
+        accs = [[cgutils.alloca_once(bu, self.vty) for _ in range(width)] for _ in robots]
+        with cgutils.for_range(bu, count) as tile:
+            base = bu.add(first, bu.mul(tile.index, const(VEC * width)))
             for k in range(width):
-                builder.store(builder.load(vptr(b.data, builder.add(base, const(VEC * k))), align=4), accs[k])
-            with cgutils.for_range(builder, n_in) as row:
-                xj = broadcast(builder.load(builder.gep(x.data, [row.index])))
-                start = builder.add(builder.mul(row.index, n_out), base)
+                bias = bu.load(self.vptr(b, bu.add(base, const(VEC * k))), align=4)
+                for acc in accs:
+                    bu.store(bias, acc[k])
+            with cgutils.for_range(bu, n_in) as row:
+                xs = [self.broadcast(bu.load(bu.gep(x, [row.index]))) for x, _ in robots]
+                start = bu.add(bu.mul(row.index, n_out), base)
                 for k in range(width):
-                    wk = builder.load(vptr(w.data, builder.add(start, const(VEC * k))), align=4)
-                    builder.store(builder.call(fma, [wk, xj, builder.load(accs[k])]), accs[k])
-            for k in range(width):
-                v = builder.load(accs[k])
-                builder.store(activation(v) if gelu else v, vptr(out.data, builder.add(base, const(VEC * k))), align=4)
+                    wk = bu.load(self.vptr(w, bu.add(start, const(VEC * k))), align=4)
+                    for xj, acc in zip(xs, accs, strict=True):
+                        bu.store(bu.call(self.fma, [wk, xj, bu.load(acc[k])]), acc[k])
+            for (_, out), acc in zip(robots, accs, strict=True):
+                for k in range(width):
+                    v = bu.load(acc[k])
+                    v = self.activation(v) if self.gelu else v
+                    bu.store(v, self.vptr(out, bu.add(base, const(VEC * k))), align=4)
 
-    whole = builder.udiv(n_out, const(VEC * TILE))
-    tiles(const(0), whole, TILE)
-    done = builder.mul(whole, const(VEC * TILE))
-    tiles(done, builder.udiv(builder.sub(n_out, done), const(VEC)), 1)  # the rest, one vector a tile
+    def layer(self, w, n_in, n_out, b, robots):
+        """Whole tiles of TILE / len(robots) vectors per robot, then the rest one vector a tile."""
+        bu, const = self.builder, self.const
+        width = max(TILE // len(robots), 1)
+        whole = bu.udiv(n_out, const(VEC * width))
+        self.tiles(w, n_in, n_out, b, robots, const(0), whole, width)
+        done = bu.mul(whole, const(VEC * width))
+        self.tiles(w, n_in, n_out, b, robots, done, bu.udiv(bu.sub(n_out, done), const(VEC)), 1)
+
+
+def _arrays(context, builder, signature, args):
+    return [context.make_array(t)(context, builder, a) for t, a in zip(signature.args, args, strict=True)]
+
+
+def _emit_one(context, builder, signature, args, gelu: bool):
+    w, b, x, out = _arrays(context, builder, signature, args)
+    n_in, n_out = cgutils.unpack_tuple(builder, w.shape, 2)
+    _Emitter(context, builder, gelu).layer(w.data, n_in, n_out, b.data, [(x.data, out.data)])
     return context.get_dummy_value()
 
 
-def _typed(w, b, x, out):
+def _emit_batch(context, builder, signature, args, gelu: bool):
+    """Robots in groups of GROUPS sizes, each weight vector loaded once per group."""
+    w, b, x, out = _arrays(context, builder, signature, args)
+    n_in, n_out = cgutils.unpack_tuple(builder, w.shape, 2)
+    batch, x_stride = cgutils.unpack_tuple(builder, x.shape, 2)
+    out_stride = cgutils.unpack_tuple(builder, out.shape, 2)[1]
+    em, bu = _Emitter(context, builder, gelu), builder
+
+    def robot(index):
+        return bu.gep(x.data, [bu.mul(index, x_stride)]), bu.gep(out.data, [bu.mul(index, out_stride)])
+
+    done = em.const(0)
+    for size in GROUPS:  # as many groups of each size as fit, largest first
+        count = bu.udiv(bu.sub(batch, done), em.const(size))
+        with cgutils.for_range(bu, count) as group:
+            first = bu.add(done, bu.mul(group.index, em.const(size)))
+            em.layer(w.data, n_in, n_out, b.data, [robot(bu.add(first, em.const(r))) for r in range(size)])
+        done = bu.add(done, bu.mul(count, em.const(size)))
+    return context.get_dummy_value()
+
+
+def _typed(w, b, x, out, batch: bool):
     arrays = (w, b, x, out)
     if not all(isinstance(a, types.Array) and a.dtype == types.float32 and a.layout == "C" for a in arrays):
         raise TypeError(f"dense kernel wants C-contiguous float32 arrays, got {arrays}")
-    if (w.ndim, b.ndim, x.ndim, out.ndim) != (2, 1, 1, 1):
-        raise TypeError(f"dense kernel wants W (n_in, n_out) and vectors, got {arrays}")
+    want = (2, 1, 2, 2) if batch else (2, 1, 1, 1)
+    if (w.ndim, b.ndim, x.ndim, out.ndim) != want:
+        raise TypeError(f"dense kernel wants arrays of {want} dimensions (W, b, x, out), got {arrays}")
     return types.void(w, b, x, out)
 
 
 @intrinsic
 def dense(typingctx, w, b, x, out):
     """out = W x + b; W (n_in, n_out), n_out % VEC == 0."""
-    return _typed(w, b, x, out), lambda c, bu, s, a: _emit(c, bu, s, a, gelu=False)
+    return _typed(w, b, x, out, False), lambda c, bu, s, a: _emit_one(c, bu, s, a, gelu=False)
 
 
 @intrinsic
 def dense_gelu(typingctx, w, b, x, out):
     """out = gelu(W x + b); W (n_in, n_out), n_out % VEC == 0."""
-    return _typed(w, b, x, out), lambda c, bu, s, a: _emit(c, bu, s, a, gelu=True)
+    return _typed(w, b, x, out, False), lambda c, bu, s, a: _emit_one(c, bu, s, a, gelu=True)
+
+
+@intrinsic
+def dense_gelu_batch(typingctx, w, b, x, out):
+    """out[r] = gelu(W x[r] + b) for every robot r; x (B, n_in), out (B, n_out), n_out % VEC == 0."""
+    return _typed(w, b, x, out, True), lambda c, bu, s, a: _emit_batch(c, bu, s, a, gelu=True)
 
 
 def padded_width(width: int) -> int:

@@ -41,6 +41,10 @@ def bench_sampler(seconds: float = 2.0, seed: int = 0) -> dict:
         reference_s = _timeit(lambda: ddpm_sample(net, schedule, obs, noise=noise), seconds)
         fast_s = _timeit(lambda: fast.sample(obs[0].numpy(), noise[:, 0].numpy()), seconds)
         ddim_s = _timeit(lambda: ddim.sample(obs[0].numpy(), noise[:11, 0].numpy()), seconds)
+        # An evaluation cell's robots (10) through the fast path: the hidden layers share weight loads.
+        cell_obs = torch.randn(10, cfg.obs_dim).numpy()
+        cell_noise = torch.randn(cfg.steps + 1, 10, cfg.action_dim).numpy()
+        cell_s = _timeit(lambda: fast.sample_batch(cell_obs, cell_noise), seconds)
         ref = ddpm_sample(net, schedule, obs, noise=noise)[0].numpy()
         diff = float(np.abs(fast.sample(obs[0].numpy(), noise[:, 0].numpy()) - ref).max())
         torch.set_num_threads(threads)
@@ -55,6 +59,7 @@ def bench_sampler(seconds: float = 2.0, seed: int = 0) -> dict:
         "speedup": reference_s / fast_s,
         "max_abs_diff": diff,
         "ddim10_ms": ddim_s * 1e3,
+        "fast_batch10_ms_per_action": cell_s / 10 * 1e3,
         "batch256_actions_per_s": 256 / batch_s,
         "control_hz_possible": 1.0 / fast_s,
         "target_speedup": 15.0,

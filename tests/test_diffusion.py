@@ -10,7 +10,7 @@ from diffusion.model import BCNet, DiffusionNet
 from diffusion.normalizer import Normalizer
 from diffusion.samplers import ddim_sample, ddpm_sample
 from diffusion.schedule import make_schedule
-from diffusion.simd_dense import TILE, VEC, aligned, dense, dense_gelu
+from diffusion.simd_dense import TILE, VEC, aligned, dense, dense_gelu, dense_gelu_batch
 from diffusion.train import NoiseLoss, train
 from eval.bench_data import synthetic_dataset
 
@@ -100,6 +100,23 @@ def test_simd_dense_layer_equals_numpy(n_in, n_out):
     ref = x.astype(np.float64) @ w + b
     np.testing.assert_allclose(out, ref, atol=1e-5)
     np.testing.assert_allclose(out_gelu, torch.nn.functional.gelu(torch.as_tensor(ref)).numpy(), atol=1e-5)
+
+
+@njit
+def _dense_batch(w, b, x, out):
+    dense_gelu_batch(w, b, x, out)
+
+
+@pytest.mark.parametrize("robots", [1, 3, 11])  # groups of 8, 2 and 1 robots per weight load
+def test_simd_batched_layer_equals_numpy_robot_by_robot(robots):
+    rng = np.random.default_rng(robots)
+    n_in, n_out = 40, VEC * TILE + VEC
+    w = aligned(rng.normal(size=(n_in, n_out)) / np.sqrt(n_in))
+    b, x = rng.normal(size=n_out).astype(np.float32), rng.normal(size=(robots, n_in)).astype(np.float32)
+    out = np.full((robots, n_out), np.nan, np.float32)
+    _dense_batch(w, b, x, out)
+    ref = torch.nn.functional.gelu(torch.as_tensor(x.astype(np.float64) @ w + b)).numpy()
+    np.testing.assert_allclose(out, ref, atol=1e-5)
 
 
 def test_simd_dense_refuses_a_strided_matrix():
