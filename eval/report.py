@@ -64,12 +64,12 @@ def combine_results(paths: list[str | Path]) -> dict:
 
     The protocol (episodes, duration, seed, perturbations, warm-up) must agree: a table that mixes
     60-s and 10-s cells would read as one measurement. A (controller, terrain, speed) cell measured
-    twice keeps the later file's.
+    twice keeps the later file's cell and episodes (re-measuring a controller replaces its rows).
     """
     if not paths:
         raise ConfigError("report: expected at least one results.json")
     protocol_keys = ("episodes", "duration", "seed", "perturb", "warmup_s")
-    combined, reference, cells, sweeps = None, None, {}, {}
+    combined, reference, cells, sweeps, episodes = None, None, {}, {}, {}
     for path in map(Path, paths):
         if not path.exists():
             raise ConfigError(f"{path}: no such results file")
@@ -81,7 +81,7 @@ def combine_results(paths: list[str | Path]) -> dict:
             raise ConfigError(f"{path}: not an eval results.json ({error})") from error
         protocol = {k: config.get(k) for k in protocol_keys}
         if reference is None:
-            reference, combined = (path, protocol), {"config": dict(config), "episodes": [], "commands": []}
+            reference, combined = (path, protocol), {"config": dict(config), "commands": []}
         else:
             for key in protocol_keys:
                 if protocol[key] != reference[1][key]:
@@ -89,13 +89,17 @@ def combine_results(paths: list[str | Path]) -> dict:
                         f"{path}: config {key!r} is {protocol[key]!r}, but {reference[0]} has "
                         f"{reference[1][key]!r}: only results of one protocol combine"
                     )
+        cell_key = lambda r: (r["controller"], r["terrain"], r["speed"])  # noqa: E731
         for c in results["cells"]:
-            cells[(c["controller"], c["terrain"], c["speed"])] = c
+            cells[cell_key(c)] = c
+            episodes[cell_key(c)] = []
+        for e in results.get("episodes", []):
+            episodes.setdefault(cell_key(e), []).append(e)
         for sw in results.get("sweeps", []):
             sweeps[(sw["controller"], sw.get("kind"), sw["speed"])] = sw
-        combined["episodes"] += results.get("episodes", [])
         combined["commands"].append(results.get("command", str(path)))
     combined["cells"] = list(cells.values())
+    combined["episodes"] = [e for key in cells for e in episodes.get(key, [])]
     combined["sweeps"] = list(sweeps.values())
     combined["config"]["terrains"] = list(dict.fromkeys(c["terrain"] for c in combined["cells"]))
     combined["config"]["speeds"] = sorted({c["speed"] for c in combined["cells"]})

@@ -104,6 +104,10 @@ def test_report_combines_results_of_one_protocol_and_refuses_mixed_ones(tmp_path
     combined = json.loads((tmp_path / "ab" / "results.json").read_text())
     assert [cell["terrain"] for cell in combined["cells"]] == ["flat", "rough"]
     assert len(combined["episodes"]) == 2 and (tmp_path / "ab" / "table.md").exists()
+    again = run("a2", "flat", "1")  # the flat cell re-measured: its row and episodes replace the first
+    assert main(["report", a, b, again, "--out", str(tmp_path / "aba"), "--json"]) == 0
+    combined = json.loads((tmp_path / "aba" / "results.json").read_text())
+    assert len(combined["cells"]) == 2 and len(combined["episodes"]) == 2
     capsys.readouterr()
     assert main(["report", a, c, "--out", str(tmp_path / "ac")]) == 2
     assert "'duration' is 2.0" in capsys.readouterr().err
