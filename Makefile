@@ -50,14 +50,15 @@ data: $(STAMP)
 	$(BIN)/birodiff merge $(DATA)/mpc_flat.h5 $(DATA)/mpc_slopes.h5 -o $(DATA)/mpc.h5 --overwrite
 
 TRAIN := --epochs 150 --lr 1e-3 --seed 0
+# Train one model and ship it with the exact command in its manifest: $(1) name, $(2) data options.
+train_and_ship = $(BIN)/birodiff train $(2) $(TRAIN) --out $(RUNS)/$(1) && \
+  $(BIN)/birodiff ship --run $(RUNS)/$(1) --out checkpoints/$(1) \
+    --command-line "make checkpoints (birodiff train $(2) $(TRAIN) --out $(RUNS)/$(1))"
 checkpoints: data
-	$(BIN)/birodiff train --data $(DATA)/merged.h5 $(TRAIN) --out $(RUNS)/diffusion_merged
-	$(BIN)/birodiff train --data $(DATA)/rl.h5 $(TRAIN) --out $(RUNS)/diffusion_rl
-	$(BIN)/birodiff train --data $(DATA)/mpc.h5 $(TRAIN) --out $(RUNS)/diffusion_mpc
-	$(BIN)/birodiff train --kind bc --data $(DATA)/merged.h5 $(TRAIN) --out $(RUNS)/bc_merged
-	for name in diffusion_merged diffusion_rl diffusion_mpc bc_merged; do \
-	  $(BIN)/birodiff ship --run $(RUNS)/$$name --out checkpoints/$$name \
-	    --command-line "make checkpoints ($$name)" || exit 1; done
+	$(call train_and_ship,diffusion_merged,--data $(DATA)/merged.h5)
+	$(call train_and_ship,diffusion_rl,--data $(DATA)/rl.h5)
+	$(call train_and_ship,diffusion_mpc,--data $(DATA)/mpc.h5)
+	$(call train_and_ship,bc_merged,--kind bc --data $(DATA)/merged.h5)
 
 # The results table of the README (docs/results/): the six controllers on the paper's evaluation set,
 # and the GIFs (make gifs).

@@ -22,6 +22,7 @@ import torch
 from tqdm import tqdm
 
 from biro_model.demo_loader import DemoLoader
+from biro_model.provenance import code_revision
 from diffusion import checkpoint
 from diffusion.config import DiffusionConfig, TrainConfig
 from diffusion.model import BCNet, DiffusionNet
@@ -119,6 +120,7 @@ def train(
         "train_samples": len(train_set),
         "val_samples": len(val_set),
         "source": train_set.metadata["source"],
+        "code": code_revision(),  # the code that trained it (ship records it in the manifest)
     }
     start = time.time()
     bar = tqdm(

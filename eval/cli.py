@@ -211,8 +211,8 @@ def _record_config(args):
 
 def _rl_demos(args) -> int:
     from biro_model.demo_recorder import record_demos
+    from biro_model.provenance import code_revision
     from rl_teacher.policy import DEFAULT_CHECKPOINT, RLController
-    from rl_teacher.train import code_revision
 
     checkpoint = args.checkpoint or str(DEFAULT_CHECKPOINT)
     RLController(checkpoint)  # fail early on a bad checkpoint
@@ -236,9 +236,9 @@ def _mpc_demos(args) -> int:
     from functools import partial
 
     from biro_model.demo_recorder import record_demos
+    from biro_model.provenance import code_revision
     from mpc_teacher.config import MPCConfig
     from mpc_teacher.controller import make_mpc
-    from rl_teacher.train import code_revision
 
     config_hash = hashlib.sha256(json.dumps(vars(MPCConfig()), sort_keys=True).encode()).hexdigest()[:16]
     source = {"kind": "mpc", "config_hash": config_hash, "config": vars(MPCConfig()), "code": code_revision()}

@@ -12,6 +12,7 @@ folder as it was.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import platform
@@ -21,9 +22,9 @@ from pathlib import Path
 import torch
 
 from biro_model.errors import ConfigError
+from biro_model.provenance import code_revision
 from diffusion import checkpoint
 from eval.report import write_json
-from rl_teacher.train import code_revision
 
 
 def _copy_curve(run_dir: Path, out: Path) -> None:
@@ -53,6 +54,15 @@ def evaluation_cells(results_path: str | Path, controller: str) -> dict:
     return {"results": str(path), "config": results.get("config"), "cells": cells, "sweeps": sweeps}
 
 
+def weights_digest(model: torch.nn.Module) -> str:
+    """sha256 (first 16 hex digits) of the run-time weights: names, shapes and bytes, in order."""
+    sha = hashlib.sha256()
+    for name, tensor in model.state_dict().items():
+        sha.update(f"{name}:{tuple(tensor.shape)}".encode())
+        sha.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return sha.hexdigest()[:16]
+
+
 def ship_run(
     run: str | Path,
     out: str | Path,
@@ -64,6 +74,7 @@ def ship_run(
     run = Path(run)
     best = run if run.suffix == ".pt" else run / "best.pt"
     kind, model, normalizer, info, payload = checkpoint.load(best, use_ema=True)
+    shipping_revision = code_revision()  # before this ship rewrites tracked files
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     checkpoint.save(out / "policy.pt", kind, model.config, model, normalizer, info)
@@ -89,12 +100,13 @@ def ship_run(
         "final_train_mse": info.get("final_train_mse"),
         "final_val_mse": info.get("final_val_mse"),
         "best_val_mse": info.get("best_val"),
-        "code_revision": code_revision(),
+        "code_revision": info.get("code", shipping_revision),  # the training's, where the run recorded it
+        "weights_digest": weights_digest(model),
         "evaluation": None,
     }
     if (out / "manifest.json").exists() and evaluation is None:
         old = json.loads((out / "manifest.json").read_text())
-        if old.get("data_digest") == manifest["data_digest"] and old.get("best_epoch") == manifest["best_epoch"]:
+        if old.get("weights_digest") == manifest["weights_digest"]:
             manifest["evaluation"] = old.get("evaluation")  # the same weights keep their measurement
     if evaluation is not None:
         manifest["evaluation"] = evaluation_cells(evaluation, controller or kind)

@@ -12,7 +12,6 @@ import contextlib
 import csv
 import json
 import os
-import subprocess
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -23,6 +22,7 @@ import torch
 from rsl_rl.algorithms import PPO
 from tqdm import tqdm
 
+from biro_model.provenance import code_revision
 from rl_teacher.config import PPOConfig, RLEnvConfig
 from rl_teacher.vec_env import BoltVecEnv
 
@@ -36,15 +36,6 @@ class TrainConfig:
     resume: str | None = None
     env: RLEnvConfig = field(default_factory=RLEnvConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
-
-
-def code_revision() -> str:
-    try:
-        rev = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain"], capture_output=True, text=True).stdout.strip()
-        return rev + ("-dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def save_checkpoint(path: Path, alg: PPO, iteration: int, config: TrainConfig, wall_s: float, extra: dict) -> None:

@@ -224,6 +224,15 @@ def test_ship_keeps_the_run_time_weights_and_writes_a_manifest(tmp_path):
     assert manifest["command"] == "birodiff train ..." and manifest["epochs"] == 2
     assert manifest["data_digest"] and manifest["best_val_mse"] > 0 and manifest["evaluation"] is None
     assert (out / "curve.png").exists() and not list(out.glob("*.tmp"))
+    assert manifest["code_revision"] and len(manifest["weights_digest"]) == 16
+    # A measurement belongs to its weights: re-shipping the same run keeps it, other weights drop it.
+    manifest["evaluation"] = {"cells": ["measured"]}
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    ship_run(tmp_path / "run", out, "birodiff train ...")
+    assert json.loads((out / "manifest.json").read_text())["evaluation"] == {"cells": ["measured"]}
+    train(data, tmp_path / "other", TrainConfig(**{**vars(cfg), "seed": 1}), model_cfg=SMALL_CONTRACT, progress=False)
+    ship_run(tmp_path / "other", out, "birodiff train ...")
+    assert json.loads((out / "manifest.json").read_text())["evaluation"] is None
 
 
 def test_split_first_layer_equals_the_concatenated_input():
