@@ -97,7 +97,8 @@ def combine_results(paths: list[str | Path]) -> dict:
             episodes.setdefault(cell_key(e), []).append(e)
         for sw in results.get("sweeps", []):
             sweeps[(sw["controller"], sw.get("kind"), sw["speed"])] = sw
-        combined["commands"].append(results.get("command", str(path)))
+        # An eval file has one command; a combined one (report's own output) lists its sources'.
+        combined["commands"] += results.get("commands", [results.get("command", str(path))])
     combined["cells"] = list(cells.values())
     combined["episodes"] = [e for key in cells for e in episodes.get(key, [])]
     combined["sweeps"] = list(sweeps.values())

@@ -108,6 +108,9 @@ def test_report_combines_results_of_one_protocol_and_refuses_mixed_ones(tmp_path
     assert main(["report", a, b, again, "--out", str(tmp_path / "aba"), "--json"]) == 0
     combined = json.loads((tmp_path / "aba" / "results.json").read_text())
     assert len(combined["cells"]) == 2 and len(combined["episodes"]) == 2
+    # A combined file combines again, keeping its sources' commands.
+    assert main(["report", str(tmp_path / "ab" / "results.json"), again, "--out", str(tmp_path / "r2")]) == 0
+    assert len(json.loads((tmp_path / "r2" / "results.json").read_text())["commands"]) == 3
     capsys.readouterr()
     assert main(["report", a, c, "--out", str(tmp_path / "ac")]) == 2
     assert "'duration' is 2.0" in capsys.readouterr().err
