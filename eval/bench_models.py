@@ -70,13 +70,14 @@ def bench_train(seconds: float = 5.0, seed: int = 0) -> dict:
     """Training samples/s at batch 4000 and the fraction of this machine's dense-matmul FLOP rate."""
     from diffusion.config import DiffusionConfig
     from diffusion.model import DiffusionNet
-    from diffusion.train import NoiseLoss
+    from diffusion.train import NoiseLoss, keep_freed_memory, make_optimizer
 
     torch.manual_seed(seed)
+    keep_freed_memory()  # as training does
     cfg, batch = DiffusionConfig(), 4000
     net = DiffusionNet(cfg)
     loss_fn = NoiseLoss(cfg)
-    optimizer = torch.optim.Adam(net.parameters(), 1e-4)
+    optimizer = make_optimizer(net, 1e-4)
     obs, act = torch.randn(batch, cfg.obs_dim), torch.rand(batch, cfg.action_dim) * 2 - 1
 
     def step():
@@ -85,12 +86,23 @@ def bench_train(seconds: float = 5.0, seed: int = 0) -> dict:
         loss.backward()
         optimizer.step()
 
-    step_s = _timeit(step, seconds, 5)
-    params = sum(p.numel() for n, p in net.named_parameters() if n.endswith("weight"))
-    model_flops = 6 * params * batch  # forward 2 + backward 4 FLOPs per weight and sample
     n = 1024
     a, b = torch.randn(n, n), torch.randn(n, n)
-    matmul_s = _timeit(lambda: a @ b, 1.0, 10)
+    # Interleaved: a training step, then the matmul baseline, again and again, so that a slower
+    # stretch of a shared machine slows both sides of the ratio alike.
+    step(), a @ b
+    step_times, matmul_times, start = [], [], time.perf_counter()
+    while time.perf_counter() - start < seconds or len(step_times) < 5:
+        t0 = time.perf_counter()
+        step()
+        t1 = time.perf_counter()
+        for _ in range(4):
+            a @ b
+        step_times.append(t1 - t0)
+        matmul_times.append((time.perf_counter() - t1) / 4)
+    step_s, matmul_s = float(np.median(step_times)), float(np.median(matmul_times))
+    params = sum(p.numel() for n, p in net.named_parameters() if n.endswith("weight"))
+    model_flops = 6 * params * batch  # forward 2 + backward 4 FLOPs per weight and sample
     matmul_gflops = 2 * n**3 / matmul_s / 1e9
     model_gflops = model_flops / step_s / 1e9
     return {
