@@ -170,6 +170,24 @@ def _specs(text: str) -> tuple[str, ...]:
     return tuple(p.strip() for p in parts if p.strip())
 
 
+def _terrain_weights(items: list[str]) -> tuple[tuple[str, float], ...]:
+    """``["flat@0.5", "rough@0.5"]`` -> ((spec, weight), ...); each spec parsed, so a typo fails here."""
+    from biro_model.terrain_spec import parse_terrain
+
+    out = []
+    for item in items:
+        spec, sep, weight = item.rpartition("@")
+        try:
+            value = float(weight)
+        except ValueError:
+            value = -1.0
+        if not sep or not spec or value <= 0:
+            raise ConfigError(f"--terrain {item!r}: expected SPEC@WEIGHT with a weight > 0, e.g. rough@0.2")
+        parse_terrain(spec)
+        out.append((spec, value))
+    return tuple(out)
+
+
 def _rl_train(args) -> int:
     from dataclasses import replace
 
@@ -177,6 +195,8 @@ def _rl_train(args) -> int:
     from rl_teacher.train import TrainConfig, train
 
     env = replace(RLEnvConfig(), num_envs=args.envs)
+    if args.terrain:
+        env = replace(env, terrains=_terrain_weights(args.terrain))
     config = TrainConfig(
         iterations=args.iterations,
         seed=args.seed,
@@ -382,6 +402,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/rl")
     p.add_argument("--save-every", type=int, default=50)
     p.add_argument("--resume", help="checkpoint to continue from (e.g. runs/rl/latest.pt)")
+    p.add_argument(
+        "--terrain",
+        action="append",
+        metavar="SPEC@WEIGHT",
+        help="a training terrain and its share of the robots (repeat; shares sum to 1); "
+        "default: flat and 5.7/10.2/14 deg slopes",
+    )
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_rl_train)
 

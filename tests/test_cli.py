@@ -47,3 +47,16 @@ def test_bench_env_smoke(capsys):
     ):
         assert result[key] > 0
     assert result["physics_steps_per_control_step"] == 4
+
+
+def test_rl_train_terrain_mix_is_checked_before_any_training(tmp_path, capsys):
+    out = tmp_path / "rl"
+    for mix, message in [
+        (["flat@0.5", "rough@x"], "expected SPEC@WEIGHT with a weight > 0"),
+        (["flat@0.5", "ruff@0.5"], "found 'ruff'"),
+        (["flat@0.5", "rough@0.4"], "expected weights summing to 1"),
+    ]:
+        args = ["rl-train", "--iterations", "1", "--envs", "8", "--out", str(out)]
+        assert main(args + [a for m in mix for a in ("--terrain", m)]) == 2
+        assert message in capsys.readouterr().err
+    assert not out.exists()
