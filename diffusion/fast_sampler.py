@@ -5,9 +5,9 @@ Per network (once):  E[t] = W1_e @ emb(t) + b1 for all T steps  (the time embedd
 Per control step:    z = M(obs); c = W1_z @ z  (the latent's share, once, not T times).
 Per denoising step:  h = gelu(W1_x @ x + c + E[t]); 6 x h = gelu(W h + b); eps = W_out h + b_out;
                      x0 = clamp((x - sqrt(1 - abar) eps) / sqrt(abar)); x = c0 x0 + ct x + sigma n.
-Compiled with numba (float32). The 256-wide layers (the first and the six hidden ones, ~99% of the
-multiply-adds) go through ``simd_dense``: a register-blocked kernel with GELU fused, the weights
-64-byte aligned and the width padded to whole vectors. GELU's erf by a rational approximation
+Compiled with numba (float32). Every layer goes through ``simd_dense``: a register-blocked kernel
+with GELU fused, the weights 64-byte aligned and the widths (256 hidden, 6 out) padded to whole
+vectors. GELU's erf by a rational approximation
 (< 1e-7). One loop serves one robot and many: the hidden layers of a batch share each weight load.
 Matches the PyTorch reference sampler to ~1e-6 for the same noise; measured 0.9-1.0 ms per 60-step
 action on one core here, 19-23x the eager reference, and 0.46 ms per action for 10 robots at once
@@ -24,30 +24,7 @@ from numba import njit
 
 from diffusion.model import DiffusionNet, sinusoidal_embedding
 from diffusion.schedule import Schedule
-from diffusion.simd_dense import SQRT_HALF, aligned, dense_gelu, dense_gelu_batch, padded_width
-
-
-@njit(cache=True, fastmath=True, inline="always")
-def _dense(weight_t, bias, x, out):
-    """out = W x + b with W stored transposed (in, out), for the narrow output layer (256 -> 6).
-
-    Eight input rows per pass over ``out``: out is loaded and stored once per 8 multiply-adds.
-    """
-    n_in, n_out = weight_t.shape
-    out[:] = bias
-    whole = n_in - n_in % 8
-    w = weight_t
-    for j in range(0, whole, 8):
-        x0, x1, x2, x3 = x[j], x[j + 1], x[j + 2], x[j + 3]
-        x4, x5, x6, x7 = x[j + 4], x[j + 5], x[j + 6], x[j + 7]
-        for i in range(n_out):
-            out[i] += (w[j, i] * x0 + w[j + 1, i] * x1 + w[j + 2, i] * x2 + w[j + 3, i] * x3) + (
-                w[j + 4, i] * x4 + w[j + 5, i] * x5 + w[j + 6, i] * x6 + w[j + 7, i] * x7
-            )
-    for j in range(whole, n_in):
-        xj = x[j]
-        for i in range(n_out):
-            out[i] += w[j, i] * xj
+from diffusion.simd_dense import SQRT_HALF, aligned, dense, dense_gelu, dense_gelu_batch, padded_width
 
 
 @njit(cache=True, fastmath=True)
@@ -75,7 +52,7 @@ def _sample(
     h = np.empty((batch, width), dtype=np.float32)
     g = np.empty((batch, width), dtype=np.float32)
     first_bias = np.empty(width, dtype=np.float32)
-    eps = np.empty(x.shape[1], dtype=np.float32)
+    eps = np.empty(out_b.shape[0], dtype=np.float32)  # padded to whole vectors; the first a are used
     for k in range(timesteps.shape[0]):
         t = timesteps[k]
         for r in range(batch):  # first layer: 6 noisy-action inputs on the latent's + time's share
@@ -86,7 +63,7 @@ def _sample(
             dense_gelu_batch(hidden_w[layer], hidden_b[layer], h, g)
             h, g = g, h
         for r in range(batch):
-            _dense(out_w, out_b, h[r], eps)
+            dense(out_w, out_b, h[r], eps)
             for j in range(x.shape[1]):
                 x0 = (x[r, j] - sqrt_one_minus[k] * eps[j]) / sqrt_abar[k]
                 if clip > 0:
@@ -126,8 +103,8 @@ class FastSampler:
         hidden = layers[1:-1]
         self.hidden_w = aligned(np.stack([pad(f32(m.weight).T, width, width) for m in hidden]))  # (layers, in, out)
         self.hidden_b = aligned(np.stack([np.pad(f32(m.bias), (0, width - cfg.denoiser_hidden)) for m in hidden]))
-        self.out_w = aligned(pad(f32(layers[-1].weight).T, width, a))
-        self.out_b = f32(layers[-1].bias)
+        self.out_w = aligned(pad(f32(layers[-1].weight).T, width, padded_width(a)))  # (width, a padded)
+        self.out_b = aligned(np.pad(f32(layers[-1].bias), (0, padded_width(a) - a)))
         self.clip = float(cfg.clip_sample or 0.0)
         self.action_dim = a
         self._set_schedule(schedule, ddim_steps)
