@@ -9,8 +9,8 @@ Compiled with numba (float32). Every layer goes through ``simd_dense``: a regist
 with GELU fused, the weights 64-byte aligned and the widths (256 hidden, 6 out) padded to whole
 vectors. GELU's erf by a rational approximation
 (< 1e-7). One loop serves one robot and many: the hidden layers of a batch share each weight load.
-Matches the PyTorch reference sampler to ~1e-6 for the same noise; measured 0.9-1.0 ms per 60-step
-action on one core here, 19-23x the eager reference, and 0.46 ms per action for 10 robots at once
+Matches the PyTorch reference sampler to ~1e-6 for the same noise; measured 0.9-1.1 ms per 60-step
+action on one core here, 17-23x the eager reference, and 0.46 ms per action for 10 robots at once
 (``birodiff bench sampler``).
 """
 
