@@ -11,7 +11,7 @@ noise of that standard deviation (rad) while the clean action is logged.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -63,7 +63,8 @@ def record_demos(
                 "speeds": list(config.speeds),
                 "terrains": list(config.terrains),
                 "steps_per_cell": config.steps_per_cell,
-            }
+            },
+            "perturb": asdict(walk.perturb),  # the recording env's perturbations (none by default)
         },
     )
     writer = DatasetWriter(out, meta, overwrite=overwrite)

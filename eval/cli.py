@@ -229,6 +229,14 @@ def _record_config(args):
     )
 
 
+def _demo_walk(args):
+    """The env of a demo recording: default, with ``--perturb`` applied (pushes, friction, ...)."""
+    from biro_model.perturbations import parse_perturbations
+    from biro_model.walk_batch import WalkConfig
+
+    return WalkConfig(perturb=parse_perturbations(args.perturb))
+
+
 def _rl_demos(args) -> int:
     from biro_model.demo_recorder import record_demos
     from biro_model.provenance import code_revision
@@ -246,6 +254,7 @@ def _rl_demos(args) -> int:
         source,
         overwrite=args.overwrite,
         progress=not args.json,
+        walk=_demo_walk(args),
     )
     print(json.dumps(report, indent=2) if args.json else f"wrote {report['path']}: {report['steps']} steps")
     return 0
@@ -269,6 +278,7 @@ def _mpc_demos(args) -> int:
         source,
         overwrite=args.overwrite,
         progress=not args.json,
+        walk=_demo_walk(args),
         workers=args.workers,
     )
     print(json.dumps(report, indent=2) if args.json else f"wrote {report['path']}: {report['steps']} steps")
@@ -421,6 +431,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--control-hz", type=float, default=50.0)
         p.add_argument("--envs", type=int, default=16, help="robots in parallel per cell")
         p.add_argument("--episode-s", type=float, default=20.0)
+        p.add_argument("--perturb", default="", help="env perturbations while recording, e.g. push=0.3,push_every=2")
         p.add_argument("--out", required=True)
         p.add_argument("--overwrite", action="store_true")
         p.add_argument("--json", action="store_true")

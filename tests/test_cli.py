@@ -60,3 +60,15 @@ def test_rl_train_terrain_mix_is_checked_before_any_training(tmp_path, capsys):
         assert main(args + [a for m in mix for a in ("--terrain", m)]) == 2
         assert message in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_rl_demos_record_their_perturbations(tmp_path, capsys):
+    from biro_model.dataset_io import DatasetReader
+
+    out = tmp_path / "pushed.h5"
+    args = ["rl-demos", "--terrains", "flat", "--speeds", "0.3", "--steps", "200", "--episode-s", "2"]
+    args += ["--envs", "4", "--perturb", "push=0.3,push_every=1", "--out", str(out), "--json"]
+    assert main(args) == 0
+    assert json.loads(capsys.readouterr().out)["steps"] == 200
+    perturb = DatasetReader(out).metadata["perturb"]
+    assert perturb["push"] == 0.3 and perturb["push_every"] == 1.0 and perturb["friction"] is None
