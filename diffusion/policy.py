@@ -1,8 +1,8 @@
 """The diffusion policy (and the BC baseline) as a controller: observations in, joint targets out.
 
-Sampling uses the compiled fast path: for one robot (the real-time case), and robot by robot for
-up to FAST_MAX_BATCH robots (an evaluation cell); the batched PyTorch samplers beyond. Noise comes
-from a seeded generator.
+Sampling uses the compiled fast path for one robot (the real-time case) and for batches of up to
+FAST_MAX_BATCH robots (their hidden layers share each weight load); the batched PyTorch samplers
+beyond. Noise comes from a seeded generator.
 """
 
 from __future__ import annotations
@@ -15,7 +15,9 @@ from diffusion.fast_sampler import FastSampler
 from diffusion.samplers import ddim_sample, ddpm_sample
 from diffusion.schedule import make_schedule
 
-FAST_MAX_BATCH = 16  # beyond this many robots the batched PyTorch sampler is faster
+# Measured per robot, 60-step DDPM: fast path on one core 0.42 / 0.40 / 0.47 / 0.39 ms at 16 / 32 /
+# 64 / 128 robots, eager PyTorch on two threads 1.73 / 1.07 / 0.68 / 0.51 ms (0.33 ms at 256).
+FAST_MAX_BATCH = 128
 
 
 class DiffusionController:

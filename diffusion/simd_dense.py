@@ -11,7 +11,7 @@ these Xeons and reloads and stores ``out`` on every pass over the inputs. Here a
         out[tile] = act(acc)
 
 so the weights stream through once, one fused multiply-add per 16 weights, and nothing else touches
-memory. On a 256 x 256 layer chain this is 2.1x the numba loop (measured, see ``bench sampler``).
+memory. It took the 60-step sampler from 1.9 to 0.9-1.1 ms per action (``bench sampler``).
 Batch 1 is bound by streaming the weights from L2; ``dense_gelu_batch`` feeds each loaded weight
 vector to up to 8 robots' accumulators, which halves the cost per robot at an evaluation cell's 10.
 Weights should be 64-byte aligned (``aligned``): an unaligned zmm load spans two cache lines, 25%

@@ -58,9 +58,10 @@ class NoiseLoss:
 def keep_freed_memory() -> bool:
     """Let glibc malloc keep and reuse freed memory (no-op elsewhere); True where it applied.
 
-    By default every activation buffer above 128 kB is a fresh mmap, returned to the kernel on free,
-    so each training step page-faults ~100 MB of new pages in (visible as a slow bias copy and GELU
-    per layer). Keeping freed memory in the heap: 4-7% more samples/s at batch 4000 here.
+    By default every buffer above 128 kB is a fresh mmap, returned to the kernel on free, so each
+    training step page-faults its activations (4 MB per (4000, 256) tensor) in afresh: the profile
+    shows it as a slow bias copy and GELU per layer. Keeping freed memory in the heap: 4-7% more
+    samples/s at batch 4000 here.
     """
     try:
         libc = ctypes.CDLL("libc.so.6")
