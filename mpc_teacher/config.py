@@ -10,43 +10,52 @@ from biro_model.errors import ConfigError
 @dataclass(frozen=True)
 class MPCConfig:
     # Gait and footstep QP (DCM / LIP, reactive_planners-style)
-    step_time: float = 0.16  # s, nominal step duration
-    step_time_min: float = 0.14
+    step_time: float = 0.158  # s, nominal step duration
+    step_time_min: float = 0.092
     step_time_max: float = 0.40
-    step_width: float = 0.10  # m between the feet, lateral
-    max_step_length: float = 0.30  # m from the stance foot, sagittal
+    step_width: float = 0.06  # m between the feet, lateral
+    max_step_length: float = 0.307  # m from the stance foot, sagittal
     max_step_lateral: float = 0.22  # m
     min_step_lateral: float = 0.05  # m: the swing foot stays on its own side (no leg-leg collision model)
-    weight_step: float = 1.0  # cost weights of the step QP
-    weight_time: float = 10.0
-    weight_offset: float = 1000.0
+    # Cost weights of the step QP: weight_offset / weight_step sets how hard the DCM offset is
+    # corrected in one step (1000 was near dead-beat and alternated long and short steps uphill).
+    weight_step: float = 1.0
+    weight_time: float = 37.3
+    weight_offset: float = 478.0
     # Swing foot and body
-    swing_height: float = 0.05  # m apex above the higher of lift-off and touchdown ground
-    base_height: float = 0.31  # m above the terrain under the base
+    swing_height: float = 0.033  # m apex above the higher of lift-off and touchdown ground
+    # m above the terrain under the base: straighter stance legs than the default pose, so the
+    # knee (2.7 N m limit) carries the body uphill at 1 m/s without saturating for long.
+    base_height: float = 0.366
+    # deg, desired base pitch (+ nose down): leaning back like the RL teacher (-2..-4 deg measured)
+    # keeps the pendulum from pitching forward onto a swing foot still in the air.
+    base_pitch_deg: float = -4.46
     # Whole-body QP tasks: PD gains (1/s^2, 1/s) and weights
-    kp_base_height: float = 150.0
+    kp_base_height: float = 56.2
     kd_base_height: float = 15.0
-    kp_orientation: float = 200.0
+    kp_orientation: float = 377.0
     kd_orientation: float = 20.0
-    kp_swing: float = 400.0
-    kd_swing: float = 35.0
+    kp_swing: float = 277.0
+    kd_swing: float = 28.4
     kp_posture: float = 20.0
     kd_posture: float = 3.0
-    weight_base: float = 10.0
-    weight_orientation: float = 10.0
+    weight_base: float = 15.0
+    weight_orientation: float = 11.2
     weight_swing: float = 30.0
     weight_posture: float = 0.05
     weight_force: float = 1e-4
     friction: float = 0.6  # friction coefficient assumed by the QP (below the terrain's 1.0)
     min_normal_force: float = 0.5  # N under the stance foot
-    touchdown_fraction: float = 0.6  # contact after this share of the step ends the swing early
+    touchdown_fraction: float = 0.4  # contact after this share of the step ends the swing early
     ik_iterations: int = 3
-    damping_compensation: float = 0.0  # Kd qd_ref feed-forward share on the swing leg (1.0 and 0.5 measured worse)
-    swing_lead: float = 1.0  # the swing reference lands at this share of the step (0.75, 0.85 measured worse)
-    max_acceleration: float = 0.5  # m/s^2: the command is ramped (a step to 1 m/s from rest falls)
+    # Kd qd_ref feed-forward share on the swing leg: the PD then tracks the swing's rate instead of
+    # damping it to a lag (1.0 with the tuned gains; it measured worse with the earlier ones).
+    damping_compensation: float = 1.0
+    swing_lead: float = 1.0  # the swing reference lands at this share of the step
+    max_acceleration: float = 0.323  # m/s^2: the command is ramped (a step to 1 m/s from rest falls)
     # 1/s, outer-loop integral gain on the forward-speed error (1.0 overshot to 1.5 m/s and fell at
     # 1 m/s on flat ground once the contact was stiff: the ramp's lag winds the integral up).
-    speed_integral: float = 0.5
+    speed_integral: float = 0.3
     speed_filter_s: float = 0.4  # s, time constant of the measured-speed filter (a stride)
     speed_bias_max: float = 0.6  # m/s
     dcm_from_base: bool = True  # DCM from the base's motion (True) or the whole-body CoM (False)

@@ -191,8 +191,8 @@ class MPCController:
         vel[2] += apex * math.pi / swing_t * math.cos(math.pi * phase) * (phase < 1)
         acc = acc.copy()
         acc[2] -= apex * (math.pi / swing_t) ** 2 * math.sin(math.pi * phase)
-        # Body: upright, yaw turning with the command, at its height over the terrain.
-        rot_des = _rot_z(yaw + float(command[2]) * 0.1)
+        # Body: at its pitch, yaw turning with the command, at its height over the terrain.
+        rot_des = _rot_z(yaw + float(command[2]) * 0.1) @ pin.utils.rotate("y", math.radians(c.base_pitch_deg))
         base_z = self._height(qpos[0], qpos[1]) + c.base_height
         result = self.body.solve(q, v, [stance], st.swing, (pos, vel, acc), base_z, rot_des)
         self.stats["wbc_solves"] += 1
