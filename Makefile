@@ -35,19 +35,16 @@ test: $(STAMP)
 # The recipe of the shipped checkpoints (measured here: data 2 min; the four trainings 39 min,
 # sharing the 2 CPU cores with evaluations):
 # demos of both teachers in the training cells (Table I: flat and 5.7/10.2 deg slopes at 0.3 and
-# 1.0 m/s; the MPC teacher only where it walks), merged with checks, then the four trainings.
+# 1.0 m/s, both teachers in every cell), merged with checks, then the four trainings.
 DATA ?= runs/data
 RUNS ?= runs/train
 CELLS := --episode-s 5 --steps 25000 --seed
 data: $(STAMP)
 	$(BIN)/birodiff rl-demos --terrains flat,slope:deg=5.7,slope:deg=10.2 --speeds 0.3,1.0 \
 	  --action-noise 0.05 --envs 16 $(CELLS) 10 --out $(DATA)/rl.h5 --overwrite
-	$(BIN)/birodiff mpc-demos --terrains flat --speeds 0.3,1.0 --action-noise 0.03 --envs 8 \
-	  $(CELLS) 0 --out $(DATA)/mpc_flat.h5 --overwrite
-	$(BIN)/birodiff mpc-demos --terrains slope:deg=5.7,slope:deg=10.2 --speeds 0.3 --action-noise 0.03 \
-	  --envs 8 $(CELLS) 1 --out $(DATA)/mpc_slopes.h5 --overwrite
-	$(BIN)/birodiff merge $(DATA)/rl.h5 $(DATA)/mpc_flat.h5 $(DATA)/mpc_slopes.h5 -o $(DATA)/merged.h5 --overwrite
-	$(BIN)/birodiff merge $(DATA)/mpc_flat.h5 $(DATA)/mpc_slopes.h5 -o $(DATA)/mpc.h5 --overwrite
+	$(BIN)/birodiff mpc-demos --terrains flat,slope:deg=5.7,slope:deg=10.2 --speeds 0.3,1.0 \
+	  --action-noise 0.03 --envs 8 $(CELLS) 0 --out $(DATA)/mpc.h5 --overwrite
+	$(BIN)/birodiff merge $(DATA)/rl.h5 $(DATA)/mpc.h5 -o $(DATA)/merged.h5 --overwrite
 
 TRAIN := --epochs 150 --lr 1e-3 --seed 0
 # Train one model and ship it with the exact command in its manifest: $(1) name, $(2) data options.

@@ -170,22 +170,55 @@ def _specs(text: str) -> tuple[str, ...]:
     return tuple(p.strip() for p in parts if p.strip())
 
 
-def _terrain_weights(items: list[str]) -> tuple[tuple[str, float], ...]:
-    """``["flat@0.5", "rough@0.5"]`` -> ((spec, weight), ...); each spec parsed, so a typo fails here."""
+def _terrain_weights(
+    items: list[str], flag: str = "--terrain", what: str = "WEIGHT", example: str = "rough@0.2"
+) -> tuple[tuple[str, float], ...]:
+    """``["flat@0.5", "rough@0.5"]`` -> ((spec, value), ...), each value > 0; each spec parsed, so a
+    typo fails here."""
     from biro_model.terrain_spec import parse_terrain
 
     out = []
     for item in items:
-        spec, sep, weight = item.rpartition("@")
+        spec, sep, number = item.rpartition("@")
         try:
-            value = float(weight)
+            value = float(number)
         except ValueError:
             value = -1.0
         if not sep or not spec or value <= 0:
-            raise ConfigError(f"--terrain {item!r}: expected SPEC@WEIGHT with a weight > 0, e.g. rough@0.2")
+            raise ConfigError(f"{flag} {item!r}: expected SPEC@{what} with a {what.lower()} > 0, e.g. {example}")
         parse_terrain(spec)
         out.append((spec, value))
     return tuple(out)
+
+
+def _mpc_tune(args) -> int:
+    from mpc_teacher.config import load_config
+    from mpc_teacher.tuning import TuneConfig, tune
+
+    config = TuneConfig(
+        cells=_terrain_weights(args.cell, "--cell", "SPEED", "slope:deg=10.2@1.0") if args.cell else TuneConfig.cells,
+        episodes=args.episodes,
+        duration=args.duration,
+        eval_seed=args.eval_seed,
+        trials=args.trials,
+        population=args.population,
+        seed=args.seed,
+        workers=args.workers,
+    )
+    summary = tune(config, args.out, load_config(args.start) if args.start else None, progress=not args.json)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        cells = ", ".join(
+            f"{c['terrain']}@{c['speed']:g}: {c['survival_share']:.0%} alive, {c['speed_mean']:.2f} m/s"
+            for c in summary["best_cells"]
+        )
+        print(
+            f"{summary['trials']} candidates in {summary['wall_s']:.0f} s; best score "
+            f"{summary['best_score']:.3f} of {summary['max_score']:g} ({cells}); config: {summary['best']} "
+            f"(use it: --controller mpc:{summary['best']}, mpc-demos --config {summary['best']})"
+        )
+    return 0
 
 
 def _rl_train(args) -> int:
@@ -266,13 +299,14 @@ def _mpc_demos(args) -> int:
 
     from biro_model.demo_recorder import record_demos
     from biro_model.provenance import code_revision
-    from mpc_teacher.config import MPCConfig
+    from mpc_teacher.config import MPCConfig, load_config
     from mpc_teacher.controller import make_mpc
 
-    config_hash = hashlib.sha256(json.dumps(vars(MPCConfig()), sort_keys=True).encode()).hexdigest()[:16]
-    source = {"kind": "mpc", "config_hash": config_hash, "config": vars(MPCConfig()), "code": code_revision()}
+    config = load_config(args.config) if args.config else MPCConfig()
+    config_hash = hashlib.sha256(json.dumps(vars(config), sort_keys=True).encode()).hexdigest()[:16]
+    source = {"kind": "mpc", "config_hash": config_hash, "config": vars(config), "code": code_revision()}
     report = record_demos(
-        partial(make_mpc),
+        partial(make_mpc, config=config),
         _record_config(args),
         args.out,
         source,
@@ -443,8 +477,27 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("mpc-demos", help="record demonstrations of the optimal-control teacher")
     p.add_argument("--workers", type=int, default=2, help="cells recorded in parallel processes")
+    p.add_argument("--config", help="MPCConfig JSON (e.g. mpc-tune's best.json); default: the shipped gains")
     demo_args(p)
     p.set_defaults(run=_mpc_demos)
+
+    p = sub.add_parser("mpc-tune", help="search the optimal-control teacher's gains, scored closed loop")
+    p.add_argument(
+        "--cell",
+        action="append",
+        help="TERRAIN@SPEED (repeatable, hardest first); default: slope:deg=10.2@1.0 slope:deg=5.7@1.0 flat@1.0",
+    )
+    p.add_argument("--trials", type=int, default=160, help="candidates in all")
+    p.add_argument("--population", type=int, default=10, help="candidates per generation")
+    p.add_argument("--episodes", type=int, default=4, help="robots per cell")
+    p.add_argument("--duration", type=float, default=25.0, help="s per episode")
+    p.add_argument("--eval-seed", type=int, default=100, help="episode seed of the cells")
+    p.add_argument("--seed", type=int, default=3, help="the search's random stream")
+    p.add_argument("--workers", type=int, default=2, help="candidates scored in parallel processes")
+    p.add_argument("--start", help="MPCConfig JSON to start from; default: the shipped gains")
+    p.add_argument("--out", required=True)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_mpc_tune)
 
     p = sub.add_parser("train", help="train the diffusion policy (or the BC baseline) on demos")
     p.add_argument("--data", required=True)
@@ -465,7 +518,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--controller",
         action="append",
         required=True,
-        help="rl[:CKPT], diffusion[:CKPT][?sampler=ddim&steps=10], bc, mpc, stand",
+        help="rl[:CKPT], diffusion[:CKPT][?sampler=ddim&steps=10], bc, mpc[:CONFIG.json], stand",
     )
     p.add_argument("--terrains", default="flat,slope:deg=5.7,slope:deg=10.2")
     p.add_argument("--speeds", default="0.3,1.0")

@@ -1,5 +1,5 @@
 """Controller specs for the command line: ``rl[:CKPT]``, ``diffusion[:CKPT][?sampler=ddim&steps=10]``,
-``bc[:CKPT]``, ``mpc``, ``stand``. Checkpoints default to the shipped ones under checkpoints/."""
+``bc[:CKPT]``, ``mpc[:CONFIG.json]``, ``stand``. Checkpoints default to the shipped ones under checkpoints/."""
 
 from __future__ import annotations
 
@@ -78,9 +78,10 @@ def parse_controller(spec: str, seed: int = 0) -> tuple[str, Callable[[], Contro
             joint_upper=np.asarray(robot.joint_upper),
         )
     if kind == "mpc":
-        try:
-            from mpc_teacher.controller import MPCController
-        except ImportError as error:
-            raise ConfigError("controller 'mpc': the optimal-control teacher is not available yet") from error
+        from mpc_teacher.config import load_config
+        from mpc_teacher.controller import MPCController
+
+        if path:  # mpc:CONFIG.json, e.g. the best.json of `birodiff mpc-tune`
+            return spec, partial(MPCController, config=load_config(path))
         return "mpc", MPCController
     raise ConfigError(f"controller {spec!r}: expected rl, diffusion, bc, mpc or stand (with :CKPT and ?options)")

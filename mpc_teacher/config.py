@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import json
+from dataclasses import dataclass, fields
+from pathlib import Path
 
 from biro_model.errors import ConfigError
 
@@ -52,7 +54,10 @@ class MPCConfig:
     # damping it to a lag (1.0 with the tuned gains; it measured worse with the earlier ones).
     damping_compensation: float = 1.0
     swing_lead: float = 1.0  # the swing reference lands at this share of the step
-    max_acceleration: float = 0.323  # m/s^2: the command is ramped (a step to 1 m/s from rest falls)
+    # m/s^2: the command is ramped (a step to 1 m/s from rest falls). The operator's own ramp
+    # (biro_model.operator.ACCELERATION), so demos do not lag their command; the search's 0.32 and
+    # 0.5, 0.7, 1.0 all walked every hard cell (4 x 25 s).
+    max_acceleration: float = 1.0
     # 1/s, outer-loop integral gain on the forward-speed error (1.0 overshot to 1.5 m/s and fell at
     # 1 m/s on flat ground once the contact was stiff: the ramp's lag winds the integral up).
     speed_integral: float = 0.3
@@ -68,3 +73,28 @@ class MPCConfig:
             )
         if self.friction <= 0 or self.base_height <= 0:
             raise ConfigError("MPCConfig.friction/base_height: expected > 0")
+
+
+def load_config(path: str | Path) -> MPCConfig:
+    """An MPCConfig from a JSON file: either the fields themselves or a ``{"config": {...}}`` record
+    (what ``birodiff mpc-tune`` writes to best.json). Missing fields keep their defaults."""
+    path = Path(path)
+    try:
+        payload = json.loads(path.read_text())
+    except FileNotFoundError as error:
+        raise ConfigError(f"{path}: no such MPC config file") from error
+    except json.JSONDecodeError as error:
+        raise ConfigError(f"{path}: not JSON ({error})") from error
+    values = payload.get("config", payload) if isinstance(payload, dict) else None
+    if not isinstance(values, dict):
+        raise ConfigError(f"{path}: expected a JSON object of MPCConfig fields, found {type(values).__name__}")
+    known = {f.name: f for f in fields(MPCConfig)}
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise ConfigError(f"{path}: unknown MPCConfig field(s) {', '.join(unknown)}")
+    accepted = {"bool": (bool,), "int": (int,), "float": (int, float)}
+    for name, value in values.items():
+        kind = str(known[name].type)
+        if isinstance(value, bool) != (kind == "bool") or not isinstance(value, accepted[kind]):
+            raise ConfigError(f"{path}: field {name!r} expected {kind}, found {value!r}")
+    return MPCConfig(**values)

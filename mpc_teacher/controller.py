@@ -224,6 +224,6 @@ class MPCController:
         return np.clip(target, self.lower, self.upper)
 
 
-def make_mpc(num: int, rate) -> MPCController:
+def make_mpc(num: int, rate, config: MPCConfig | None = None) -> MPCController:
     """A picklable factory for demo recording (the env binds terrain and rate)."""
-    return MPCController(num, control_dt=rate.control_dt)
+    return MPCController(num, config, control_dt=rate.control_dt)
