@@ -1,8 +1,8 @@
 """``birodiff pipeline --preset smoke|quick|paper``: MPC demos, RL demos (shipped RL checkpoint),
 merge with checks, train the diffusion policy, evaluate: one command with embedded defaults.
 
-The optimal-control teacher is recorded only in the cells where it walks (flat at both speeds,
-slopes at 0.3 m/s: see mpc_teacher); the RL teacher in all six. The merge is balanced per cell.
+Both teachers are recorded in the six training cells (the paper's Table I: flat and 5.7/10.2 deg
+slopes at 0.3 and 1.0 m/s), equal steps per cell, and merged unbalanced (equal already).
 """
 
 from __future__ import annotations
@@ -61,9 +61,9 @@ PRESETS = {
         eval_duration=20.0,
         eval_terrains=("flat", "slope:deg=10.2", "rough", "rough_slope", "steps", "discrete"),
     ),
-    # The paper's scale: 500,500 pairs (6 RL cells and 4 MPC cells of ~50,000), its evaluation set.
+    # The paper's scale: 500,500 pairs (12 cells, 6 per teacher, of 41,709: 500,508), its evaluation set.
     "paper": Preset(
-        steps_per_cell=50_050,
+        steps_per_cell=41_709,
         episode_s=20.0,
         envs=16,
         epochs=200,
@@ -73,14 +73,13 @@ PRESETS = {
         eval_terrains=("flat", "slope:deg=10.2", "slope:deg=18.4", "rough", "rough_slope", "steps", "discrete"),
     ),
 }
-RL_CELLS = (("flat", "slope:deg=5.7", "slope:deg=10.2"), (0.3, 1.0))
-MPC_CELLS = ((("flat",), (0.3, 1.0)), (("slope:deg=5.7", "slope:deg=10.2"), (0.3,)))
+CELLS = (("flat", "slope:deg=5.7", "slope:deg=10.2"), (0.3, 1.0))  # (terrains, speeds) of both teachers
 
 
 def run_pipeline(preset: str, out: str | Path, seed: int = 0, progress: bool = True) -> dict:
+    from biro_model.provenance import code_revision
     from mpc_teacher.controller import make_mpc
     from rl_teacher.policy import DEFAULT_CHECKPOINT, RLController
-    from rl_teacher.train import code_revision
 
     p = PRESETS[preset]
     out = Path(out)
@@ -90,35 +89,31 @@ def run_pipeline(preset: str, out: str | Path, seed: int = 0, progress: bool = T
         steps_per_cell=p.steps_per_cell, episode_s=p.episode_s, num_envs=p.envs, seed=seed, action_noise=0.03
     )
     data = out / "data"
-    parts = []
-    for k, (terrains, speeds) in enumerate(MPC_CELLS):
-        path = data / f"mpc_{k}.h5"
-        record_demos(
-            partial(make_mpc),
-            replace(base, terrains=terrains, speeds=speeds, seed=seed + k),
-            path,
-            {"kind": "mpc", "code": code_revision()},
-            overwrite=True,
-            progress=progress,
-            workers=2,
-        )
-        parts.append(path)
+    mpc_path = data / "mpc.h5"
+    record_demos(
+        partial(make_mpc),
+        replace(base, terrains=CELLS[0], speeds=CELLS[1]),
+        mpc_path,
+        {"kind": "mpc", "code": code_revision()},
+        overwrite=True,
+        progress=progress,
+        workers=2,
+    )
     timings["mpc_demos_s"] = time.time() - start
     t0 = time.time()
     rl_path = data / "rl.h5"
     checkpoint = str(DEFAULT_CHECKPOINT)
     record_demos(
         lambda n, rate: RLController(checkpoint),
-        replace(base, terrains=RL_CELLS[0], speeds=RL_CELLS[1], seed=seed + 10),
+        replace(base, terrains=CELLS[0], speeds=CELLS[1], seed=seed + 10),
         rl_path,
         {"kind": "rl", "checkpoint": checkpoint, "code": code_revision()},
         overwrite=True,
         progress=progress,
     )
-    parts.append(rl_path)
     timings["rl_demos_s"] = time.time() - t0
     t0 = time.time()
-    merged = merge_datasets(parts, data / "merged.h5", balance="none", overwrite=True)
+    merged = merge_datasets([mpc_path, rl_path], data / "merged.h5", balance="none", overwrite=True)
     timings["merge_s"] = time.time() - t0
     t0 = time.time()
     summary = train(

@@ -3,9 +3,17 @@
 Why it walks: Bolt has point feet, so foot placement and step timing are its only control
 authority over the centre of mass. Every control step, the CasADi step QP (step_planner.py)
 re-plans the next footstep and the step duration from the measured DCM so that the pendulum
-converges to steady walking at the commanded speed; the whole-body QP (whole_body.py) keeps the
-base upright at its height over the terrain and drives the swing foot along a smooth arc to the
+converges to steady walking at the commanded speed; the whole-body QP (whole_body.py) holds the
+base at its pitch and height over the terrain and drives the swing foot along a smooth arc to the
 planned footstep; the resulting torques ride on Pinocchio IK joint angles into the joint targets.
+
+Why it walks uphill at 1 m/s: the gains in config.py were found by ``birodiff mpc-tune``
+(tuning.py) on the 10.2 deg, 5.7 deg and flat cells at 1 m/s. What changed against hand-tuning,
+where the stance knee sat at its 2.7 N m limit and the base pitched forward onto a swing foot
+still in the air: straighter stance legs (base 0.366 m over the terrain), narrow steps (6 cm),
+the base leaning back 4.5 deg (as the RL teacher does), softer DCM feedback in the step QP (the
+near dead-beat weights alternated long and short steps uphill), and the swing leg's rate fed
+forward through the PD.
 
 Privileged state it reads from ``info`` (documented, as a teacher may): ``qpos``/``qvel`` (the
 full simulator state: base pose and velocity, joints), ``foot_contact`` (touchdown detection),
