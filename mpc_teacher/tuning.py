@@ -51,7 +51,7 @@ SPACE: dict[str, tuple[float, float, bool]] = {
     "weight_base": (1.0, 20.0, True),
     "weight_orientation": (0.5, 30.0, True),
     "speed_integral": (0.0, 0.6, False),
-    "max_acceleration": (0.1, 0.6, False),
+    "max_acceleration": (0.1, 1.2, False),
     "damping_compensation": (0.0, 1.0, False),
     "swing_lead": (0.7, 1.0, False),
     "touchdown_fraction": (0.4, 0.9, False),

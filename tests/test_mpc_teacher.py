@@ -78,6 +78,14 @@ def test_mpc_walks_5_s_on_flat_at_0_3():
     assert stats["step_qp_failures"] == 0 and stats["wbc_qp_failures"] == 0 and stats["step_qp_solves"] >= 500
 
 
+def test_controller_walks_up_the_steeper_training_slope_at_1_m_s():
+    # The hardest training cell: the ramp starts 0.5 m ahead, reached after ~1.3 s; gains before
+    # the search fell at 2.4 s here.
+    episodes = run_cell(MPCController(2), "slope:deg=10.2", 1.0, EvalConfig(episodes=2, duration=8.0))
+    assert all(e["survived"] for e in episodes)
+    assert all(abs(e["speed_mean"] - 1.0) < 0.1 for e in episodes)
+
+
 def test_ik_reaches_the_feet():
     robot = build_pinocchio(RobotConfig())
     body = WholeBody(robot, MPCConfig(ik_iterations=8))
