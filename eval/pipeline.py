@@ -2,7 +2,9 @@
 merge with checks, train the diffusion policy, evaluate: one command with embedded defaults.
 
 Both teachers are recorded in the six training cells (the paper's Table I: flat and 5.7/10.2 deg
-slopes at 0.3 and 1.0 m/s), equal steps per cell, and merged unbalanced (equal already).
+slopes at 0.3 and 1.0 m/s), equal steps per cell, and merged unbalanced (equal already). The
+``quick`` preset is the shipped recipe (`make data`, the diffusion_merged training) with a short
+evaluation: the same seeds give the same data and the same policy.
 """
 
 from __future__ import annotations
@@ -85,6 +87,8 @@ def run_pipeline(preset: str, out: str | Path, seed: int = 0, progress: bool = T
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     timings, start = {}, time.time()
+    # The Makefile recipe's recording settings (`make data`): MPC with DART noise 0.03 on `envs`
+    # robots, RL with 0.05 on twice as many, so `quick` reproduces the shipped data exactly.
     base = RecordConfig(
         steps_per_cell=p.steps_per_cell, episode_s=p.episode_s, num_envs=p.envs, seed=seed, action_noise=0.03
     )
@@ -105,7 +109,7 @@ def run_pipeline(preset: str, out: str | Path, seed: int = 0, progress: bool = T
     checkpoint = str(DEFAULT_CHECKPOINT)
     record_demos(
         lambda n, rate: RLController(checkpoint),
-        replace(base, terrains=CELLS[0], speeds=CELLS[1], seed=seed + 10),
+        replace(base, terrains=CELLS[0], speeds=CELLS[1], seed=seed + 10, num_envs=2 * p.envs, action_noise=0.05),
         rl_path,
         {"kind": "rl", "checkpoint": checkpoint, "code": code_revision()},
         overwrite=True,
@@ -113,7 +117,7 @@ def run_pipeline(preset: str, out: str | Path, seed: int = 0, progress: bool = T
     )
     timings["rl_demos_s"] = time.time() - t0
     t0 = time.time()
-    merged = merge_datasets([mpc_path, rl_path], data / "merged.h5", balance="none", overwrite=True)
+    merged = merge_datasets([rl_path, mpc_path], data / "merged.h5", balance="none", overwrite=True)
     timings["merge_s"] = time.time() - t0
     t0 = time.time()
     summary = train(
