@@ -170,7 +170,7 @@ def _specs(text: str) -> tuple[str, ...]:
     return tuple(p.strip() for p in parts if p.strip())
 
 
-def _terrain_weights(
+def _spec_values(
     items: list[str], flag: str = "--terrain", what: str = "WEIGHT", example: str = "rough@0.2"
 ) -> tuple[tuple[str, float], ...]:
     """``["flat@0.5", "rough@0.5"]`` -> ((spec, value), ...), each value > 0; each spec parsed, so a
@@ -196,7 +196,7 @@ def _mpc_tune(args) -> int:
     from mpc_teacher.tuning import TuneConfig, tune
 
     config = TuneConfig(
-        cells=_terrain_weights(args.cell, "--cell", "SPEED", "slope:deg=10.2@1.0") if args.cell else TuneConfig.cells,
+        cells=_spec_values(args.cell, "--cell", "SPEED", "slope:deg=10.2@1.0") if args.cell else TuneConfig.cells,
         episodes=args.episodes,
         duration=args.duration,
         eval_seed=args.eval_seed,
@@ -229,7 +229,7 @@ def _rl_train(args) -> int:
 
     env = replace(RLEnvConfig(), num_envs=args.envs)
     if args.terrain:
-        env = replace(env, terrains=_terrain_weights(args.terrain))
+        env = replace(env, terrains=_spec_values(args.terrain))
     config = TrainConfig(
         iterations=args.iterations,
         seed=args.seed,
@@ -294,22 +294,18 @@ def _rl_demos(args) -> int:
 
 
 def _mpc_demos(args) -> int:
-    import hashlib
     from functools import partial
 
     from biro_model.demo_recorder import record_demos
-    from biro_model.provenance import code_revision
     from mpc_teacher.config import MPCConfig, load_config
-    from mpc_teacher.controller import make_mpc
+    from mpc_teacher.controller import demo_source, make_mpc
 
     config = load_config(args.config) if args.config else MPCConfig()
-    config_hash = hashlib.sha256(json.dumps(vars(config), sort_keys=True).encode()).hexdigest()[:16]
-    source = {"kind": "mpc", "config_hash": config_hash, "config": vars(config), "code": code_revision()}
     report = record_demos(
         partial(make_mpc, config=config),
         _record_config(args),
         args.out,
-        source,
+        demo_source(config),
         overwrite=args.overwrite,
         progress=not args.json,
         walk=_demo_walk(args),

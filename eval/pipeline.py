@@ -80,7 +80,8 @@ CELLS = (("flat", "slope:deg=5.7", "slope:deg=10.2"), (0.3, 1.0))  # (terrains, 
 
 def run_pipeline(preset: str, out: str | Path, seed: int = 0, progress: bool = True) -> dict:
     from biro_model.provenance import code_revision
-    from mpc_teacher.controller import make_mpc
+    from mpc_teacher.config import MPCConfig
+    from mpc_teacher.controller import demo_source, make_mpc
     from rl_teacher.policy import DEFAULT_CHECKPOINT, RLController
 
     p = PRESETS[preset]
@@ -98,7 +99,7 @@ def run_pipeline(preset: str, out: str | Path, seed: int = 0, progress: bool = T
         partial(make_mpc),
         replace(base, terrains=CELLS[0], speeds=CELLS[1]),
         mpc_path,
-        {"kind": "mpc", "code": code_revision()},
+        demo_source(MPCConfig()),
         overwrite=True,
         progress=progress,
         workers=2,

@@ -29,8 +29,8 @@ class MPCConfig:
     # m above the terrain under the base: straighter stance legs than the default pose, so the
     # knee (2.7 N m limit) carries the body uphill at 1 m/s without saturating for long.
     base_height: float = 0.366
-    # deg, desired base pitch (+ nose down): leaning back like the RL teacher (-2..-4 deg measured)
-    # keeps the pendulum from pitching forward onto a swing foot still in the air.
+    # deg, desired base pitch (+ nose down). The search's value; the RL teacher leans back 2-4 deg
+    # too (measured), and with the other gains 0 and -2 deg walk the 1 m/s slopes as well (4 x 25 s).
     base_pitch_deg: float = -4.46
     # Whole-body QP tasks: PD gains (1/s^2, 1/s) and weights
     kp_base_height: float = 56.2

@@ -7,13 +7,14 @@ converges to steady walking at the commanded speed; the whole-body QP (whole_bod
 base at its pitch and height over the terrain and drives the swing foot along a smooth arc to the
 planned footstep; the resulting torques ride on Pinocchio IK joint angles into the joint targets.
 
-Why it walks uphill at 1 m/s: the gains in config.py were found by ``birodiff mpc-tune``
-(tuning.py) on the 10.2 deg, 5.7 deg and flat cells at 1 m/s. What changed against hand-tuning,
-where the stance knee sat at its 2.7 N m limit and the base pitched forward onto a swing foot
-still in the air: straighter stance legs (base 0.366 m over the terrain), narrow steps (6 cm),
-the base leaning back 4.5 deg (as the RL teacher does), softer DCM feedback in the step QP (the
-near dead-beat weights alternated long and short steps uphill), and the swing leg's rate fed
-forward through the PD.
+Why it walks uphill at 1 m/s: the gains in config.py were found by a closed-loop search (the
+algorithm of ``birodiff mpc-tune``, tuning.py) on the 10.2 deg, 5.7 deg and flat cells at 1 m/s.
+With the hand-tuned gains the stance knee sat at its 2.7 N m limit and the base pitched forward
+onto a swing foot still in the air. What changed: straighter stance legs (base 0.366 m over the
+terrain), narrow steps (6 cm), softer DCM feedback in the step QP (the near dead-beat weights
+alternated long and short steps uphill), and the swing leg's rate fed forward through the PD.
+The search also leant the base back 4.5 deg; with the other gains, 0 and -2 deg walk the 1 m/s
+slopes as well (4 x 25 s).
 
 Privileged state it reads from ``info`` (documented, as a teacher may): ``qpos``/``qvel`` (the
 full simulator state: base pose and velocity, joints), ``foot_contact`` (touchdown detection),
@@ -23,6 +24,8 @@ footstep targets. It never reads the observation history.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -87,6 +90,7 @@ class MPCController:
         control_dt: float = 0.02,
     ):
         self.config = config or MPCConfig()
+        self._pitch = pin.utils.rotate("y", math.radians(self.config.base_pitch_deg))  # desired base pitch
         self.robot_config = robot or RobotConfig()
         self.pin = build_pinocchio(self.robot_config)
         q = self.pin.neutral()
@@ -200,7 +204,7 @@ class MPCController:
         acc = acc.copy()
         acc[2] -= apex * (math.pi / swing_t) ** 2 * math.sin(math.pi * phase)
         # Body: at its pitch, yaw turning with the command, at its height over the terrain.
-        rot_des = _rot_z(yaw + float(command[2]) * 0.1) @ pin.utils.rotate("y", math.radians(c.base_pitch_deg))
+        rot_des = _rot_z(yaw + float(command[2]) * 0.1) @ self._pitch
         base_z = self._height(qpos[0], qpos[1]) + c.base_height
         result = self.body.solve(q, v, [stance], st.swing, (pos, vel, acc), base_z, rot_des)
         self.stats["wbc_solves"] += 1
@@ -230,6 +234,15 @@ class MPCController:
             st.target = st.lift_off.copy()
             self.planner.x0 = np.zeros(5)
         return np.clip(target, self.lower, self.upper)
+
+
+def demo_source(config: MPCConfig) -> dict:
+    """The ``source`` metadata of MPC demos: the gains (and their hash) and the code revision."""
+    from biro_model.provenance import code_revision
+
+    values = vars(config)
+    digest = hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()[:16]
+    return {"kind": "mpc", "config_hash": digest, "config": values, "code": code_revision()}
 
 
 def make_mpc(num: int, rate, config: MPCConfig | None = None) -> MPCController:

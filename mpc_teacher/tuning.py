@@ -2,8 +2,9 @@
 
 The teacher's gains (gait timing, step-QP weights, whole-body task gains) interact through the
 robot's 2.7 N m joints and soft position PD; hand-tuning them one at a time did not make Bolt walk
-uphill at 1 m/s, a search over all of them at once did (the shipped MPCConfig defaults; the
-command in the module's CLI help). Use it for another robot or harder cells.
+uphill at 1 m/s, a search over all of them at once did: the shipped MPCConfig defaults come from
+this algorithm (three runs, each started from the last one's best). Use it for another robot or
+harder cells: ``birodiff mpc-tune``.
 
 Score of a candidate config, the sum over cells (terrain, speed), each the mean over episodes of
     survival / duration * clip(1 - 3 |v_mean - v_cmd|, 0, 1)
@@ -23,7 +24,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -145,17 +145,13 @@ def _score_task(item: tuple[MPCConfig, TuneConfig]) -> dict:
     return score(*item)
 
 
-def _write_json(path: Path, payload: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(payload, indent=2) + "\n")
-    os.replace(tmp, path)
-
-
 def tune(tune_config: TuneConfig, out: str | Path, start: MPCConfig | None = None, progress: bool = True) -> dict:
     """Run the search; write ``out``/trials.jsonl (one line per candidate, appended as each generation
     ends) and ``out``/best.json (the best config so far, rewritten atomically after every generation,
     loadable by ``mpc_teacher.config.load_config``). Returns the summary (also in best.json)."""
     from tqdm import tqdm
+
+    from eval.report import write_json
 
     out = Path(out)
     trials_path = out / "trials.jsonl"
@@ -193,7 +189,7 @@ def tune(tune_config: TuneConfig, out: str | Path, start: MPCConfig | None = Non
                     if result["score"] > best["score"]:
                         best_u, best = u, record
                 log.flush()
-                _write_json(out / "best.json", {**best, "tune": asdict(tune_config), "trials_done": done})
+                write_json(out / "best.json", {**best, "tune": asdict(tune_config), "trials_done": done})
                 bar.update(len(population))
                 bar.set_postfix(best=f"{best['score']:.3f} of {len(tune_config.cells)}")
                 sigma = max(tune_config.sigma_min, sigma * tune_config.sigma_decay)
