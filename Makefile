@@ -47,15 +47,17 @@ data: $(STAMP)
 	$(BIN)/birodiff merge $(DATA)/rl.h5 $(DATA)/mpc.h5 -o $(DATA)/merged.h5 --overwrite
 
 TRAIN := --epochs 150 --lr 1e-3 --seed 0
-# Train one model and ship it with the exact command in its manifest: $(1) name, $(2) data options.
+# Train one model and ship it with the exact command in its manifest: $(1) name, $(2) data options,
+# $(3) ship options. `ship` first runs the start-up check (10 robots x 3 s on flat at 0.3 and 1 m/s)
+# and refuses a policy that falls; the BC baseline is shipped with its falls recorded, as a baseline.
 train_and_ship = $(BIN)/birodiff train $(2) $(TRAIN) --out $(RUNS)/$(1) && \
-  $(BIN)/birodiff ship --run $(RUNS)/$(1) --out checkpoints/$(1) \
+  $(BIN)/birodiff ship --run $(RUNS)/$(1) --out checkpoints/$(1) $(3) \
     --command-line "make checkpoints (birodiff train $(2) $(TRAIN) --out $(RUNS)/$(1))"
 checkpoints: data
 	$(call train_and_ship,diffusion_merged,--data $(DATA)/merged.h5)
 	$(call train_and_ship,diffusion_rl,--data $(DATA)/rl.h5)
 	$(call train_and_ship,diffusion_mpc,--data $(DATA)/mpc.h5)
-	$(call train_and_ship,bc_merged,--kind bc --data $(DATA)/merged.h5)
+	$(call train_and_ship,bc_merged,--kind bc --data $(DATA)/merged.h5,--startup-max-falls 10)
 
 # The results table of the README (docs/results/): the six controllers on the paper's evaluation set,
 # and the GIFs (make gifs).

@@ -20,6 +20,7 @@ file is complete by construction; a killed job leaves only ``.partial`` (complet
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from dataclasses import dataclass
@@ -196,6 +197,22 @@ class DatasetReader:
 
     def read(self, name: str, start: int = 0, stop: int | None = None) -> np.ndarray:
         return self.file["steps"][name][start:stop]
+
+    def arrays_digest(self, chunk: int = 1 << 16) -> str:
+        """sha256 (16 hex digits) of every step and episode array (names, dtypes, shapes, bytes) and
+        not the metadata: equal for equal data, whatever code revision or date recorded it."""
+        sha = hashlib.sha256()
+        for group, names in (("steps", STEP_FIELDS), ("episodes", EPISODE_FIELDS)):
+            for name in names:
+                array = self.file[group][name]
+                sha.update(f"{group}/{name}:{array.dtype}:{array.shape}".encode())
+                for start in range(0, len(array), chunk):
+                    block = array[start : start + chunk]
+                    if block.dtype == object:  # variable-length strings: their bytes, not their pointers
+                        sha.update(b"\0".join(v if isinstance(v, bytes) else str(v).encode() for v in block))
+                    else:
+                        sha.update(np.ascontiguousarray(block).tobytes())
+        return sha.hexdigest()[:16]
 
     def close(self) -> None:
         self.file.close()

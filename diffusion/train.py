@@ -22,6 +22,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from biro_model.dataset_io import DatasetReader
 from biro_model.demo_loader import DemoLoader
 from biro_model.provenance import code_revision
 from diffusion import checkpoint
@@ -37,6 +38,11 @@ def file_digest(path: Path, limit: int = 64 << 20) -> str:
     with path.open("rb") as f:
         digest.update(f.read(limit))
     return f"{digest.hexdigest()[:16]}-{path.stat().st_size}"
+
+
+def _arrays_digest(path: Path) -> str:
+    with DatasetReader(path) as reader:
+        return reader.arrays_digest()
 
 
 class NoiseLoss:
@@ -137,6 +143,7 @@ def train(
     info = {
         "data": str(data),
         "data_digest": file_digest(data),
+        "data_arrays_digest": _arrays_digest(data),
         "kind": kind,
         "train_config": asdict(cfg),
         "split": train_set.split_record,

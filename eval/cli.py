@@ -59,7 +59,10 @@ def _ship(args) -> int:
         if args.evaluation:
             add_evaluation(out, args.evaluation, args.controller or "rl")
     else:
-        out = ship_run(args.run_path, args.out, args.command_line, args.evaluation, args.controller)
+        from eval.startup import StartupCheckConfig
+
+        startup = None if args.no_startup_check else StartupCheckConfig(max_falls=args.startup_max_falls)
+        out = ship_run(args.run_path, args.out, args.command_line, args.evaluation, args.controller, startup)
     print(f"shipped {args.run_path} -> {out}")
     return 0
 
@@ -386,12 +389,14 @@ def _report(args) -> int:
 def _pipeline(args) -> int:
     from eval.pipeline import run_pipeline
     from eval.report import table_markdown
+    from eval.startup import describe
 
     results = run_pipeline(args.preset, args.out, seed=args.seed, progress=not args.json)
     if args.json:
         print(json.dumps({"cells": results["cells"], "pipeline": results["pipeline"]}, indent=2, default=str))
     else:
         print(table_markdown(results))
+        print(describe(results["pipeline"]["startup_check"]))
         print(f"pipeline {args.preset}: {results['pipeline']['total_s']:.0f} s, outputs in {args.out}")
     return 0
 
@@ -555,6 +560,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--command-line", default="", help="the command that trained the run, for the manifest")
     p.add_argument("--evaluation", help="an eval results.json whose cells go into the manifest")
     p.add_argument("--controller", help="the controller's name in that results.json")
+    p.add_argument(
+        "--startup-max-falls",
+        type=int,
+        default=0,
+        help="start-up check (10 robots x 3 s on flat at 0.3 and 1.0 m/s, run before shipping a learned "
+        "policy): the most robots per speed allowed to fall (default 0)",
+    )
+    p.add_argument("--no-startup-check", action="store_true", help="ship without the start-up check")
     p.set_defaults(run=_ship)
 
     p = sub.add_parser("bench", help="benchmarks")

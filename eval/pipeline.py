@@ -23,6 +23,7 @@ from diffusion.train import train
 from eval.controllers import parse_controller
 from eval.evaluate import EvalConfig, evaluate
 from eval.report import write_outputs
+from eval.startup import startup_check
 
 
 @dataclass(frozen=True)
@@ -129,9 +130,11 @@ def run_pipeline(preset: str, out: str | Path, seed: int = 0, progress: bool = T
     )
     timings["train_s"] = time.time() - t0
     t0 = time.time()
-    controllers = dict(
-        [parse_controller(f"diffusion:{out / 'diffusion' / 'best.pt'}", seed), parse_controller("rl", seed)]
-    )
+    policy = parse_controller(f"diffusion:{out / 'diffusion' / 'best.pt'}", seed)
+    startup = startup_check(policy[1])  # the check `birodiff ship` gates on, reported here
+    timings["startup_check_s"] = time.time() - t0
+    t0 = time.time()
+    controllers = dict([policy, parse_controller("rl", seed)])
     config = EvalConfig(
         terrains=p.eval_terrains, speeds=p.eval_speeds, episodes=p.eval_episodes, duration=p.eval_duration, seed=seed
     )
@@ -144,6 +147,7 @@ def run_pipeline(preset: str, out: str | Path, seed: int = 0, progress: bool = T
         "total_s": time.time() - start,
         "merged_steps": merged.steps,
         "train": summary,
+        "startup_check": startup,
     }
     write_outputs(results, out)
     (out / "pipeline.json").write_text(json.dumps(results["pipeline"], indent=2, default=str))

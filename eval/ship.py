@@ -25,6 +25,9 @@ from biro_model.errors import ConfigError
 from biro_model.provenance import code_revision
 from diffusion import checkpoint
 from eval.report import write_json
+from eval.startup import StartupCheckConfig, describe, startup_check
+
+DEFAULT_STARTUP_CHECK = StartupCheckConfig()
 
 
 def _copy_curve(run_dir: Path, out: Path) -> None:
@@ -69,11 +72,25 @@ def ship_run(
     command: str,
     evaluation: str | Path | None = None,
     controller: str | None = None,
+    startup: StartupCheckConfig | None = DEFAULT_STARTUP_CHECK,
 ) -> Path:
-    """Ship ``run`` (a training folder with best.pt, or a .pt file) to the folder ``out``."""
+    """Ship ``run`` (a training folder with best.pt, or a .pt file) to the folder ``out``.
+
+    ``startup``: the start-up check (eval/startup.py) run on the policy first; a policy with more
+    falls than it allows is refused before anything is written. None skips it."""
     run = Path(run)
     best = run if run.suffix == ".pt" else run / "best.pt"
     kind, model, normalizer, info, payload = checkpoint.load(best, use_ema=True)
+    startup_result = None
+    if startup is not None:
+        from eval.controllers import parse_controller
+
+        startup_result = startup_check(parse_controller(f"{kind}:{best}")[1], startup)
+        if not startup_result["passed"]:
+            raise ConfigError(
+                f"{best}: not shipped: {describe(startup_result)}; expected at most {startup.max_falls} falls "
+                "per speed (retrain with another --seed, or ship with --startup-max-falls N to accept it)"
+            )
     shipping_revision = code_revision()  # before this ship rewrites tracked files
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -86,7 +103,8 @@ def ship_run(
         "weights": "EMA at the best validation epoch" if "ema" in payload else "the best validation epoch",
         "command": command,
         "data": info.get("data"),
-        "data_digest": info.get("data_digest"),
+        "data_digest": info.get("data_digest"),  # the file's (its metadata records the code revision)
+        "data_arrays_digest": info.get("data_arrays_digest"),  # the arrays' only: equal data, equal digest
         "data_source": info.get("source"),
         "train_samples": info.get("train_samples"),
         "val_samples": info.get("val_samples"),
@@ -102,6 +120,7 @@ def ship_run(
         "best_val_mse": info.get("best_val"),
         "code_revision": info.get("code", shipping_revision),  # the training's, where the run recorded it
         "weights_digest": weights_digest(model),
+        "startup_check": startup_result,
         "evaluation": None,
     }
     if (out / "manifest.json").exists() and evaluation is None:

@@ -217,3 +217,19 @@ def test_same_seed_same_data(tmp_path):
     b = synthetic_dataset(tmp_path / "b.h5", 1000, "rl", 5)
     with DatasetReader(a) as ra, DatasetReader(b) as rb:
         np.testing.assert_array_equal(ra.read("states"), rb.read("states"))
+
+
+def test_arrays_digest_follows_the_arrays_not_the_metadata(pair, tmp_path):
+    a, _ = pair
+    relabelled, changed = tmp_path / "relabelled.h5", tmp_path / "changed.h5"
+    shutil.copyfile(a, relabelled)
+    shutil.copyfile(a, changed)
+    with h5py.File(relabelled, "r+") as f:  # another code revision recorded the same data
+        metadata = json.loads(f.attrs["metadata"])
+        metadata["code_revision"] = "another"
+        f.attrs["metadata"] = json.dumps(metadata)
+    with h5py.File(changed, "r+") as f:
+        f["steps"]["actions"][7, 2] += 1e-3
+    with DatasetReader(a) as r, DatasetReader(relabelled) as r2, DatasetReader(changed) as r3:
+        assert r.arrays_digest() == r2.arrays_digest() != r3.arrays_digest()
+    assert digest(a) != digest(relabelled)

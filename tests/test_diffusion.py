@@ -213,7 +213,7 @@ def test_ship_keeps_the_run_time_weights_and_writes_a_manifest(tmp_path):
     data = synthetic_dataset(tmp_path / "demo.h5", 3000, "rl", 0, episode_steps=300)
     cfg = TrainConfig(epochs=2, batch_size=500, lr=1e-3, save_every=1, lr_warmup_steps=1)
     train(data, tmp_path / "run", cfg, model_cfg=SMALL_CONTRACT, progress=False)
-    out = ship_run(tmp_path / "run", tmp_path / "shipped", "birodiff train ...")
+    out = ship_run(tmp_path / "run", tmp_path / "shipped", "birodiff train ...", startup=None)
     shipped = torch.load(out / "policy.pt", weights_only=True)
     assert "optimizer" not in shipped and "ema" not in shipped  # run-time weights only
     _, ema_net, *_ = checkpoint.load(tmp_path / "run" / "best.pt", use_ema=True)
@@ -228,11 +228,42 @@ def test_ship_keeps_the_run_time_weights_and_writes_a_manifest(tmp_path):
     # A measurement belongs to its weights: re-shipping the same run keeps it, other weights drop it.
     manifest["evaluation"] = {"cells": ["measured"]}
     (out / "manifest.json").write_text(json.dumps(manifest))
-    ship_run(tmp_path / "run", out, "birodiff train ...")
+    ship_run(tmp_path / "run", out, "birodiff train ...", startup=None)
     assert json.loads((out / "manifest.json").read_text())["evaluation"] == {"cells": ["measured"]}
     train(data, tmp_path / "other", TrainConfig(**{**vars(cfg), "seed": 1}), model_cfg=SMALL_CONTRACT, progress=False)
-    ship_run(tmp_path / "other", out, "birodiff train ...")
+    ship_run(tmp_path / "other", out, "birodiff train ...", startup=None)
     assert json.loads((out / "manifest.json").read_text())["evaluation"] is None
+
+
+def test_ship_refuses_a_policy_that_falls_at_start_and_writes_nothing(tmp_path):
+    from biro_model.errors import ConfigError
+    from eval.ship import ship_run
+    from eval.startup import StartupCheckConfig
+
+    # Two epochs on synthetic data: a policy that cannot walk, so its robots fall in the physics.
+    data = synthetic_dataset(tmp_path / "demo.h5", 3000, "rl", 0, episode_steps=300)
+    cfg = TrainConfig(epochs=2, batch_size=500, lr=1e-3, save_every=1, lr_warmup_steps=1)
+    train(data, tmp_path / "run", cfg, model_cfg=SMALL_CONTRACT, progress=False)
+    check = StartupCheckConfig(robots=3, seconds=2.0, speeds=(1.0,))
+    with pytest.raises(ConfigError, match=r"not shipped: start-up check .*1 m/s: 3/3 fell"):
+        ship_run(tmp_path / "run", tmp_path / "shipped", "birodiff train ...", startup=check)
+    assert not (tmp_path / "shipped").exists()
+    # Accepting the falls ships it, with the measurement in the manifest.
+    out = ship_run(
+        tmp_path / "run", tmp_path / "shipped", "x", startup=StartupCheckConfig(**{**vars(check), "max_falls": 3})
+    )
+    import json
+
+    recorded = json.loads((out / "manifest.json").read_text())["startup_check"]
+    assert recorded["passed"] and recorded["speeds"][0]["falls"] == 3
+
+
+def test_the_shipped_merged_policy_passes_the_start_up_check():
+    from eval.controllers import parse_controller
+    from eval.startup import startup_check
+
+    result = startup_check(parse_controller("diffusion")[1])
+    assert result["passed"], result
 
 
 def test_split_first_layer_equals_the_concatenated_input():

@@ -91,6 +91,8 @@ def test_pipeline_smoke(tmp_path):
     assert {c["controller"].split(":")[0] for c in results["cells"]} == {"diffusion", "rl"}
     assert (tmp_path / "smoke" / "table.md").exists() and (tmp_path / "smoke" / "diffusion" / "best.pt").exists()
     assert np.isfinite(results["pipeline"]["total_s"])
+    startup = results["pipeline"]["startup_check"]  # a 2-epoch policy: reported, and it falls
+    assert not startup["passed"] and [r["speed"] for r in startup["speeds"]] == [0.3, 1.0]
 
 
 def test_report_combines_results_of_one_protocol_and_refuses_mixed_ones(tmp_path, capsys):
