@@ -5,9 +5,14 @@ origin, and runs ``length`` m along +x. Geometry:
 - flat: an infinite plane.
 - slope: a pad box and a ramp box tilted by ``deg`` (a box, not a heightfield, so the ramp is
   an exact plane of any length).
-- rough, rough_slope, discrete: one heightfield (MuJoCo hfields are triangulated per cell and
-  cannot make vertical risers, so discrete blocks use 2 cm cells: a block edge is a 2 cm ramp).
+- rough, rough_slope: one heightfield (smooth features, 5 cm cells).
 - steps: one box per stair (exact vertical risers).
+- discrete: one box per block (exact vertical risers). A heightfield cannot make a riser (each
+  cell is two triangles, so an edge is a one-cell ramp), and MuJoCo's hfield contact loses Bolt's
+  1.6 cm foot sphere on such steep cells: measured with 2 cm cells, stance feet sank up to 3.4 cm
+  into the blocks (p99; 0.7 cm on flat ground and rough terrain), the foot then caught inside the
+  terrain. legged_gym's discrete obstacles have vertical sides too (its trimesh conversion makes
+  steep cells vertical).
 ``Terrain.height_at(x, y)`` returns the surface height the physics sees (the hfield's own
 triangulation), so controllers, rewards and the env's info all use one height map.
 """
@@ -26,7 +31,6 @@ from biro_model.terrain_spec import TerrainSpec
 
 BACK = 3.0  # m of terrain behind the robot (x < 0)
 ROUGH_CELL = 0.05  # m, hfield cell of rough terrains (features are 0.2 m)
-DISCRETE_CELL = 0.02  # m, hfield cell of discrete blocks (the width of a block edge)
 
 
 @dataclass
@@ -56,11 +60,30 @@ class HeightGrid:
 
 
 @dataclass
+class Blocks:
+    """Discrete terrain: block (i, j) spans x_edges[j]..x_edges[j+1] (the last one to x_stop) and
+    y_edges[i]..y_edges[i+1] (the last one to y_stop); its top is heights[i, j]. Flat (0) before
+    x_edges[0]."""
+
+    x_edges: np.ndarray  # (nx,)
+    y_edges: np.ndarray  # (ny,)
+    heights: np.ndarray  # (ny, nx), m
+    x_stop: float
+    y_stop: float
+
+    def height_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        ix = np.searchsorted(self.x_edges, x, side="right") - 1
+        iy = np.clip(np.searchsorted(self.y_edges, y, side="right") - 1, 0, len(self.y_edges) - 1)
+        return np.where(ix >= 0, self.heights[iy, np.clip(ix, 0, None)], 0.0)
+
+
+@dataclass
 class Terrain:
     spec: TerrainSpec
     grid: HeightGrid | None = None  # heightfield terrains
     step_edges: np.ndarray | None = None  # steps: x where each stair starts, (n,)
     step_heights: np.ndarray | None = None  # steps: height of each stair's tread, (n,)
+    blocks: Blocks | None = None  # discrete
 
     def height_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Ground height (m) under world points (x, y); any broadcastable shapes."""
@@ -74,6 +97,8 @@ class Terrain:
         if s.kind == "steps":
             k = np.searchsorted(self.step_edges, x, side="right") - 1
             return np.where(k >= 0, self.step_heights[np.clip(k, 0, None)], 0.0)
+        if s.kind == "discrete":
+            return self.blocks.height_at(x, y)
         return self.grid.height_at(x, y)
 
 
@@ -124,6 +149,23 @@ def build_terrain(spec: TerrainSpec, world: mujoco.MjsBody, mj_spec: mujoco.MjSp
                 bottom,
             )
         return Terrain(spec, step_edges=edges, step_heights=heights)
+    if spec.kind == "discrete":
+        blocks = _blocks(spec)
+        bottom = min(0.0, float(blocks.heights.min())) - 0.5
+        _add_box(world, "terrain_pad", -BACK, spec.start, spec.width, 0.0, geom_defaults, bottom)
+        x_ends = np.append(blocks.x_edges[1:], blocks.x_stop)
+        y_ends = np.append(blocks.y_edges[1:], blocks.y_stop)
+        for i, (y0, y1) in enumerate(zip(blocks.y_edges, y_ends, strict=True)):
+            for j, (x0, x1) in enumerate(zip(blocks.x_edges, x_ends, strict=True)):
+                top = blocks.heights[i, j]
+                world.add_geom(
+                    name=f"terrain_block{i}_{j}",
+                    type=mujoco.mjtGeom.mjGEOM_BOX,
+                    size=[(x1 - x0) / 2, (y1 - y0) / 2, (top - bottom) / 2],
+                    pos=[(x0 + x1) / 2, (y0 + y1) / 2, (top + bottom) / 2],
+                    **geom_defaults,
+                )
+        return Terrain(spec, blocks=blocks)
     grid = _height_grid(spec)
     _add_hfield(world, mj_spec, grid, geom_defaults)
     return Terrain(spec, grid=grid)
@@ -140,20 +182,23 @@ def _add_box(world, name, x_from, x_to, width, top, defaults, bottom=None) -> No
     )
 
 
+def _blocks(spec: TerrainSpec) -> Blocks:
+    """Blocks of random widths in [block_min, block_max] along x and y, tops uniform in
+    [-height, height], from x = start to length and across the width."""
+    rng = np.random.default_rng(spec.seed)
+    half = spec.width / 2
+    x_edges = _random_edges(rng, spec.start, spec.length, spec.block_min, spec.block_max)
+    y_edges = _random_edges(rng, -half, half, spec.block_min, spec.block_max)
+    heights = rng.uniform(-spec.height, spec.height, size=(len(y_edges), len(x_edges)))
+    return Blocks(x_edges, y_edges, heights, spec.length, half)
+
+
 def _height_grid(spec: TerrainSpec) -> HeightGrid:
     rng = np.random.default_rng(spec.seed)
-    cell = DISCRETE_CELL if spec.kind == "discrete" else ROUGH_CELL
+    cell = ROUGH_CELL
     xs = np.arange(-BACK, spec.length + cell / 2, cell)
     ys = np.arange(-spec.width / 2, spec.width / 2 + cell / 2, cell)
     on_feature = xs >= spec.start  # the pad stays flat
-    if spec.kind == "discrete":
-        x_edges = _random_edges(rng, spec.start, xs[-1], spec.block_min, spec.block_max)
-        y_edges = _random_edges(rng, ys[0], ys[-1], spec.block_min, spec.block_max)
-        block = rng.uniform(-spec.height, spec.height, size=(len(y_edges), len(x_edges)))
-        ix = np.clip(np.searchsorted(x_edges, xs, side="right") - 1, 0, None)
-        iy = np.clip(np.searchsorted(y_edges, ys, side="right") - 1, 0, None)
-        heights = block[iy][:, ix] * on_feature[None, :]
-        return HeightGrid(heights, xs[0], ys[0], cell)
     # rough, rough_slope: uniform noise on a `feature`-spaced grid, bilinearly interpolated.
     coarse_x = np.arange(spec.start, xs[-1] + spec.feature, spec.feature)
     coarse_y = np.arange(ys[0], ys[-1] + spec.feature, spec.feature)

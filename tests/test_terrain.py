@@ -55,6 +55,13 @@ def test_height_map_matches_the_physics(text):
         frac = (x - scene.terrain.spec.start) % scene.terrain.spec.tread
         keep = (frac > 0.01) & (frac < scene.terrain.spec.tread - 0.01)
         x, y = x[keep], y[keep]
+    if scene.terrain.spec.kind == "discrete":  # and off the blocks' risers
+        blocks = scene.terrain.blocks
+        gap_x = np.abs(x[:, None] - blocks.x_edges[None, :]).min(axis=1)
+        gap_y = np.abs(y[:, None] - blocks.y_edges[None, :]).min(axis=1)
+        keep = (gap_x > 0.01) & (gap_y > 0.01)
+        x, y = x[keep], y[keep]
+    assert len(x) > 200
     np.testing.assert_allclose(scene.terrain.height_at(x, y), _ray_heights(scene, x, y), atol=2e-6)
     assert np.all(scene.terrain.height_at(np.array([0.0, -1.0]), np.array([0.0, 0.5])) == 0.0)  # the spawn pad
 
@@ -119,13 +126,21 @@ def test_rough_slope_combines_ramp_and_noise():
 
 def test_discrete_blocks_from_the_compiled_model():
     scene = build_scene(terrain="discrete")
-    heights = _hfield_heights(scene)
-    assert heights.max() <= 0.03 + 1e-6 and heights.min() >= -0.03 - 1e-6
-    assert (heights > 0.01).mean() > 0.2 and (heights < -0.01).mean() > 0.2  # raised and lowered
-    row = heights[heights.shape[0] // 2, 200:]
-    edges = np.flatnonzero(np.abs(np.diff(row)) > 1e-9)
-    widths = np.diff(edges) * 0.02
-    assert widths.min() >= 0.3 - 0.021 and widths.max() <= 0.6 + 0.021
+    model = scene.model
+    blocks = [g for g in range(model.ngeom) if model.geom(g).name.startswith("terrain_block")]
+    tops = np.array([model.geom_pos[g, 2] + model.geom_size[g, 2] for g in blocks])
+    assert tops.max() <= 0.03 + 1e-9 and tops.min() >= -0.03 - 1e-9
+    assert (tops > 0.01).mean() > 0.2 and (tops < -0.01).mean() > 0.2  # raised and lowered
+    sizes = np.array([2 * model.geom_size[g, :2] for g in blocks])  # the last row/column may be cut short
+    assert np.median(sizes, axis=0).min() > 0.3 and sizes.max() <= 0.6 + 1e-9
+    # Blocks tile the terrain: their footprints add up to the feature's area, no gaps or overlaps.
+    spec = scene.terrain.spec
+    assert sizes.prod(axis=1).sum() == pytest.approx((spec.length - spec.start) * spec.width, rel=1e-9)
+    # A riser is vertical: just either side of a block edge, the heights are the two blocks' tops.
+    b = scene.terrain.blocks
+    x, y = b.x_edges[5], 0.5 * (b.y_edges[2] + b.y_edges[3])
+    left, right = _ray_heights(scene, np.array([x - 1e-3, x + 1e-3]), np.array([y, y]))
+    assert left == pytest.approx(b.heights[2, 4], abs=2e-6) and right == pytest.approx(b.heights[2, 5], abs=2e-6)
 
 
 def test_contact_softer_than_the_physics_step_allows_is_refused():
