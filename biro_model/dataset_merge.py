@@ -180,10 +180,45 @@ def merge_datasets(
     return MergeReport(str(path), summary["episodes"], summary["steps"], dropped, summary)
 
 
+FEET = ("left", "right")  # foot_contact columns, the robot config's foot order
+
+
+def first_swing(contact: np.ndarray, time: np.ndarray, episodes: list[Episode], window_s: float = 1.0) -> dict:
+    """How many episodes that start from rest (time 0) lift each foot first: at the first step of
+    the first ``window_s`` with exactly one foot on the ground, the other one is swinging.
+    -> {"left": n, "right": n, "none": n} ("none": no single support in the window)."""
+    counts = {"left": 0, "right": 0, "none": 0}
+    for ep in episodes:
+        if ep.length == 0 or time[ep.start] > 1e-9:
+            continue
+        c = contact[ep.start : ep.start + ep.length][time[ep.start : ep.start + ep.length] <= window_s] > 0
+        single = np.flatnonzero(c.sum(axis=1) == 1)
+        if len(single) == 0:
+            counts["none"] += 1
+        else:
+            counts[FEET[int(np.argmin(c[single[0]]))]] += 1
+    return counts
+
+
+def start_mode_warning(per_source: dict) -> str | None:
+    """A warning when sources lift different feet first from rest: for one observation at rest the
+    learner then sees two actions (two modes), which measured as policies that fall at start."""
+    majority = {
+        src: max(FEET, key=lambda f: s["first_swing"][f])
+        for src, s in per_source.items()
+        if s["first_swing"]["left"] + s["first_swing"]["right"] > 0
+    }
+    if len(set(majority.values())) > 1:
+        found = ", ".join(f"{src} {foot}" for src, foot in majority.items())
+        return f"warning: the sources lift different feet first from rest ({found}): two modes at start"
+    return None
+
+
 def summarise(reader: DatasetReader) -> dict:
     """Episodes, steps, sources and per-(source, speed, terrain) cells with state/action statistics."""
     episodes = reader.episodes()
     states, actions = reader.read("states"), reader.read("actions")
+    contact, time = reader.read("foot_contact"), reader.read("time")
     source_default = reader.metadata["source"].get("kind", "unknown")
     cells: dict = defaultdict(list)
     sources: dict = defaultdict(list)
@@ -203,8 +238,10 @@ def summarise(reader: DatasetReader) -> dict:
             "state_std": s.std(axis=0).round(4).tolist(),
             "action_mean": a.mean(axis=0).round(4).tolist(),
             "action_std": a.std(axis=0).round(4).tolist(),
+            "first_swing": first_swing(contact, time, group),
         }
 
+    per_source = {src: stats(group) for src, group in sorted(sources.items())}
     return {
         "file": str(reader.path),
         "episodes": len(episodes),
@@ -212,7 +249,8 @@ def summarise(reader: DatasetReader) -> dict:
         "control_hz": reader.metadata["control_hz"],
         "robot": reader.metadata["robot"]["name"],
         "sources": {src: int(sum(ep.length for ep in group)) for src, group in sorted(sources.items())},
-        "per_source": {src: stats(group) for src, group in sorted(sources.items())},
+        "per_source": per_source,
+        "start_mode_warning": start_mode_warning(per_source),
         "cells": [
             {"source": src, "speed": speed, "terrain": terrain, **stats(group)}
             for (src, speed, terrain), group in sorted(cells.items())
@@ -245,4 +283,13 @@ def format_summary(summary: dict) -> str:
             for src, s in summary["per_source"].items()
         )
     )
+    lines.append(
+        "first swing foot from rest: "
+        + ", ".join(
+            f"{src}: " + " ".join(f"{foot} {n}" for foot, n in s["first_swing"].items() if n)
+            for src, s in summary["per_source"].items()
+        )
+    )
+    if summary.get("start_mode_warning"):
+        lines.append(summary["start_mode_warning"])
     return "\n".join(lines)

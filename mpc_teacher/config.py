@@ -64,6 +64,11 @@ class MPCConfig:
     speed_filter_s: float = 0.4  # s, time constant of the measured-speed filter (a stride)
     speed_bias_max: float = 0.6  # m/s
     dcm_from_base: bool = True  # DCM from the base's motion (True) or the whole-body CoM (False)
+    # The foot that swings first from rest. "right", as the shipped RL teacher does (its demos'
+    # first action flexes the right knee in every episode): merged demos that start with opposite
+    # feet give the diffusion policy two modes for one observation at rest, and half of the merged
+    # trainings then leaned back and fell within 0.7 s of the start (measured, see the README).
+    first_swing: str = "right"
 
     def __post_init__(self) -> None:
         if not 0 < self.step_time_min <= self.step_time <= self.step_time_max:
@@ -73,6 +78,8 @@ class MPCConfig:
             )
         if self.friction <= 0 or self.base_height <= 0:
             raise ConfigError("MPCConfig.friction/base_height: expected > 0")
+        if self.first_swing not in ("left", "right"):
+            raise ConfigError(f"MPCConfig.first_swing: expected 'left' or 'right', found {self.first_swing!r}")
 
 
 def load_config(path: str | Path) -> MPCConfig:

@@ -157,9 +157,9 @@ class MPCController:
         q, v = mujoco_to_pinocchio(qpos, qvel)
         feet, _ = self.body.foot_state(q, v)
         if self._fresh[i]:
-            st.swing = LEFT
-            st.lift_off = feet[LEFT].copy()
-            st.target = feet[LEFT].copy()
+            st.swing = LEFT if c.first_swing == "left" else RIGHT
+            st.lift_off = feet[st.swing].copy()
+            st.target = feet[st.swing].copy()
             self._fresh[i] = False
         stance = 1 - st.swing
         yaw = float(heading(qpos[3:7]))

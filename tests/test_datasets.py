@@ -233,3 +233,22 @@ def test_arrays_digest_follows_the_arrays_not_the_metadata(pair, tmp_path):
     with DatasetReader(a) as r, DatasetReader(relabelled) as r2, DatasetReader(changed) as r3:
         assert r.arrays_digest() == r2.arrays_digest() != r3.arrays_digest()
     assert digest(a) != digest(relabelled)
+
+
+def test_first_swing_foot_from_rest_and_the_start_mode_warning():
+    from biro_model.dataset_io import Episode
+    from biro_model.dataset_merge import first_swing, start_mode_warning
+
+    dt = 0.02
+    time = np.concatenate([np.arange(50) * dt] * 3 + [np.arange(50) * dt + 5.0])
+    contact = np.zeros((200, 2), dtype=np.uint8)
+    contact[3:10] = (1, 1)  # episode 0: lands, then the left foot stays down: the right one swings
+    contact[10:20] = (1, 0)
+    contact[55:60] = (0, 1)  # episode 1: the left foot swings first
+    contact[150:160] = (0, 1)  # episode 3 does not start from rest: not counted; episode 2 never single
+    episodes = [Episode(i, 50 * i, 50, "rl", "flat", 0.3, i) for i in range(4)]
+    assert first_swing(contact, time, episodes) == {"left": 1, "right": 1, "none": 1}
+    per_source = {"rl": {"first_swing": {"left": 0, "right": 9, "none": 0}}}
+    assert start_mode_warning(per_source) is None
+    per_source["mpc"] = {"first_swing": {"left": 9, "right": 0, "none": 1}}
+    assert "mpc left, rl right" in start_mode_warning(dict(sorted(per_source.items())))

@@ -96,3 +96,33 @@ def test_ik_reaches_the_feet():
     q2 = q.copy()
     q2[7:] = joints
     np.testing.assert_allclose(robot.foot_positions(q2), feet, atol=1e-4)
+
+
+@pytest.mark.parametrize("foot", ["right", "left"])
+def test_the_first_swing_foot_from_rest_is_the_configured_one(foot):
+    from biro_model.dataset_io import Episode
+    from biro_model.dataset_merge import first_swing
+    from biro_model.walk_batch import BatchWalkEnv, WalkConfig
+
+    env = BatchWalkEnv(WalkConfig(terrain="flat", episode_s=1.0), num_envs=2, seed=3)
+    controller = MPCController(2, config=MPCConfig(first_swing=foot))
+    controller.bind(env)
+    env.set_command(np.array([0.3, 0.0, 0.0]))
+    obs, info = env.reset(), env.info()
+    controller.reset(np.arange(2))
+    contact, time = [], []
+    for _ in range(50):
+        obs, *_ = env.step(controller.act(obs, info))
+        info = env.info()
+        contact.append(info["foot_contact"])
+        time.append(np.full(2, info["time"][0]) - env.control_dt)  # time at the step's start
+    contact, time = np.concatenate(np.stack(contact, axis=1)), np.concatenate(np.stack(time, axis=1))
+    episodes = [Episode(i, 50 * i, 50, "mpc", "flat", 0.3, i) for i in range(2)]
+    assert first_swing(contact, time, episodes)[foot] == 2
+
+
+def test_first_swing_must_be_a_foot():
+    from biro_model.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="first_swing"):
+        MPCConfig(first_swing="both")
