@@ -64,11 +64,14 @@ class MPCConfig:
     speed_filter_s: float = 0.4  # s, time constant of the measured-speed filter (a stride)
     speed_bias_max: float = 0.6  # m/s
     dcm_from_base: bool = True  # DCM from the base's motion (True) or the whole-body CoM (False)
-    # The foot that swings first from rest. "right", as the shipped RL teacher does (its demos'
-    # first action flexes the right knee in every episode): merged demos that start with opposite
-    # feet give the diffusion policy two modes for one observation at rest, and half of the merged
-    # trainings then leaned back and fell within 0.7 s of the start (measured, see the README).
-    first_swing: str = "right"
+    # The foot that swings first from rest. The shipped RL teacher lifts the right one first (every
+    # demo episode), so merged demos recorded with "left" hold two modes for one observation at
+    # rest: `merge` warns. Measured: merged trainings on such data fell at start in 4 of 5 (the
+    # recipe's data, seeds 0 and 1: 1 of 2; three data variants: 3 of 3), on "right" data in 0 of 2
+    # seeds (start-up check, eval/startup.py); the shipped
+    # checkpoints were trained on "left" data (the best draw measured on unseen terrain), so the
+    # recipe keeps "left" and `mpc-demos --config` with {"first_swing": "right"} gives the other.
+    first_swing: str = "left"
 
     def __post_init__(self) -> None:
         if not 0 < self.step_time_min <= self.step_time <= self.step_time_max:
@@ -99,7 +102,7 @@ def load_config(path: str | Path) -> MPCConfig:
     unknown = sorted(set(values) - set(known))
     if unknown:
         raise ConfigError(f"{path}: unknown MPCConfig field(s) {', '.join(unknown)}")
-    accepted = {"bool": (bool,), "int": (int,), "float": (int, float)}
+    accepted = {"bool": (bool,), "int": (int,), "float": (int, float), "str": (str,)}
     for name, value in values.items():
         kind = str(known[name].type)
         if isinstance(value, bool) != (kind == "bool") or not isinstance(value, accepted[kind]):

@@ -48,6 +48,12 @@ def test_load_config_reads_a_tune_record_and_names_bad_fields(tmp_path):
         load_config(wrong)
     with pytest.raises(ConfigError, match="no such MPC config"):
         load_config(tmp_path / "missing.json")
+    foot = tmp_path / "foot.json"
+    foot.write_text(json.dumps({"first_swing": "right"}))
+    assert load_config(foot).first_swing == "right"
+    foot.write_text(json.dumps({"first_swing": 1}))
+    with pytest.raises(ConfigError, match=r"first_swing.*expected str"):
+        load_config(foot)
 
 
 def test_mpc_tune_end_to_end_writes_trials_and_a_loadable_best(tmp_path, capsys):
