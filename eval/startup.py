@@ -44,8 +44,9 @@ def startup_check(make: Callable[[], Controller], config: StartupCheckConfig | N
     eval_config = replace(EvalConfig(), episodes=config.robots, duration=config.seconds, seed=config.seed)
     rows = []
     for speed in config.speeds:
-        cell = cell_metrics(run_cell(make(), config.terrain, speed, eval_config))
-        falls = round((1.0 - cell["success_rate"]) * config.robots)
+        episodes = run_cell(make(), config.terrain, speed, eval_config)
+        cell = cell_metrics(episodes)
+        falls = sum(not e["survived"] for e in episodes)
         rows.append(
             {
                 "speed": speed,
