@@ -9,9 +9,9 @@ origin, and runs ``length`` m along +x. Geometry:
 - steps: one box per stair (exact vertical risers).
 - discrete: one box per block (exact vertical risers). A heightfield cannot make a riser (each
   cell is two triangles, so an edge is a one-cell ramp), and MuJoCo's hfield contact loses Bolt's
-  1.6 cm foot sphere on such steep cells: measured with 2 cm cells, stance feet sank up to 3.4 cm
-  into the blocks (p99; 0.7 cm on flat ground and rough terrain), the foot then caught inside the
-  terrain. legged_gym's discrete obstacles have vertical sides too (its trimesh conversion makes
+  1.6 cm foot sphere on such steep cells: measured with 2 cm cells, stance feet sank into the
+  blocks by 3.3 cm (p99; max 3.5 cm; 0.7-0.8 cm on flat ground and rough terrain), the foot then
+  caught inside the terrain. legged_gym's discrete obstacles have vertical sides too (its trimesh conversion makes
   steep cells vertical).
 ``Terrain.height_at(x, y)`` returns the surface height the physics sees (the hfield's own
 triangulation), so controllers, rewards and the env's info all use one height map.

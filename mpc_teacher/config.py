@@ -66,11 +66,11 @@ class MPCConfig:
     dcm_from_base: bool = True  # DCM from the base's motion (True) or the whole-body CoM (False)
     # The foot that swings first from rest. The shipped RL teacher lifts the right one first (every
     # demo episode), so merged demos recorded with "left" hold two modes for one observation at
-    # rest: `merge` warns. Measured: merged trainings on such data fell at start in 4 of 5 (the
-    # recipe's data, seeds 0 and 1: 1 of 2; three data variants: 3 of 3), on "right" data in 0 of 2
-    # seeds (start-up check, eval/startup.py); the shipped
-    # checkpoints were trained on "left" data (the best draw measured on unseen terrain), so the
-    # recipe keeps "left" and `mpc-demos --config` with {"first_swing": "right"} gives the other.
+    # rest: `merge` warns. Measured (start-up check, eval/startup.py): merged trainings on such data
+    # fell at start in 4 of 5 (the recipe's data, seeds 0 and 1: 1 of 2; three data variants: 3 of
+    # 3), on "right" data in 0 of 2 seeds. The shipped checkpoints were trained on "left" data (the
+    # best draw measured on unseen terrain), so the recipe keeps "left"; `mpc-demos --config` with
+    # {"first_swing": "right"} records the other.
     first_swing: str = "left"
 
     def __post_init__(self) -> None:
