@@ -5,7 +5,9 @@ For each (speed, terrain) cell, N robots walk under the operator's command (spee
 hold) until the cell has ``steps_per_cell`` steps of finished episodes (Table I: equal steps per
 cell). Episodes that end in a fall are not kept (their steps are counted in the report). With
 DART noise (``action_noise`` > 0), the executed action is the controller's action plus Gaussian
-noise of that standard deviation (rad) while the clean action is logged.
+noise of that standard deviation (rad) while the clean action is logged. A cell whose controller
+falls too often to fill it within ``max_rounds`` batches is written short and named in the
+report's ``short_cells`` (kept in the file's metadata), never silently.
 """
 
 from __future__ import annotations
@@ -98,6 +100,12 @@ def record_demos(
             report["cells"].append(
                 {"terrain": terrain, "speed": speed, "steps": kept, "fallen_episodes": falls, **stats}
             )
+        report["short_cells"] = [
+            f"{c['terrain']}@{c['speed']:g}: {c['steps']} of {config.steps_per_cell} steps "
+            f"({c['fallen_episodes']} fallen episodes)"
+            for c in report["cells"]
+            if c["steps"] < config.steps_per_cell
+        ]
         bar.close()
         path = writer.close({"record_report": report})
     except BaseException:

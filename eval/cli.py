@@ -292,8 +292,17 @@ def _rl_demos(args) -> int:
         progress=not args.json,
         walk=_demo_walk(args),
     )
-    print(json.dumps(report, indent=2) if args.json else f"wrote {report['path']}: {report['steps']} steps")
+    _print_record_report(report, args.json)
     return 0
+
+
+def _print_record_report(report: dict, as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(report, indent=2))
+        return
+    print(f"wrote {report['path']}: {report['steps']} steps")
+    for cell in report["short_cells"]:
+        print(f"warning: cell {cell}: the controller fell too often to fill it", file=sys.stderr)
 
 
 def _mpc_demos(args) -> int:
@@ -314,7 +323,7 @@ def _mpc_demos(args) -> int:
         walk=_demo_walk(args),
         workers=args.workers,
     )
-    print(json.dumps(report, indent=2) if args.json else f"wrote {report['path']}: {report['steps']} steps")
+    _print_record_report(report, args.json)
     return 0
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 from dataclasses import dataclass, replace
 from functools import partial
@@ -37,6 +38,7 @@ class Preset:
     eval_duration: float
     eval_terrains: tuple[str, ...]
     eval_speeds: tuple[float, ...] = (0.3, 1.0)
+    mpc_episode_s: float | None = None  # the MPC teacher's demo episodes (None: episode_s)
 
 
 PRESETS = {
@@ -65,9 +67,13 @@ PRESETS = {
         eval_terrains=("flat", "slope:deg=10.2", "rough", "rough_slope", "steps", "discrete"),
     ),
     # The paper's scale: 500,500 pairs (12 cells, 6 per teacher, of 41,709: 500,508), its evaluation set.
+    # The MPC teacher's episodes stay the recipe's 5 s: under DART noise 0.03 it falls on the 10.2 deg
+    # slope at 1 m/s within 2.6-13 s (16 of 16 robots in 20 s; none without noise; 13 of 16 at
+    # 0.02), so 20 s episodes filled only 17,000 of that cell's 41,709 steps in 50 rounds.
     "paper": Preset(
         steps_per_cell=41_709,
         episode_s=20.0,
+        mpc_episode_s=5.0,
         envs=16,
         epochs=200,
         batch=4000,
@@ -96,9 +102,9 @@ def run_pipeline(preset: str, out: str | Path, seed: int = 0, progress: bool = T
     )
     data = out / "data"
     mpc_path = data / "mpc.h5"
-    record_demos(
+    mpc_report = record_demos(
         partial(make_mpc),
-        replace(base, terrains=CELLS[0], speeds=CELLS[1]),
+        replace(base, terrains=CELLS[0], speeds=CELLS[1], episode_s=p.mpc_episode_s or p.episode_s),
         mpc_path,
         demo_source(MPCConfig()),
         overwrite=True,
@@ -109,7 +115,7 @@ def run_pipeline(preset: str, out: str | Path, seed: int = 0, progress: bool = T
     t0 = time.time()
     rl_path = data / "rl.h5"
     checkpoint = str(DEFAULT_CHECKPOINT)
-    record_demos(
+    rl_report = record_demos(
         lambda n, rate: RLController(checkpoint),
         replace(base, terrains=CELLS[0], speeds=CELLS[1], seed=seed + 10, num_envs=2 * p.envs, action_noise=0.05),
         rl_path,
@@ -118,6 +124,9 @@ def run_pipeline(preset: str, out: str | Path, seed: int = 0, progress: bool = T
         progress=progress,
     )
     timings["rl_demos_s"] = time.time() - t0
+    short_cells = [f"mpc {c}" for c in mpc_report["short_cells"]] + [f"rl {c}" for c in rl_report["short_cells"]]
+    for cell in short_cells:
+        print(f"warning: demo cell {cell}: the teacher fell too often to fill it", file=sys.stderr)
     t0 = time.time()
     merged = merge_datasets([rl_path, mpc_path], data / "merged.h5", balance="none", overwrite=True)
     timings["merge_s"] = time.time() - t0
@@ -146,6 +155,7 @@ def run_pipeline(preset: str, out: str | Path, seed: int = 0, progress: bool = T
         "timings": timings,
         "total_s": time.time() - start,
         "merged_steps": merged.steps,
+        "short_cells": short_cells,
         "train": summary,
         "startup_check": startup,
     }

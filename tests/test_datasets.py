@@ -1,6 +1,7 @@
 import hashlib
 import json
 import shutil
+from dataclasses import replace
 
 import h5py
 import numpy as np
@@ -252,3 +253,16 @@ def test_first_swing_foot_from_rest_and_the_start_mode_warning():
     assert start_mode_warning(per_source) is None
     per_source["mpc"] = {"first_swing": {"left": 9, "right": 0, "none": 1}}
     assert "mpc left, rl right" in start_mode_warning(dict(sorted(per_source.items())))
+
+
+def test_a_cell_the_controller_cannot_fill_is_reported_short(tmp_path):
+    # The standing pose falls within a second, so no episode of 1.5 s survives to be kept.
+    from biro_model.demo_recorder import RecordConfig, record_demos
+    from eval.controllers import StandController
+
+    config = RecordConfig(speeds=(0.3,), terrains=("flat",), steps_per_cell=100, episode_s=1.5, num_envs=2)
+    config = replace(config, max_rounds=2)
+    report = record_demos(lambda n, rate: StandController(), config, tmp_path / "stand.h5", {"kind": "stand"})
+    assert report["steps"] == 0
+    assert report["short_cells"] == ["flat@0.3: 0 of 100 steps (4 fallen episodes)"]
+    assert DatasetReader(tmp_path / "stand.h5").metadata["record_report"]["short_cells"] == report["short_cells"]
