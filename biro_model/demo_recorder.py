@@ -5,7 +5,10 @@ For each (speed, terrain) cell, N robots walk under the operator's command (spee
 hold) until the cell has ``steps_per_cell`` steps of finished episodes (Table I: equal steps per
 cell). Episodes that end in a fall are not kept (their steps are counted in the report). With
 DART noise (``action_noise`` > 0), the executed action is the controller's action plus Gaussian
-noise of that standard deviation (rad) while the clean action is logged. A cell whose controller
+noise of that standard deviation (rad) while the clean action is logged. DART's noise must stay
+within what the teacher recovers from: with ``noise_backoff_fall_rate`` set, a round of episodes
+in which more than that share of robots fell halves the cell's noise for its next rounds (the
+noise each cell ended with is in the report). A cell whose controller
 falls too often to fill it within ``max_rounds`` batches is written short and named in the
 report's ``short_cells`` (kept in the file's metadata), never silently.
 """
@@ -23,6 +26,7 @@ from biro_model.contract import ControlRate
 from biro_model.controller import Controller
 from biro_model.dataset_io import DatasetWriter
 from biro_model.dataset_schema import build_metadata
+from biro_model.errors import ConfigError
 from biro_model.operator import steer_command
 from biro_model.walk_batch import BatchWalkEnv, WalkConfig
 
@@ -38,6 +42,12 @@ class RecordConfig:
     action_noise: float = 0.0
     control_hz: float = 50.0
     max_rounds: int = 50  # give up on a cell after this many batches of episodes
+    noise_backoff_fall_rate: float | None = None  # halve a cell's noise after a round with more falls
+
+    def __post_init__(self) -> None:
+        rate = self.noise_backoff_fall_rate
+        if rate is not None and not 0 <= rate < 1:
+            raise ConfigError(f"RecordConfig.noise_backoff_fall_rate: expected 0 <= rate < 1 or None, found {rate}")
 
 
 def record_demos(
@@ -130,6 +140,7 @@ def _record_cell(make_controller, walk, terrain, speed, seed, config, rate) -> t
         controller.bind(env)
     noise_rng = np.random.default_rng(seed + 1)
     kept, falls, episodes = 0, 0, []
+    noise = config.action_noise
     for _ in range(config.max_rounds):
         if kept >= config.steps_per_cell:
             break
@@ -156,7 +167,7 @@ def _record_cell(make_controller, walk, terrain, speed, seed, config, rate) -> t
         alive = np.ones(n, dtype=bool)
         for step in range(env.max_episode_steps):
             clean = controller.act(obs, info)
-            executed = clean + (noise_rng.normal(0, config.action_noise, clean.shape) if config.action_noise else 0)
+            executed = clean + (noise_rng.normal(0, noise, clean.shape) if noise else 0)
             state_before = env.states.copy()
             info_before = info
             obs, terminated, truncated, step_info = env.step(executed)
@@ -180,6 +191,9 @@ def _record_cell(make_controller, walk, terrain, speed, seed, config, rate) -> t
             )
             if not alive.any() or truncated.any():
                 break
+        rate_limit = config.noise_backoff_fall_rate
+        if rate_limit is not None and np.mean(~alive) > rate_limit:
+            noise /= 2
         for i in np.flatnonzero(alive):
             if kept >= config.steps_per_cell:
                 break
@@ -187,4 +201,6 @@ def _record_cell(make_controller, walk, terrain, speed, seed, config, rate) -> t
             episodes.append(({k: np.asarray(v[:take]) for k, v in buffers[i].items()}, seed + i))
             kept += take
     stats = controller.statistics() if hasattr(controller, "statistics") else {}
+    if config.noise_backoff_fall_rate is not None:
+        stats["action_noise_final"] = noise
     return episodes, falls, stats

@@ -38,7 +38,7 @@ class Preset:
     eval_duration: float
     eval_terrains: tuple[str, ...]
     eval_speeds: tuple[float, ...] = (0.3, 1.0)
-    mpc_episode_s: float | None = None  # the MPC teacher's demo episodes (None: episode_s)
+    noise_backoff: float | None = None  # RecordConfig.noise_backoff_fall_rate of both teachers' demos
 
 
 PRESETS = {
@@ -67,13 +67,14 @@ PRESETS = {
         eval_terrains=("flat", "slope:deg=10.2", "rough", "rough_slope", "steps", "discrete"),
     ),
     # The paper's scale: 500,500 pairs (12 cells, 6 per teacher, of 41,709: 500,508), its evaluation set.
-    # The MPC teacher's episodes stay the recipe's 5 s: under DART noise 0.03 it falls on the 10.2 deg
-    # slope at 1 m/s within 2.6-13 s (16 of 16 robots in 20 s; none without noise; 13 of 16 at
-    # 0.02), so 20 s episodes filled only 17,000 of that cell's 41,709 steps in 50 rounds.
+    # Its 20 s episodes need the noise back-off: under DART noise 0.03 the MPC teacher falls on the
+    # 10.2 deg slope at 1 m/s within 2.6-13 s (16 of 16 robots in 20 s; 13 of 16 at 0.02, 1 of 16 at
+    # 0.01, none without noise), which filled 17,000 of that cell's 41,709 steps in 50 rounds.
+    # (5 s MPC episodes instead filled it, but trained a policy that walked like the MPC-only one.)
     "paper": Preset(
         steps_per_cell=41_709,
         episode_s=20.0,
-        mpc_episode_s=5.0,
+        noise_backoff=0.5,
         envs=16,
         epochs=200,
         batch=4000,
@@ -98,13 +99,18 @@ def run_pipeline(preset: str, out: str | Path, seed: int = 0, progress: bool = T
     # The Makefile recipe's recording settings (`make data`): MPC with DART noise 0.03 on `envs`
     # robots, RL with 0.05 on twice as many, so `quick` reproduces the shipped data exactly.
     base = RecordConfig(
-        steps_per_cell=p.steps_per_cell, episode_s=p.episode_s, num_envs=p.envs, seed=seed, action_noise=0.03
+        steps_per_cell=p.steps_per_cell,
+        episode_s=p.episode_s,
+        num_envs=p.envs,
+        seed=seed,
+        action_noise=0.03,
+        noise_backoff_fall_rate=p.noise_backoff,
     )
     data = out / "data"
     mpc_path = data / "mpc.h5"
     mpc_report = record_demos(
         partial(make_mpc),
-        replace(base, terrains=CELLS[0], speeds=CELLS[1], episode_s=p.mpc_episode_s or p.episode_s),
+        replace(base, terrains=CELLS[0], speeds=CELLS[1]),
         mpc_path,
         demo_source(MPCConfig()),
         overwrite=True,

@@ -12,6 +12,7 @@ from biro_model.dataset_io import DatasetReader, DatasetWriter, partial_path
 from biro_model.dataset_merge import merge_datasets
 from biro_model.dataset_schema import build_metadata
 from biro_model.demo_loader import DemoLoader
+from biro_model.errors import ConfigError
 from biro_model.robot_config import RobotConfig
 from eval.bench_data import synthetic_dataset
 from eval.cli import main
@@ -266,3 +267,18 @@ def test_a_cell_the_controller_cannot_fill_is_reported_short(tmp_path):
     assert report["steps"] == 0
     assert report["short_cells"] == ["flat@0.3: 0 of 100 steps (4 fallen episodes)"]
     assert DatasetReader(tmp_path / "stand.h5").metadata["record_report"]["short_cells"] == report["short_cells"]
+    assert "action_noise_final" not in report["cells"][0]  # no back-off asked
+
+
+def test_noise_backs_off_after_a_round_of_falls(tmp_path):
+    from biro_model.demo_recorder import RecordConfig, record_demos
+    from eval.controllers import StandController
+
+    config = RecordConfig(
+        speeds=(0.3,), terrains=("flat",), steps_per_cell=100, episode_s=1.5, num_envs=2, max_rounds=2
+    )
+    config = replace(config, action_noise=0.04, noise_backoff_fall_rate=0.5)
+    report = record_demos(lambda n, rate: StandController(), config, tmp_path / "stand.h5", {"kind": "stand"})
+    assert report["cells"][0]["action_noise_final"] == pytest.approx(0.01)  # halved after each of 2 rounds
+    with pytest.raises(ConfigError, match="noise_backoff_fall_rate"):
+        RecordConfig(noise_backoff_fall_rate=1.0)
