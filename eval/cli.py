@@ -262,6 +262,7 @@ def _record_config(args):
         control_hz=args.control_hz,
         num_envs=args.envs,
         episode_s=args.episode_s,
+        noise_backoff_fall_rate=args.noise_backoff,
     )
 
 
@@ -472,6 +473,13 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--steps", type=int, default=2000, help="steps per (speed, terrain) cell")
         p.add_argument("--seed", type=int, default=0)
         p.add_argument("--action-noise", type=float, default=0.0, help="DART noise std on executed actions (rad)")
+        p.add_argument(
+            "--noise-backoff",
+            type=float,
+            default=None,
+            metavar="RATE",
+            help="halve a cell's DART noise after a round of episodes in which more than RATE of the robots fell",
+        )
         p.add_argument("--control-hz", type=float, default=50.0)
         p.add_argument("--envs", type=int, default=16, help="robots in parallel per cell")
         p.add_argument("--episode-s", type=float, default=20.0)

@@ -72,3 +72,10 @@ def test_rl_demos_record_their_perturbations(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["steps"] == 200
     perturb = DatasetReader(out).metadata["perturb"]
     assert perturb["push"] == 0.3 and perturb["push_every"] == 1.0 and perturb["friction"] is None
+
+
+def test_demo_noise_backoff_out_of_range_is_refused(tmp_path, capsys):
+    out = tmp_path / "demos.h5"
+    assert main(["mpc-demos", "--noise-backoff", "1.5", "--out", str(out)]) == 2
+    assert "noise_backoff_fall_rate: expected 0 <= rate < 1" in capsys.readouterr().err
+    assert not out.exists()
