@@ -87,7 +87,8 @@ def test_pipeline_smoke(tmp_path):
     from eval.pipeline import run_pipeline
 
     results = run_pipeline("smoke", tmp_path / "smoke", progress=False)
-    assert results["pipeline"]["merged_steps"] > 0
+    assert results["pipeline"]["merged_steps"] == 2 * 6 * 150  # both teachers filled every cell
+    assert results["pipeline"]["short_cells"] == []
     assert {c["controller"].split(":")[0] for c in results["cells"]} == {"diffusion", "rl"}
     assert (tmp_path / "smoke" / "table.md").exists() and (tmp_path / "smoke" / "diffusion" / "best.pt").exists()
     assert np.isfinite(results["pipeline"]["total_s"])
