@@ -8,6 +8,7 @@ per (source, speed, terrain) cell, and writes the output atomically without touc
 
 from __future__ import annotations
 
+import datetime
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,7 +17,7 @@ import numpy as np
 
 from biro_model.contract import STATE_SLICES
 from biro_model.dataset_io import STEP_FIELDS, DatasetError, DatasetReader, DatasetWriter, Episode
-from biro_model.dataset_schema import MUST_MATCH, get_field, same_value
+from biro_model.dataset_schema import MUST_MATCH, RECORDING_FIELDS, get_field, same_value
 
 ACTION_TOLERANCE = 1e-5  # rad outside the joint range (float32 storage)
 GRAVITY_TOLERANCE = 1e-3
@@ -146,11 +147,20 @@ def merge_datasets(
         else:
             key_of = (lambda ep: ep.source) if balance == "source" else (lambda ep: (ep.source, ep.speed, ep.terrain))
             lengths = _balance_lengths(keep, key_of, lambda totals: min(totals.values()))
-        meta = dict(readers[0].metadata)
+        # The shared fields (robot, rate, layout) are the first input's, equal in all; how each input
+        # was recorded (seeds, DART noise, cells, perturbations, report) stays with that input.
+        meta = {k: v for k, v in readers[0].metadata.items() if k not in RECORDING_FIELDS}
+        meta["created"] = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
         meta["source"] = {
             "kind": "merged",
             "inputs": [
-                {"path": str(r.path), "source": r.metadata["source"], "episodes": r.num_episodes} for r in readers
+                {
+                    "path": str(r.path),
+                    "source": r.metadata["source"],
+                    "episodes": r.num_episodes,
+                    **{k: r.metadata[k] for k in RECORDING_FIELDS if k in r.metadata},
+                }
+                for r in readers
             ],
             "balance": balance,
         }

@@ -31,6 +31,8 @@ MUST_MATCH = (
     "robot.hash",
 )
 REQUIRED = MUST_MATCH + ("robot.joint_lower", "robot.joint_upper", "source", "complete")
+# How one recording was made: a merge keeps these per input (source.inputs), not at the top level.
+RECORDING_FIELDS = ("created", "seeds", "action_noise", "cells", "perturb", "record_report")
 
 
 def build_metadata(

@@ -282,3 +282,13 @@ def test_noise_backs_off_after_a_round_of_falls(tmp_path):
     assert report["cells"][0]["action_noise_final"] == pytest.approx(0.01)  # halved after each of 2 rounds
     with pytest.raises(ConfigError, match="noise_backoff_fall_rate"):
         RecordConfig(noise_backoff_fall_rate=1.0)
+
+
+def test_merge_keeps_how_each_input_was_recorded_with_that_input(pair, tmp_path):
+    merged = merge_datasets(list(pair), tmp_path / "merged.h5")
+    meta = DatasetReader(merged.output).metadata
+    inputs = meta["source"]["inputs"]
+    assert [i["source"]["kind"] for i in inputs] == ["rl", "mpc"]
+    assert all("action_noise" in i and "seeds" in i and "created" in i for i in inputs)
+    assert "action_noise" not in meta and "record_report" not in meta  # not the first input's, as if all
+    assert meta["created"] >= inputs[0]["created"]
