@@ -8,9 +8,9 @@ DART noise (``action_noise`` > 0), the executed action is the controller's actio
 noise of that standard deviation (rad) while the clean action is logged. DART's noise must stay
 within what the teacher recovers from: with ``noise_backoff_fall_rate`` set, a round of episodes
 in which more than that share of robots fell halves the cell's noise for its next rounds (the
-noise each cell ended with is in the report). A cell whose controller
-falls too often to fill it within ``max_rounds`` batches is written short and named in the
-report's ``short_cells`` (kept in the file's metadata), never silently.
+noise each cell ended with is in the report). A cell whose controller falls too often to fill it
+within ``max_rounds`` batches is written short and named in the report's ``short_cells`` (kept in
+the file's metadata), never silently.
 """
 
 from __future__ import annotations

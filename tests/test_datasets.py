@@ -261,8 +261,9 @@ def test_a_cell_the_controller_cannot_fill_is_reported_short(tmp_path):
     from biro_model.demo_recorder import RecordConfig, record_demos
     from eval.controllers import StandController
 
-    config = RecordConfig(speeds=(0.3,), terrains=("flat",), steps_per_cell=100, episode_s=1.5, num_envs=2)
-    config = replace(config, max_rounds=2)
+    config = RecordConfig(
+        speeds=(0.3,), terrains=("flat",), steps_per_cell=100, episode_s=1.5, num_envs=2, max_rounds=2
+    )
     report = record_demos(lambda n, rate: StandController(), config, tmp_path / "stand.h5", {"kind": "stand"})
     assert report["steps"] == 0
     assert report["short_cells"] == ["flat@0.3: 0 of 100 steps (4 fallen episodes)"]
