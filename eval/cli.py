@@ -227,12 +227,17 @@ def _mpc_tune(args) -> int:
 def _rl_train(args) -> int:
     from dataclasses import replace
 
-    from rl_teacher.config import RLEnvConfig
+    from rl_teacher.config import RLEnvConfig, with_floats
     from rl_teacher.train import TrainConfig, train
 
     env = replace(RLEnvConfig(), num_envs=args.envs)
     if args.terrain:
         env = replace(env, terrains=_spec_values(args.terrain))
+    env = replace(
+        env,
+        rewards=with_floats(env.rewards, args.reward, "--reward"),
+        reward_params=with_floats(env.reward_params, args.reward_param, "--reward-param"),
+    )
     config = TrainConfig(
         iterations=args.iterations,
         seed=args.seed,
@@ -464,6 +469,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="a training terrain and its share of the robots (repeat; shares sum to 1); "
         "default: flat and 5.7/10.2/14 deg slopes",
     )
+    p.add_argument("--reward", default="", help="reward scales to set, e.g. feet_clearance=-6 (rl_teacher/config.py)")
+    p.add_argument("--reward-param", default="", help="reward parameters, e.g. foot_clearance_target=0.08")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_rl_train)
 

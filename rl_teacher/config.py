@@ -8,7 +8,7 @@ comes from this teacher.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 
 from biro_model.errors import ConfigError
 from biro_model.perturbations import Perturbations
@@ -31,6 +31,7 @@ class RewardScales:
     feet_air_time: float = 2.0
     single_stance: float = 0.3
     feet_slip: float = -0.2
+    feet_clearance: float = 0.0  # off in the shipped teacher; `rl-train --reward feet_clearance=-6`
     feet_crossing: float = -50.0
     hip_abduction: float = -0.5
     termination: float = -20.0
@@ -46,6 +47,23 @@ class RewardParams:
     air_time_target: float = 0.25  # s, a step for 0.4 m legs (legged_gym's 0.5 s is for ANYmal)
     min_feet_distance: float = 0.06  # m, lateral (base frame): the model has no leg-leg collisions
     soft_joint_limit: float = 0.9  # fraction of the joint range before the limit penalty starts
+    foot_clearance_target: float = 0.08  # m, foot point over the ground under it (sphere centre)
+
+
+def with_floats(config, text: str, flag: str):
+    """``"feet_clearance=-6,feet_slip=-0.1"`` -> a copy of the float-field dataclass ``config`` with
+    those fields set; an unknown name or a non-number fails naming ``flag``, the name and the choices."""
+    names = {f.name for f in fields(config)}
+    values: dict[str, float] = {}
+    for item in filter(None, (p.strip() for p in text.split(","))):
+        key, eq, raw = item.partition("=")
+        if not eq or key not in names:
+            raise ConfigError(f"{flag} {item!r}: expected NAME=NUMBER with NAME one of {', '.join(sorted(names))}")
+        try:
+            values[key] = float(raw)
+        except ValueError as error:
+            raise ConfigError(f"{flag} {key!r}: expected a number, found {raw!r}") from error
+    return replace(config, **values)
 
 
 @dataclass(frozen=True)

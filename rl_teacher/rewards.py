@@ -21,6 +21,7 @@ class RewardInputs:
     first_contact: np.ndarray  # (N, 2) bool: the foot touched down in this step
     air_time: np.ndarray  # (N, 2) s the foot was in the air before touching down
     foot_vel: np.ndarray  # (N, 2, 3) m/s, world frame, finite difference over the control step
+    foot_clearance: np.ndarray  # (N, 2) m, foot point above the terrain directly under it
     joint_pos: np.ndarray  # (N, 6) rad, absolute
     joint_lower: np.ndarray
     joint_upper: np.ndarray
@@ -95,6 +96,15 @@ def feet_slip(x: RewardInputs) -> np.ndarray:
     return np.sum(np.sum(x.foot_vel[:, :, :2] ** 2, axis=2) * x.info["foot_contact"], axis=1)
 
 
+def feet_clearance(x: RewardInputs) -> np.ndarray:
+    """Sum over feet of |v_xy| * max(target - clearance, 0): a foot that moves forward while low is
+    penalised, so the swing lifts before it travels and drops near-vertically at the end (the shape
+    that clears a riser it cannot see; mujoco_playground's feet_clearance, one-sided here)."""
+    speed_xy = np.linalg.norm(x.foot_vel[:, :, :2], axis=2)  # (N, 2)
+    deficit = np.clip(x.params.foot_clearance_target - x.foot_clearance, 0.0, None)
+    return np.sum(speed_xy * deficit, axis=1)
+
+
 def feet_crossing(x: RewardInputs) -> np.ndarray:
     """Left foot must stay left of the right foot (base frame): the model has no leg-leg collisions."""
     rel = x.info["foot_pos"] - x.info["base_pos"][:, None, :]  # (N, 2, 3)
@@ -128,6 +138,7 @@ TERMS = {
         feet_air_time,
         single_stance,
         feet_slip,
+        feet_clearance,
         feet_crossing,
         hip_abduction,
         termination,

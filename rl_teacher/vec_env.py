@@ -82,7 +82,16 @@ class BoltVecEnv(VecEnv):
         skip = ("final_observation", "done_ids")
         info = {k: np.concatenate([i[k] for i in infos]) for k in infos[0] if k not in skip}
         info["foot_pos"], info["com"] = self.kinematics.feet_and_com(info["qpos"])
+        info["foot_clearance"] = info["foot_pos"][:, :, 2] - self._terrain_under(info["foot_pos"])
         return info
+
+    def _terrain_under(self, points: np.ndarray) -> np.ndarray:
+        """(N, 2, 3) world points -> (N, 2) terrain height under each, from its robot's terrain."""
+        height = np.empty(points.shape[:2])
+        for group, sl in self._slices():
+            p = points[sl]
+            height[sl] = group.scene.terrain.height_at(p[..., 0].ravel(), p[..., 1].ravel()).reshape(p.shape[:2])
+        return height
 
     def _resample(self, ids: np.ndarray) -> None:
         c = self.cfg.commands
@@ -159,6 +168,7 @@ class BoltVecEnv(VecEnv):
             first_contact,
             self.air_time.copy(),
             foot_vel,
+            info["foot_clearance"],
             joint_pos,
             self.joint_lower,
             self.joint_upper,

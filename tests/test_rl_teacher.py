@@ -52,6 +52,7 @@ def _inputs(**overrides):
         first_contact=np.zeros((n, 2), bool),
         air_time=np.zeros((n, 2)),
         foot_vel=np.zeros((n, 2, 3)),
+        foot_clearance=np.zeros((n, 2)),
         joint_pos=np.zeros((n, 6)),
         joint_lower=-np.ones(6),
         joint_upper=np.ones(6),
@@ -90,6 +91,35 @@ def test_reward_terms_on_hand_made_states():
     x = _inputs(terrain_rate=np.array([0.2, 0.0]))
     x.info["base_lin_vel_world"][:, 2] = 0.2
     np.testing.assert_allclose(rewards.lin_vel_z(x), [0.0, 0.04])
+    # Clearance: a foot moving forward at 2 m/s 3 cm up (target 8 cm) costs 2 x 0.05; a foot as
+    # high as the target, or one not moving horizontally (lifting straight up), costs nothing.
+    vel = np.array([[[2.0, 0, 0], [0, 0, 1.0]], [[2.0, 0, 0], [0, 0, 0]]])
+    x = _inputs(foot_vel=vel, foot_clearance=np.array([[0.03, 0.01], [0.09, 0.0]]))
+    np.testing.assert_allclose(rewards.feet_clearance(x), [0.1, 0.0])
+
+
+def test_foot_clearance_is_measured_over_the_ground_under_each_foot():
+    # On a 10.2 deg slope the ground under a foot is not the ground under the base.
+    env = BoltVecEnv(RLEnvConfig(num_envs=2, terrains=(("slope:deg=10.2", 1.0),)), seed=0)
+    env.step(torch.zeros(2, 6))
+    info, terrain = env._info, env.groups[0].scene.terrain
+    feet = info["foot_pos"]
+    under = terrain.height_at(feet[..., 0].ravel(), feet[..., 1].ravel()).reshape(2, 2)
+    np.testing.assert_allclose(info["foot_clearance"], feet[..., 2] - under)
+    assert np.all(np.abs(info["foot_clearance"]) < 0.03)  # standing: the foot spheres are on the ground
+
+
+def test_reward_overrides_name_the_bad_entry():
+    from biro_model.errors import ConfigError
+    from rl_teacher.config import RewardScales, with_floats
+
+    scales = with_floats(RewardScales(), "feet_clearance=-4, feet_slip=-0.1", "--reward")
+    assert scales.feet_clearance == -4.0 and scales.feet_slip == -0.1 and scales.termination == -20.0
+    assert RewardScales().feet_clearance == 0.0  # the shipped teacher's rewards are unchanged
+    with pytest.raises(ConfigError, match="--reward 'feet_clerance=-4'.*feet_clearance"):
+        with_floats(RewardScales(), "feet_clerance=-4", "--reward")
+    with pytest.raises(ConfigError, match="expected a number, found 'x'"):
+        with_floats(RewardScales(), "feet_slip=x", "--reward")
 
 
 def test_total_reward_clips_at_zero_before_the_termination_penalty():
