@@ -31,7 +31,10 @@ class RewardScales:
     feet_air_time: float = 2.0
     single_stance: float = 0.3
     feet_slip: float = -0.2
-    feet_clearance: float = 0.0  # off in the shipped teacher; `rl-train --reward feet_clearance=-6`
+    # A foot that travels while low (under foot_clearance_target) costs |v_xy| x the deficit: the
+    # swing lifts, then travels, then drops. With it the teacher walks steps and discrete blocks it
+    # never trained on (README, "The RL teacher's swing").
+    feet_clearance: float = -4.0
     feet_crossing: float = -50.0
     hip_abduction: float = -0.5
     termination: float = -20.0

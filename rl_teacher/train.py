@@ -78,9 +78,12 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
         start_it, wall_before = int(state["iteration"]) + 1, float(state["wall_s"])
     curve_path = out / "curve.csv"
     rows: list[dict] = []
-    if config.resume and curve_path.exists():
-        with curve_path.open() as f:
-            rows = [r for r in csv.DictReader(f) if int(r["iteration"]) < start_it]
+    if config.resume:
+        # The curve goes on from the resumed run's (its folder's curve.csv) when out_dir has none yet.
+        earlier = curve_path if curve_path.exists() else Path(config.resume).parent / "curve.csv"
+        if earlier.exists():
+            with earlier.open() as f:
+                rows = [r for r in csv.DictReader(f) if int(r["iteration"]) < start_it]
     alg.train_mode()
     obs = env.get_observations()
     t_start = time.time()

@@ -1,3 +1,5 @@
+import csv
+
 import numpy as np
 import pytest
 import torch
@@ -115,7 +117,6 @@ def test_reward_overrides_name_the_bad_entry():
 
     scales = with_floats(RewardScales(), "feet_clearance=-4, feet_slip=-0.1", "--reward")
     assert scales.feet_clearance == -4.0 and scales.feet_slip == -0.1 and scales.termination == -20.0
-    assert RewardScales().feet_clearance == 0.0  # the shipped teacher's rewards are unchanged
     with pytest.raises(ConfigError, match="--reward 'feet_clerance=-4'.*feet_clearance"):
         with_floats(RewardScales(), "feet_clerance=-4", "--reward")
     with pytest.raises(ConfigError, match="expected a number, found 'x'"):
@@ -144,6 +145,11 @@ def test_two_iteration_training_smoke(tmp_path):
     assert state["iteration"] == 1
     resumed = train(replace(config, iterations=3, resume=str(tmp_path / "latest.pt")), progress=False)
     assert resumed["final"]["iteration"] == 2
+    # Resumed into another folder, the curve goes on from the first run's.
+    elsewhere = tmp_path / "fine_tune"
+    train(replace(config, iterations=4, resume=str(tmp_path / "latest.pt"), out_dir=str(elsewhere)), progress=False)
+    with (elsewhere / "curve.csv").open() as f:
+        assert [int(r["iteration"]) for r in csv.DictReader(f)] == [0, 1, 2, 3]
 
 
 def test_shipped_checkpoint_walks_5_s_on_flat():
@@ -164,6 +170,17 @@ def test_shipped_checkpoint_walks_on_a_flat_heightfield_as_on_the_plane():
     episodes = run_cell(RLController(), "rough:amp=0", 0.3, EvalConfig(episodes=2, duration=5.0))
     assert all(e["survived"] for e in episodes)
     assert all(e["distance_m"] > 0.5 for e in episodes)
+
+
+def test_shipped_checkpoint_climbs_steps_at_1_m_s():
+    # Steps are unseen in its training (flat and slopes); its swing-clearance term lets it clear the
+    # 3 cm risers at 1 m/s, where the teacher without it fell within 3-5 s (README).
+    from eval.evaluate import EvalConfig, run_cell
+    from rl_teacher.policy import RLController
+
+    episodes = run_cell(RLController(), "steps", 1.0, EvalConfig(episodes=2, duration=12.0))
+    assert all(e["survived"] for e in episodes)
+    assert all(e["distance_m"] > 8.0 for e in episodes)  # it climbs ~27 stairs, not stands at the first
 
 
 def test_reward_kinematics_come_from_pinocchio_and_match_the_physics():
