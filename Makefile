@@ -32,8 +32,8 @@ test: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .
 	$(BIN)/pytest
 
-# The recipe of the shipped checkpoints (measured here: data 2 min; trainings merged 9.4 min,
-# mpc-only 4.9, bc 8.8, rl-only 19 (sharing the 2 CPU cores with evaluations)):
+# The recipe of the shipped checkpoints (measured here on 2026-12-16: data 3.5 min; trainings merged
+# 10.4 min, rl-only 5.7, bc 10.6; mpc-only 4.9 on 2026-12-14):
 # demos of both teachers in the training cells (Table I: flat and 5.7/10.2 deg slopes at 0.3 and
 # 1.0 m/s, both teachers in every cell), merged with checks, then the four trainings.
 DATA ?= runs/data

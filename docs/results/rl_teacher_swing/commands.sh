@@ -1,0 +1,16 @@
+# The RL teacher's swing-clearance fine-tune (2026-12-16, 2-core CPU, MuJoCo 4.1.0) and its checkpoints
+# evaluated closed loop. The first evaluation is of the shipped final checkpoint (model_1200); the
+# others compare intermediate checkpoints on the cells where they differ (written under /tmp).
+birodiff rl-train --resume runs/rl_b/model_800.pt --iterations 1200 --envs 1024 --seed 0 \
+  --reward feet_clearance=-4 --reward-param foot_clearance_target=0.08 --out runs/rl_clear   # 17 min
+birodiff eval --controller rl:runs/rl_clear/model_1200.pt \
+  --terrains flat,slope:deg=5.7,slope:deg=10.2,rough,rough_slope,steps,discrete --speeds 0.3,1.0 \
+  --episodes 5 --duration 60 --out runs/eval_rl_clear
+for m in 900 1000 1100 1150; do
+  birodiff eval --controller rl:runs/rl_clear/model_$m.pt --terrains rough,steps,discrete --speeds 1.0 \
+    --episodes 5 --duration 60 --out /tmp/evm$m
+done
+birodiff eval --controller rl:runs/rl_clear/model_950.pt --terrains steps,discrete --speeds 0.3,1.0 \
+  --episodes 5 --duration 60 --out /tmp/ev950b
+birodiff report runs/eval_rl_clear/results.json /tmp/evm{900,1000,1100,1150}/results.json \
+  /tmp/ev950b/results.json --out docs/results/rl_teacher_swing
