@@ -469,7 +469,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="a training terrain and its share of the robots (repeat; shares sum to 1); "
         "default: flat and 5.7/10.2/14 deg slopes",
     )
-    p.add_argument("--reward", default="", help="reward scales to set, e.g. feet_clearance=-6 (rl_teacher/config.py)")
+    p.add_argument("--reward", default="", help="reward scales to set, e.g. feet_clearance=-2 (rl_teacher/config.py)")
     p.add_argument("--reward-param", default="", help="reward parameters, e.g. foot_clearance_target=0.08")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_rl_train)

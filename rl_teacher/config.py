@@ -54,7 +54,7 @@ class RewardParams:
 
 
 def with_floats(config, text: str, flag: str):
-    """``"feet_clearance=-6,feet_slip=-0.1"`` -> a copy of the float-field dataclass ``config`` with
+    """``"feet_clearance=-2,feet_slip=-0.1"`` -> a copy of the float-field dataclass ``config`` with
     those fields set; an unknown name or a non-number fails naming ``flag``, the name and the choices."""
     names = {f.name for f in fields(config)}
     values: dict[str, float] = {}
