@@ -14,3 +14,17 @@ birodiff eval --controller rl:runs/rl_clear/model_950.pt --terrains steps,discre
   --episodes 5 --duration 60 --out /tmp/ev950b
 birodiff report runs/eval_rl_clear/results.json /tmp/evm{900,1000,1100,1150}/results.json \
   /tmp/ev950b/results.json --out docs/results/rl_teacher_swing
+
+# The 6 cm target (not shipped): the teacher, then a merged student by the recipe on its demos
+birodiff rl-train --resume <the previous teacher, iteration 800> --iterations 1200 --envs 1024 --seed 0 \
+  --reward-param foot_clearance_target=0.06 --out runs/rl_clear06                          # 16 min
+birodiff eval --controller rl:runs/rl_clear06/model_1200.pt \
+  --terrains flat,slope:deg=10.2,rough,rough_slope,steps,discrete --speeds 0.3,1.0 --episodes 5 --duration 60 \
+  --out runs/eval_rl_clear06                                                             # -> target006/
+birodiff rl-demos --checkpoint runs/rl_clear06/model_1200.pt --terrains flat,slope:deg=5.7,slope:deg=10.2 \
+  --speeds 0.3,1.0 --action-noise 0.05 --envs 16 --episode-s 5 --steps 25000 --seed 10 --out runs/data06/rl.h5
+birodiff merge runs/data06/rl.h5 runs/data/mpc.h5 -o runs/data06/merged.h5
+birodiff train --data runs/data06/merged.h5 --epochs 150 --lr 1e-3 --seed 0 --out runs/train06
+birodiff eval --controller diffusion:runs/train06/best.pt \
+  --terrains flat,slope:deg=5.7,slope:deg=10.2,rough,rough_slope,steps,discrete --speeds 0.3,1.0 \
+  --episodes 5 --duration 60 --out runs/eval06                                           # -> target006_student/
