@@ -32,8 +32,8 @@ class RewardScales:
     single_stance: float = 0.3
     feet_slip: float = -0.2
     # A foot that travels while low (under foot_clearance_target) costs |v_xy| x the deficit: the
-    # swing lifts, then travels, then drops. With it the teacher walks steps and discrete blocks it
-    # never trained on (README, "The RL teacher's swing").
+    # swing lifts, then travels, then drops. With it the teacher climbs steps at 1 m/s, which it never
+    # trained on, at a cost on rough ground at 1 m/s (README, "The RL teacher's swing").
     feet_clearance: float = -4.0
     feet_crossing: float = -50.0
     hip_abduction: float = -0.5
