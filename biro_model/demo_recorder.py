@@ -26,8 +26,8 @@ from biro_model.contract import ControlRate
 from biro_model.controller import Controller
 from biro_model.dataset_io import DatasetWriter
 from biro_model.dataset_schema import build_metadata
+from biro_model.episodes import Transition, bind_controller, controller_statistics, run_episodes
 from biro_model.errors import ConfigError
-from biro_model.operator import steer_command
 from biro_model.walk_batch import BatchWalkEnv, WalkConfig
 
 
@@ -43,11 +43,35 @@ class RecordConfig:
     control_hz: float = 50.0
     max_rounds: int = 50  # give up on a cell after this many batches of episodes
     noise_backoff_fall_rate: float | None = None  # halve a cell's noise after a round with more falls
+    # Keep an episode that ends in a fall (its steps up to the fall): DAgger rounds do, since the
+    # states before a student's fall are the ones its teacher's labels are most needed on.
+    keep_fallen: bool = False
 
     def __post_init__(self) -> None:
+        for name in ("steps_per_cell", "num_envs", "max_rounds"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"RecordConfig.{name}: expected >= 1, found {getattr(self, name)}")
+        if self.episode_s <= 0 or self.control_hz <= 0 or self.action_noise < 0:
+            raise ConfigError(
+                "RecordConfig: expected episode_s > 0, control_hz > 0, action_noise >= 0; found "
+                f"{self.episode_s}, {self.control_hz}, {self.action_noise}"
+            )
         rate = self.noise_backoff_fall_rate
         if rate is not None and not 0 <= rate < 1:
             raise ConfigError(f"RecordConfig.noise_backoff_fall_rate: expected 0 <= rate < 1 or None, found {rate}")
+
+
+@dataclass(frozen=True)
+class Mixing:
+    """DAgger's mixed policy: the actor (the student) acts, the teacher labels; at each step each
+    robot executes the teacher's action with probability ``beta`` instead."""
+
+    make_actor: Callable[[int, ControlRate], Controller]
+    beta: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.beta <= 1:
+            raise ConfigError(f"Mixing.beta: expected 0 <= beta <= 1, found {self.beta}")
 
 
 def record_demos(
@@ -59,6 +83,7 @@ def record_demos(
     progress: bool = True,
     walk: WalkConfig | None = None,
     workers: int = 1,
+    mixing: Mixing | None = None,
 ) -> dict:
     """Record every cell (in parallel processes with ``workers`` > 1) and write them in cell order,
     so the same seed gives the same file whatever the number of workers."""
@@ -84,7 +109,7 @@ def record_demos(
         (terrain, speed, config.seed + 100_000 * k)
         for k, (terrain, speed) in enumerate((t, v) for t in config.terrains for v in config.speeds)
     ]
-    jobs = [(make_controller, walk, terrain, speed, seed, config, rate) for terrain, speed, seed in cells]
+    jobs = [(make_controller, walk, terrain, speed, seed, config, rate, mixing) for terrain, speed, seed in cells]
     report = {"cells": [], "workers": workers}
     bar = tqdm(total=len(cells), desc=f"{source.get('kind', 'demos')} demo cells", unit="cell", disable=not progress)
     try:
@@ -131,76 +156,72 @@ def _record_cell_job(job) -> tuple[list, int, dict]:
     return _record_cell(*job)
 
 
-def _record_cell(make_controller, walk, terrain, speed, seed, config, rate) -> tuple[list, int, dict]:
-    """-> (episodes [(steps dict, seed)], fallen episodes, controller statistics)."""
+STEP_KEYS = ("states", "actions", "time", "base_pos", "base_quat", "foot_contact", "command", "terrain_height")
+
+
+def _record_cell(make_controller, walk, terrain, speed, seed, config, rate, mixing=None) -> tuple[list, int, dict]:
+    """-> (episodes [(steps dict, seed)], fallen episodes, controller statistics).
+
+    The labelling controller (the teacher) reads the clean observation and its action is the logged
+    label. It also acts, unless ``mixing`` is set: then each robot at each step executes the teacher's
+    action with probability ``mixing.beta`` and the actor's (the student's, on the observation the env
+    gives it, noisy when observation noise is on) otherwise: DAgger's mixed policy."""
     n = config.num_envs
     env = BatchWalkEnv(replace(walk, terrain=terrain), num_envs=n, seed=seed)
     controller = make_controller(n, rate)
-    if hasattr(controller, "bind"):
-        controller.bind(env)
+    bind_controller(controller, env)
+    actor = mixing.make_actor(n, rate) if mixing is not None else None
+    if actor is not None:
+        bind_controller(actor, env)
     noise_rng = np.random.default_rng(seed + 1)
+    mix_rng = np.random.default_rng(seed + 2)
     kept, falls, episodes = 0, 0, []
     noise = config.action_noise
+    label = np.zeros((n, 6))
+    teacher_steps, actor_steps = 0, 0
+
+    def policy(obs: np.ndarray, info: dict) -> np.ndarray:
+        nonlocal teacher_steps, actor_steps
+        label[:] = controller.act(env.clean_observations(), info)
+        executed = label
+        if actor is not None:
+            teacher_acts = mix_rng.random(n) < mixing.beta
+            executed = np.where(teacher_acts[:, None], label, actor.act(obs, info))
+            teacher_steps += int(teacher_acts.sum())
+            actor_steps += int(n - teacher_acts.sum())
+        return executed + (noise_rng.normal(0, noise, label.shape) if noise else 0)
+
     for _ in range(config.max_rounds):
         if kept >= config.steps_per_cell:
             break
-        env.set_command(np.array([0.0, 0.0, 0.0]))  # the operator ramps the speed up from rest
-        obs = env.reset()
-        controller.reset(np.arange(n))
-        info = env.info()
-        buffers = [
-            {
-                k: []
-                for k in (
-                    "states",
-                    "actions",
-                    "time",
-                    "base_pos",
-                    "base_quat",
-                    "foot_contact",
-                    "command",
-                    "terrain_height",
-                )
-            }
-            for _ in range(n)
-        ]
-        alive = np.ones(n, dtype=bool)
-        for step in range(env.max_episode_steps):
-            clean = controller.act(obs, info)
-            executed = clean + (noise_rng.normal(0, noise, clean.shape) if noise else 0)
-            state_before = env.states.copy()
-            info_before = info
-            obs, terminated, truncated, step_info = env.step(executed)
-            for i in np.flatnonzero(alive):
+        buffers = [{k: [] for k in STEP_KEYS} for _ in range(n)]
+
+        def on_step(t: Transition, buffers=buffers) -> None:
+            nonlocal falls
+            labels = np.clip(label, env.joint_lower, env.joint_upper)
+            for i in np.flatnonzero(t.alive):
                 b = buffers[i]
-                b["states"].append(state_before[i])
-                b["actions"].append(np.clip(clean[i], env.joint_lower, env.joint_upper))
-                b["time"].append(info_before["time"][i])
-                b["base_pos"].append(info_before["base_pos"][i])
-                b["base_quat"].append(info_before["base_quat"][i])
-                b["foot_contact"].append(info_before["foot_contact"][i])
-                b["command"].append(info_before["command"][i])
-                b["terrain_height"].append(info_before["terrain_height"][i])
-            falls += int(np.sum(terminated & alive))
-            alive &= ~terminated
-            if np.any(terminated | truncated):
-                controller.reset(step_info["done_ids"])
-            info = env.info()
-            env.set_command(
-                steer_command(speed, info["base_quat"], time=(step + 1) * env.control_dt, lane_y=info["base_pos"][:, 1])
-            )
-            if not alive.any() or truncated.any():
-                break
+                b["states"].append(t.states[i])
+                b["actions"].append(labels[i])
+                for key in STEP_KEYS[2:]:
+                    b[key].append(t.info[key][i])
+            falls += int(np.sum(t.terminated & t.alive))
+
+        if actor is not None:
+            actor.reset(np.arange(n))
+        alive = run_episodes(env, controller, speed, on_step, policy=policy, reset_finished=True)
         rate_limit = config.noise_backoff_fall_rate
         if rate_limit is not None and np.mean(~alive) > rate_limit:
             noise /= 2
-        for i in np.flatnonzero(alive):
-            if kept >= config.steps_per_cell:
+        for i in range(n) if config.keep_fallen else np.flatnonzero(alive):
+            if kept >= config.steps_per_cell or not buffers[i]["states"]:
                 break
             take = min(len(buffers[i]["states"]), config.steps_per_cell - kept)
             episodes.append(({k: np.asarray(v[:take]) for k, v in buffers[i].items()}, seed + i))
             kept += take
-    stats = controller.statistics() if hasattr(controller, "statistics") else {}
+    stats = controller_statistics(controller)
     if config.noise_backoff_fall_rate is not None:
         stats["action_noise_final"] = noise
+    if actor is not None:
+        stats["teacher_acted_share"] = teacher_steps / max(teacher_steps + actor_steps, 1)
     return episodes, falls, stats

@@ -1,6 +1,7 @@
 """Perturbations for robustness work, all off by default. Each robot draws its own from its rng.
 
-Spec string for commands: ``friction=0.5:1.25,mass=-0.1:0.2,push=1.0,push_every=5,obs_noise=1,delay=1``.
+Spec string for commands: ``friction=0.5:1.25,mass=-0.1:0.2,push=1.0,push_every=5,obs_noise=1,delay=1``;
+``delay=0:2`` draws each robot's delay per episode from {0, 1, 2} control steps.
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ class Perturbations:
     push: float = 0.0  # m/s: base xy velocity kick U[-push, push] per axis
     push_every: float = 15.0  # s between kicks (legged_gym: 15 s)
     obs_noise: float = 0.0  # scale of NOISE_STD (uniform noise of that half-width, as legged_gym)
-    delay: int = 0  # control steps between an action and its execution
+    # Control steps between an action and its execution: a fixed count, or (lo, hi) drawn per episode.
+    delay: int | tuple[int, int] = 0
 
     def __post_init__(self) -> None:
         for name in ("friction", "mass"):
@@ -40,8 +42,19 @@ class Perturbations:
                 raise ConfigError(f"perturbation {name!r}: expected a range lo:hi with lo <= hi, found {value}")
         if self.friction is not None and self.friction[0] <= 0:
             raise ConfigError(f"perturbation 'friction': expected > 0, found {self.friction}")
-        if self.push < 0 or self.push_every <= 0 or self.obs_noise < 0 or self.delay < 0:
-            raise ConfigError(f"perturbations: expected push, obs_noise, delay >= 0 and push_every > 0, found {self}")
+        if isinstance(self.delay, list):  # read back from JSON
+            object.__setattr__(self, "delay", tuple(self.delay))
+        lo, hi = self.delay_bounds()
+        if self.push < 0 or self.push_every <= 0 or self.obs_noise < 0 or lo < 0 or lo > hi:
+            raise ConfigError(
+                f"perturbations: expected push, obs_noise, delay >= 0 (delay lo <= hi) and push_every > 0, found {self}"
+            )
+
+    def delay_bounds(self) -> tuple[int, int]:
+        """(lo, hi) control steps of action delay; lo == hi for a fixed delay."""
+        if isinstance(self.delay, tuple):
+            return int(self.delay[0]), int(self.delay[1])
+        return int(self.delay), int(self.delay)
 
     def noise_std(self) -> np.ndarray:
         """(30,) uniform noise half-width per state entry."""
@@ -66,7 +79,8 @@ def parse_perturbations(text: str | None) -> Perturbations:
                 lo, _, hi = raw.partition(":")
                 values[key] = (float(lo), float(hi or lo))
             elif key == "delay":
-                values[key] = int(raw)
+                lo, colon, hi = raw.partition(":")
+                values[key] = (int(lo), int(hi)) if colon else int(raw)
             else:
                 values[key] = float(raw)
         except ValueError as error:

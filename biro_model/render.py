@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
+from biro_model.atomic import atomic_path
 from biro_model.scene import Scene
 
 
@@ -39,33 +39,33 @@ class Renderer:
 
 def write_video(frames: list[np.ndarray], path: str | Path, fps: float) -> Path:
     """MP4 or GIF by the file's suffix, written to a temp file and renamed (atomic)."""
+    path = Path(path)
+    if path.suffix not in (".gif", ".mp4"):
+        raise ValueError(f"video {path}: expected a .mp4 or .gif suffix, found {path.suffix!r}")
+    with atomic_path(path) as tmp:
+        _write_frames(frames, tmp, fps)
+    return path
+
+
+def _write_frames(frames: list[np.ndarray], tmp: Path, fps: float) -> None:
     import imageio.v2 as imageio
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    if path.suffix == ".gif":
+    if tmp.suffix == ".gif":
         # GIFs are for pages (a README): half resolution by 2 x 2 averaging, about 4x smaller files.
         small = [f[: f.shape[0] // 2 * 2, : f.shape[1] // 2 * 2] for f in frames]
         small = [f.reshape(f.shape[0] // 2, 2, f.shape[1] // 2, 2, -1).mean(axis=(1, 3)) for f in small]
         small = [f.astype(np.uint8) for f in small]
         imageio.mimsave(tmp, small, duration=1000.0 / fps, loop=0)
-    elif path.suffix == ".mp4":
+    elif tmp.suffix == ".mp4":
         imageio.mimsave(tmp, frames, fps=fps, codec="libx264", quality=7, macro_block_size=8)
-    else:
-        raise ValueError(f"video {path}: expected a .mp4 or .gif suffix, found {path.suffix!r}")
-    os.replace(tmp, path)
-    return path
 
 
 def write_image(image: np.ndarray, path: str | Path) -> Path:
     import imageio.v2 as imageio
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    imageio.imwrite(tmp, image)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        imageio.imwrite(tmp, image)
     return path
 
 

@@ -17,7 +17,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from biro_model.contract import ACTION_DIM, OBS_DIM, ControlRate, ObservationHistory, build_state
+from biro_model.contract import (
+    ACTION_DIM,
+    OBS_DIM,
+    STATE_DIM,
+    STATE_SLICES,
+    ControlRate,
+    ObservationHistory,
+    build_state,
+)
 from biro_model.conventions import world_to_base
 from biro_model.errors import ConfigError
 from biro_model.perturbations import Perturbations
@@ -86,11 +94,18 @@ class BatchWalkEnv:
         self.rngs = [np.random.default_rng(seed + i) for i in range(n)]
         self.command = np.tile(np.asarray(config.command, dtype=float), (n, 1))
         self.prev_action = np.tile(self.default_joint_pos, (n, 1))
-        self.pending = np.tile(self.default_joint_pos, (n, config.perturb.delay + 1, 1))  # action delay FIFO
+        # Action delay FIFO (N, max_delay + 1, 6): the newest action last; robot i executes the one
+        # delay[i] control steps old.
+        self.delay_bounds = config.perturb.delay_bounds()
+        self.pending = np.tile(self.default_joint_pos, (n, self.delay_bounds[1] + 1, 1))
+        self.delay = np.full(n, self.delay_bounds[1])
         self.episode_step = np.zeros(n, dtype=int)
         self.next_push = np.zeros(n)
         self.history = ObservationHistory(n)
-        self.states = np.zeros((n, 30))
+        # The noise-free history beside the observed one (only kept when observations are noisy): what
+        # a teacher labelling the robot's states reads (clean labels for noisy observations).
+        self.clean_history = ObservationHistory(n) if config.perturb.obs_noise > 0 else None
+        self.states = np.zeros((n, STATE_DIM))
         self.observation_space_dim, self.action_space_dim = OBS_DIM, ACTION_DIM
 
     # ---- reset -------------------------------------------------------------------------------
@@ -111,6 +126,9 @@ class BatchWalkEnv:
         if perturb.mass is not None:
             mass = self.base_mass + np.array([self.rngs[i].uniform(*perturb.mass) for i in ids])
             self.physics.set_mass(ids, self.index.base_body, mass)
+        lo, hi = self.delay_bounds
+        if lo < hi:
+            self.delay[ids] = [self.rngs[i].integers(lo, hi + 1) for i in ids]
         self.next_push[ids] = perturb.push_every
         qpos = np.tile(self.scene.default_qpos, (len(ids), 1))
         qpos[:, self.index.qpos_joints] = np.clip(joints, self.joint_lower, self.joint_upper)
@@ -127,6 +145,8 @@ class BatchWalkEnv:
         states = self._states(ids)
         self.states[ids] = states
         self.history.reset(ids, self._observe(ids, states))
+        if self.clean_history is not None:
+            self.clean_history.reset(ids, states)
 
     # ---- step --------------------------------------------------------------------------------
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
@@ -140,7 +160,8 @@ class BatchWalkEnv:
         actions = np.clip(actions, self.joint_lower, self.joint_upper)
         # Action delay: execute the action of `delay` control steps ago.
         self.pending = np.concatenate([self.pending[:, 1:], actions[:, None]], axis=1)
-        self.physics.ctrl[:, self.index.actuators] = self.pending[:, 0]
+        executed = self.pending[np.arange(self.num_envs), self.delay_bounds[1] - self.delay]
+        self.physics.ctrl[:, self.index.actuators] = executed
         self._push()
         self.physics.step(self.decimation)
         self.prev_action[:] = actions
@@ -149,6 +170,8 @@ class BatchWalkEnv:
         all_ids = np.arange(self.num_envs)
         self.states = self._states(all_ids)
         self.history.push(self._observe(all_ids, self.states))
+        if self.clean_history is not None:
+            self.clean_history.push(self.states)
         info = self.info()
         cause = self._fall_cause(info)
         terminated = cause > 0
@@ -194,11 +217,16 @@ class BatchWalkEnv:
         height = info["base_pos"][:, 2] - info["terrain_height"]
         cause = np.zeros(self.num_envs, dtype=int)
         cause[height < self.config.fall_height] = 1
-        cause[self.states[:, 8] > self.min_gravity_z] = 2  # projected gravity z
+        cause[self.states[:, STATE_SLICES["projected_grav"]][:, 2] > self.min_gravity_z] = 2  # gravity z
         cause[info["body_contact"]] = 3
         return cause
 
     # ---- queries -----------------------------------------------------------------------------
+    def clean_observations(self) -> np.ndarray:
+        """(N, 150) the current observations without observation noise (the observations themselves
+        when the noise is off)."""
+        return (self.clean_history or self.history).observations()
+
     def set_command(self, command: np.ndarray, ids: np.ndarray | None = None) -> None:
         """Command (vx, vy, yaw rate) per robot, (len(ids), 3) or (3,)."""
         ids = slice(None) if ids is None else ids

@@ -4,12 +4,12 @@
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import asdict, fields
 from pathlib import Path
 
 import torch
 
+from biro_model.atomic import atomic_path
 from biro_model.errors import ConfigError
 from diffusion.config import DiffusionConfig
 from diffusion.model import BCNet, DiffusionNet
@@ -37,11 +37,15 @@ def save(
         payload["ema"] = ema.state_dict()
     if optimizer is not None:
         payload["optimizer"] = optimizer.state_dict()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
     return path
+
+
+def config_of(payload: dict) -> DiffusionConfig:
+    """The network config stored in a checkpoint payload."""
+    names = {f.name for f in fields(DiffusionConfig)}
+    return DiffusionConfig(**{k: v for k, v in json.loads(payload["config_json"]).items() if k in names})
 
 
 def load(path: str | Path, use_ema: bool = True) -> tuple[str, torch.nn.Module, Normalizer, dict, dict]:
@@ -53,8 +57,7 @@ def load(path: str | Path, use_ema: bool = True) -> tuple[str, torch.nn.Module, 
         payload = torch.load(path, weights_only=True, map_location="cpu")
     except Exception as error:  # noqa: BLE001 - any unreadable file is the same user error
         raise ConfigError(f"{path}: not a readable checkpoint ({error.__class__.__name__}: {error})") from error
-    names = {f.name for f in fields(DiffusionConfig)}
-    config = DiffusionConfig(**{k: v for k, v in json.loads(payload["config_json"]).items() if k in names})
+    config = config_of(payload)
     kind = payload["kind"]
     model = DiffusionNet(config) if kind == "diffusion" else BCNet(config)
     state = payload["ema"] if use_ema and "ema" in payload else payload["model"]

@@ -52,12 +52,31 @@ class DiffusionConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    epochs: int = 200
+    epochs: int = 150  # the shipped recipe (make checkpoints)
     batch_size: int = 4000  # the paper's
-    lr: float = 1e-4  # the paper's (Adam)
+    lr: float = 1e-3  # the shipped recipe (Adam; the paper's 1e-4 needs its 10,000 epochs)
     seed: int = 0
     val_fraction: float = 0.2
     ema_decay: float = 0.995  # 0 disables EMA
     save_every: int = 25
     lr_warmup_steps: int = 100
     lr_schedule: str = "cosine"  # "cosine" or "constant"
+    # Noisy observations with clean labels: each training observation gets uniform noise of this
+    # scale times the env's per-field half-widths (biro_model.perturbations.NOISE_STD; 1 = the env's
+    # obs_noise=1). Validation stays clean. 0 = off.
+    obs_noise: float = 0.0
+
+    def __post_init__(self) -> None:
+        checks = {
+            "epochs": self.epochs >= 1,
+            "batch_size": self.batch_size >= 1,
+            "lr": self.lr > 0,
+            "val_fraction": 0 <= self.val_fraction < 1,
+            "ema_decay": 0 <= self.ema_decay < 1,
+            "save_every": self.save_every >= 1,
+            "lr_schedule": self.lr_schedule in ("cosine", "constant"),
+            "obs_noise": self.obs_noise >= 0,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ConfigError(f"diffusion TrainConfig.{name}: invalid value {getattr(self, name)!r}")

@@ -13,7 +13,6 @@ import csv
 import ctypes
 import hashlib
 import math
-import os
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -22,8 +21,12 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from biro_model.atomic import atomic_path
+from biro_model.contract import HISTORY
 from biro_model.dataset_io import DatasetReader
 from biro_model.demo_loader import DemoLoader
+from biro_model.errors import ConfigError
+from biro_model.perturbations import Perturbations
 from biro_model.provenance import code_revision
 from diffusion import checkpoint
 from diffusion.config import DiffusionConfig, TrainConfig
@@ -90,8 +93,18 @@ def train(
     model_cfg: DiffusionConfig | None = None,
     resume: str | None = None,
     progress: bool = True,
+    init: str | None = None,
 ) -> dict:
+    """Train on ``data`` into ``out_dir``. ``resume``: continue a run from its checkpoint (same data,
+    optimizer state, epoch). ``init``: fine-tune, starting from another run's weights, EMA and
+    normaliser with a fresh optimizer and epoch count (a DAgger round on its aggregated data)."""
     cfg, model_cfg = train_cfg or TrainConfig(), model_cfg or DiffusionConfig()
+    init_payload = None
+    if init:
+        init_kind, _, _, _, init_payload = checkpoint.load(init, use_ema=False)
+        if init_kind != kind:
+            raise ConfigError(f"{init}: a {init_kind} checkpoint, expected {kind} to fine-tune")
+        model_cfg = checkpoint.config_of(init_payload)
     data, out = Path(data), Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
@@ -102,7 +115,12 @@ def train(
     normalizer = Normalizer.fit(obs_all.astype(np.float64), act_all.astype(np.float64))
     del obs_all, act_all
     net = DiffusionNet(model_cfg) if kind == "diffusion" else BCNet(model_cfg)
+    if init_payload is not None:
+        net.load_state_dict(init_payload["model"])
+        normalizer = Normalizer.from_state_dict(init_payload["normalizer"])
     ema = copy.deepcopy(net) if cfg.ema_decay > 0 else None
+    if ema is not None and init_payload is not None and "ema" in init_payload:
+        ema.load_state_dict(init_payload["ema"])
     optimizer = make_optimizer(net, cfg.lr)
     loss_fn = NoiseLoss(model_cfg) if kind == "diffusion" else None
     steps_per_epoch = math.ceil(len(train_set) / cfg.batch_size)
@@ -124,8 +142,16 @@ def train(
         normalizer = Normalizer.from_state_dict(payload["normalizer"])
         start_epoch, rows, best, wall_before = info["epoch"], info["curve"], info["best_val"], info["wall_s"]
 
-    def batch_loss(model, obs, act, generator=None):
-        obs_t = normalizer.obs(torch.as_tensor(obs, dtype=torch.float32))
+    # (150,) uniform noise half-width per observation entry, the same for each of the 5 states
+    noise_width = torch.tensor(
+        np.tile(Perturbations(obs_noise=cfg.obs_noise).noise_std(), HISTORY), dtype=torch.float32
+    )
+
+    def batch_loss(model, obs, act, generator=None, augment=False):
+        obs_t = torch.as_tensor(obs, dtype=torch.float32)
+        if augment and cfg.obs_noise > 0:
+            obs_t = obs_t + (2 * torch.rand(obs_t.shape, generator=generator) - 1) * noise_width
+        obs_t = normalizer.obs(obs_t)
         act_t = normalizer.action(torch.as_tensor(act, dtype=torch.float32))
         if kind == "diffusion":
             return loss_fn(model, obs_t, act_t, generator)
@@ -151,6 +177,7 @@ def train(
         "val_samples": len(val_set),
         "source": train_set.metadata["source"],
         "code": code_revision(),  # the code that trained it (ship records it in the manifest)
+        "init": str(init) if init else None,
     }
     start = time.time()
     bar = tqdm(
@@ -169,7 +196,7 @@ def train(
         for k, (obs, act) in enumerate(train_set.batches(cfg.batch_size, shuffle=True, seed=cfg.seed * 7919 + epoch)):
             for group in optimizer.param_groups:
                 group["lr"] = lr_at(epoch * steps_per_epoch + k)
-            loss = batch_loss(net, obs, act, generator)
+            loss = batch_loss(net, obs, act, generator, augment=True)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -221,12 +248,10 @@ def train(
 def _write_curve(out: Path, rows: list[dict]) -> None:
     if not rows:
         return
-    tmp = out / "curve.csv.tmp"
-    with tmp.open("w", newline="") as f:
+    with atomic_path(out / "curve.csv") as tmp, tmp.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    os.replace(tmp, out / "curve.csv")
     import matplotlib
 
     matplotlib.use("Agg")
@@ -241,6 +266,6 @@ def _write_curve(out: Path, rows: list[dict]) -> None:
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(out / "curve.tmp.png", dpi=90)
+    with atomic_path(out / "curve.png") as tmp:
+        fig.savefig(tmp, dpi=90)
     plt.close(fig)
-    os.replace(out / "curve.tmp.png", out / "curve.png")

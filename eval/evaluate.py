@@ -16,9 +16,9 @@ import numpy as np
 from tqdm import tqdm
 
 from biro_model.controller import Controller
-from biro_model.operator import steer_command
+from biro_model.episodes import walk_cell
 from biro_model.perturbations import Perturbations
-from biro_model.walk_batch import FALL_CAUSES, BatchWalkEnv, WalkConfig
+from biro_model.walk_batch import WalkConfig
 
 
 @dataclass(frozen=True)
@@ -35,64 +35,18 @@ class EvalConfig:
 def run_cell(
     controller: Controller, terrain: str, speed: float, config: EvalConfig, record: bool = False
 ) -> list[dict]:
+    """Episodes of one cell, robot i with episode seed config.seed + i; with ``record``, also the
+    trajectory (T, N, nq) and the env (for rendering)."""
     walk = WalkConfig(terrain=terrain, episode_s=config.duration, perturb=config.perturb)
-    n = config.episodes
-    env = BatchWalkEnv(walk, num_envs=n, seed=config.seed, nthread=_env_threads)
-    env.set_command(np.array([0.0, 0.0, 0.0]))  # the operator ramps the speed up from rest
-    if hasattr(controller, "bind"):
-        controller.bind(env)
-    obs = env.reset()
-    controller.reset(np.arange(n))
-    info = env.info()
-    alive = np.ones(n, dtype=bool)
-    survival = np.full(n, config.duration)
-    cause = np.zeros(n, dtype=int)
-    start_x = info["base_pos"][:, 0].copy()
-    last_x = start_x.copy()
-    warm_steps = int(config.warmup_s / env.control_dt)
-    speed_sum, error_sum, counted = np.zeros(n), np.zeros(n), np.zeros(n)
-    trajectory = [] if record else None
-    for step in range(env.max_episode_steps):
-        actions = controller.act(obs, info)
-        obs, terminated, truncated, step_info = env.step(actions)
-        fell = terminated & alive
-        survival[fell] = (step + 1) * env.control_dt
-        cause[fell] = step_info["fall_cause"][fell]
-        live_now = alive & ~terminated
-        info = env.info()
-        if step >= warm_steps:
-            vx = step_info["state"][:, 0]  # forward velocity, base frame
-            speed_sum += vx * live_now
-            error_sum += np.abs(vx - speed) * live_now
-            counted += live_now
-        last_x = np.where(live_now, step_info["base_pos"][:, 0], last_x)  # before any same-step reset
-        if record:
-            trajectory.append(np.where(live_now[:, None], step_info["qpos"], np.nan))
-        alive = live_now
-        env.set_command(
-            steer_command(speed, info["base_quat"], time=(step + 1) * env.control_dt, lane_y=info["base_pos"][:, 1])
-        )
-        if not alive.any() or truncated.any():
-            break
-    episodes = []
-    for i in range(n):
-        mean_speed = speed_sum[i] / counted[i] if counted[i] else 0.0
-        episodes.append(
-            {
-                "terrain": terrain,
-                "speed": speed,
-                "episode": i,
-                "seed": config.seed + i,
-                "survival_s": float(survival[i]),
-                "survived": bool(cause[i] == 0),
-                "distance_m": float(last_x[i] - start_x[i]),
-                "speed_mean": float(mean_speed),
-                "speed_error_mean": float(error_sum[i] / counted[i]) if counted[i] else float(speed),
-                "fall_cause": FALL_CAUSES[cause[i]] or "none",
-            }
-        )
+    metrics, env = walk_cell(
+        controller, walk, config.episodes, speed, config.seed, config.warmup_s, _env_threads, record
+    )
+    episodes = [
+        {"terrain": terrain, "speed": speed, "episode": i, "seed": config.seed + i, **row}
+        for i, row in enumerate(metrics.episodes())
+    ]
     if record:
-        return episodes, np.array(trajectory), env
+        return episodes, np.array(metrics.trajectory), env
     return episodes
 
 

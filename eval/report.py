@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 
+from biro_model.atomic import atomic_path, write_json, write_text
 from biro_model.errors import ConfigError
 from biro_model.terrain_spec import parse_terrain
 
@@ -33,22 +33,12 @@ PAPER_TABLE = {
 KINDS = ("flat", "slope", "rough", "rough_slope", "steps", "discrete")
 
 
-def write_json(path: Path, payload: dict) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(payload, indent=2) + "\n")
-    os.replace(tmp, path)
-    return path
-
-
 def write_outputs(results: dict, out: str | Path) -> dict[str, Path]:
     """results.json, table.md and results.png in ``out`` (each written atomically)."""
     out = Path(out)
     paths = {"results": out / "results.json", "table": out / "table.md", "plot": out / "results.png"}
     write_json(paths["results"], results)
-    tmp = out / "table.md.tmp"
-    tmp.write_text(table_markdown(results))
-    os.replace(tmp, paths["table"])
+    write_text(paths["table"], table_markdown(results))
     plot_results(results, paths["plot"])
     return paths
 
@@ -192,8 +182,7 @@ def plot_results(results: dict, path: Path) -> Path:
             ax.grid(alpha=0.3, axis="y")
         axes[row, 0].legend(fontsize=7)
     fig.tight_layout()
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=90)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90)
     plt.close(fig)
-    os.replace(tmp, path)
     return path

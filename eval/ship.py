@@ -21,10 +21,10 @@ from pathlib import Path
 
 import torch
 
+from biro_model.atomic import atomic_path, write_json
 from biro_model.errors import ConfigError
 from biro_model.provenance import code_revision
 from diffusion import checkpoint
-from eval.report import write_json
 from eval.startup import StartupCheckConfig, describe, startup_check
 
 DEFAULT_STARTUP_CHECK = StartupCheckConfig()
@@ -33,9 +33,8 @@ DEFAULT_STARTUP_CHECK = StartupCheckConfig()
 def _copy_curve(run_dir: Path, out: Path) -> None:
     for name in ("curve.csv", "curve.png"):
         if (run_dir / name).exists():
-            tmp = out / (name + ".tmp")
-            shutil.copyfile(run_dir / name, tmp)
-            os.replace(tmp, out / name)
+            with atomic_path(out / name) as tmp:
+                shutil.copyfile(run_dir / name, tmp)
 
 
 def machine() -> str:
@@ -152,9 +151,8 @@ def ship_rl(run_checkpoint: str | Path, out: str | Path, command: str) -> Path:
     state = torch.load(src, weights_only=True)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    tmp = out / "policy.pt.tmp"
-    shutil.copyfile(src, tmp)
-    os.replace(tmp, out / "policy.pt")
+    with atomic_path(out / "policy.pt") as tmp:
+        shutil.copyfile(src, tmp)
     _copy_curve(src.parent, out)
     config = json.loads(state["config_json"])
     manifest = {

@@ -116,13 +116,15 @@ def cell_score(survival_s: np.ndarray, speed_mean: np.ndarray, duration: float, 
 
 def score(config: MPCConfig, tune: TuneConfig) -> dict:
     """Closed-loop score of one config: {"score", "cells": [{terrain, speed, survival, speed_mean, score}]}."""
-    from eval.evaluate import EvalConfig, run_cell
+    from biro_model.episodes import walk_cell
+    from biro_model.walk_batch import WalkConfig
     from mpc_teacher.controller import MPCController
 
     total, cells = 0.0, []
     for terrain, speed in tune.cells:
-        protocol = EvalConfig(episodes=tune.episodes, duration=tune.duration, seed=tune.eval_seed)
-        episodes = run_cell(MPCController(tune.episodes, config), terrain, speed, protocol)
+        walk = WalkConfig(terrain=terrain, episode_s=tune.duration)
+        metrics, _ = walk_cell(MPCController(tune.episodes, config), walk, tune.episodes, speed, tune.eval_seed)
+        episodes = metrics.episodes()
         survival = np.array([e["survival_s"] for e in episodes])
         speed_mean = np.array([e["speed_mean"] for e in episodes])
         s = cell_score(survival, speed_mean, tune.duration, speed)
@@ -151,7 +153,7 @@ def tune(tune_config: TuneConfig, out: str | Path, start: MPCConfig | None = Non
     loadable by ``mpc_teacher.config.load_config``). Returns the summary (also in best.json)."""
     from tqdm import tqdm
 
-    from eval.report import write_json
+    from biro_model.atomic import write_json
 
     out = Path(out)
     trials_path = out / "trials.jsonl"

@@ -81,6 +81,16 @@ class CommandRanges:
     fixed_share: float = 0.4
 
 
+# Domain randomisation of the teacher, each term as Bolt is trained for the field (Gepetto/BoltLocomotion,
+# Isaac Lab) unless said: ground friction 0.4-1.5; base mass +-20% (of the 0.614 kg base); 0-2 control
+# steps of action delay, drawn per episode; base xy velocity kicks (legged_gym kicks U[-1, 1] m/s every
+# 15 s for a 30 kg ANYmal; 0.5 m/s every 7 s for the 1.25 kg Bolt); observation noise at legged_gym's
+# noise scales (biro_model.perturbations.NOISE_STD, noise level 1).
+TEACHER_RANDOMISATION = Perturbations(
+    friction=(0.4, 1.5), mass=(-0.123, 0.123), push=0.5, push_every=7.0, obs_noise=1.0, delay=(0, 2)
+)
+
+
 @dataclass(frozen=True)
 class RLEnvConfig:
     num_envs: int = 1024
@@ -94,11 +104,7 @@ class RLEnvConfig:
     action_scale: float = 0.5  # joint target = default + action_scale * a (Bolt RL work)
     action_clip: float = 6.0
     control_hz: float = 50.0
-    perturb: Perturbations = field(
-        default_factory=lambda: Perturbations(
-            friction=(0.5, 1.25), mass=(-0.1, 0.2), push=0.4, push_every=7.0, obs_noise=0.5
-        )
-    )
+    perturb: Perturbations = field(default_factory=lambda: TEACHER_RANDOMISATION)
     commands: CommandRanges = field(default_factory=CommandRanges)
     rewards: RewardScales = field(default_factory=RewardScales)
     reward_params: RewardParams = field(default_factory=RewardParams)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import contextlib
 import csv
 import json
-import os
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -22,6 +21,7 @@ import torch
 from rsl_rl.algorithms import PPO
 from tqdm import tqdm
 
+from biro_model.atomic import atomic_path
 from biro_model.provenance import code_revision
 from rl_teacher.config import PPOConfig, RLEnvConfig
 from rl_teacher.vec_env import BoltVecEnv
@@ -29,7 +29,7 @@ from rl_teacher.vec_env import BoltVecEnv
 
 @dataclass
 class TrainConfig:
-    iterations: int = 1500
+    iterations: int = 1100  # make teacher: about 40 min on 2 cores
     seed: int = 0
     out_dir: str = "runs/rl"
     save_every: int = 50
@@ -49,9 +49,8 @@ def save_checkpoint(path: Path, alg: PPO, iteration: int, config: TrainConfig, w
         "config_json": json.dumps(asdict(config)),
         "extra_json": json.dumps(extra),
     }
-    tmp = path.with_suffix(".tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
 
 
 def build_algorithm(env: BoltVecEnv, ppo: PPOConfig) -> PPO:
@@ -120,7 +119,7 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
             "update_s": round(t2 - t1, 3),
             "reward_per_step": float(np.mean(rewards)),
             "learning_rate": float(alg.learning_rate),
-            "action_std": float(alg.actor.output_std.mean()),
+            "action_std": float(alg.actor.output_std.detach().mean()),
             **{f"loss_{k}": float(v) for k, v in losses.items()},
             **{k.strip("/").replace("/", "_"): float(np.mean(v)) for k, v in logs.items()},
         }
@@ -146,12 +145,10 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
 
 def _write_curve(path: Path, rows: list[dict]) -> None:
     keys = sorted({k for r in rows for k in r}, key=lambda k: (k != "iteration", k))
-    tmp = path.with_suffix(".tmp")
-    with tmp.open("w", newline="") as f:
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=keys)
         writer.writeheader()
         writer.writerows(rows)
-    os.replace(tmp, path)
 
 
 def plot_curve(rows: list[dict], path: Path) -> None:
@@ -170,7 +167,6 @@ def plot_curve(rows: list[dict], path: Path) -> None:
         ax.set_title(label)
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=90)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90)
     plt.close(fig)
-    os.replace(tmp, path)

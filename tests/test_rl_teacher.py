@@ -197,3 +197,30 @@ def test_reward_kinematics_come_from_pinocchio_and_match_the_physics():
         sites = [data.site_xpos[scene.model.site(f"{f}_site").id] for f in scene.robot.foot_frames]
         np.testing.assert_allclose(env._info["foot_pos"][i], sites, atol=1e-9)
     assert env._info["com"].shape == (8, 3)
+
+
+def test_same_seed_gives_the_same_teacher(tmp_path):
+    """The teacher recipe is reproducible: two short trainings with one seed give equal weights."""
+    from dataclasses import replace
+
+    from rl_teacher.config import PPOConfig
+    from rl_teacher.train import TrainConfig, train
+
+    ppo = replace(PPOConfig(), num_steps_per_env=8, actor_hidden=(32, 32), critic_hidden=(32, 32))
+    env = replace(SMALL, num_envs=16)
+    states = []
+    for name in ("a", "b"):
+        train(TrainConfig(iterations=2, out_dir=str(tmp_path / name), save_every=1, env=env, ppo=ppo), progress=False)
+        states.append(torch.load(tmp_path / name / "latest.pt", weights_only=True)["actor"])
+    for key in states[0]:
+        torch.testing.assert_close(states[0][key], states[1][key], rtol=0, atol=0)
+
+
+def test_teacher_randomisation_is_bolts_field_recipe():
+    from rl_teacher.config import RLEnvConfig
+
+    perturb = RLEnvConfig().perturb
+    assert perturb.friction == (0.4, 1.5) and perturb.delay_bounds() == (0, 2) and perturb.obs_noise == 1.0
+    assert perturb.mass == pytest.approx((-0.123, 0.123))  # +-20% of the 0.614 kg base
+    terrains = {spec.split(":")[0] for spec, _ in RLEnvConfig().terrains}
+    assert terrains == {"flat", "slope"}  # rough, steps and discrete terrain stay unseen

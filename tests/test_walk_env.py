@@ -89,3 +89,19 @@ def test_action_delay_executes_the_previous_action():
     np.testing.assert_allclose(env.physics.ctrl[0], env.default_joint_pos)
     env.step((first + 0.1)[None])
     np.testing.assert_allclose(env.physics.ctrl[0], first)
+
+
+def test_action_delay_range_draws_each_robots_delay_per_episode():
+    perturb = parse_perturbations("delay=0:2")
+    assert perturb.delay_bounds() == (0, 2)
+    env = BatchWalkEnv(WalkConfig(perturb=perturb), num_envs=12, seed=3)
+    env.reset()
+    assert set(env.delay.tolist()) <= {0, 1, 2} and len(set(env.delay.tolist())) > 1
+    targets = [env.default_joint_pos + 0.05 * (k + 1) for k in range(3)]
+    for target in targets:
+        env.step(np.tile(target, (12, 1)))
+    executed = env.physics.ctrl[:, env.index.actuators]
+    for i, delay in enumerate(env.delay):
+        np.testing.assert_allclose(executed[i], targets[2 - delay])  # the action `delay` steps old
+    with pytest.raises(ConfigError, match="delay"):
+        parse_perturbations("delay=2:1")

@@ -1,0 +1,43 @@
+"""Atomic file writes: every artefact is written aside and renamed into place on success.
+
+A reader never sees a half-written file: the content goes to a unique temporary file in the
+target's folder (same filesystem, so the rename is atomic), which replaces the target only when
+the writer finished without an exception; otherwise the temporary file is removed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+
+@contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a fresh temporary path beside ``path`` (same suffix, so writers that infer a format
+    from it work); on a clean exit rename it onto ``path``, else delete it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{path.suffix}")
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+    return Path(path)
+
+
+def write_json(path: str | Path, payload) -> Path:
+    """JSON with two-space indents and a final newline."""
+    return write_text(path, json.dumps(payload, indent=2) + "\n")

@@ -1,0 +1,229 @@
+"""``birodiff dagger``: DAgger rounds for a learned student (Ross et al. 2011).
+
+Round r (1-based) with teacher share beta_r = beta0 * beta_decay^(r - 1):
+1. record: the student walks the training cells (optionally under perturbations); at each step
+   each robot executes the teacher's action with probability beta_r and the student's otherwise;
+   the teacher labels every visited state from its clean observation, episodes that end in a
+   fall are kept up to the fall (``rounds/r/labels.h5``, source kind ``<teacher>_dagger``, the
+   acting student and beta in its metadata);
+2. aggregate: the original demos and every round's labels so far, through ``merge`` with its
+   alignment checks (``rounds/r/aggregate.h5``);
+3. fine-tune: the previous round's student (its weights, EMA and normaliser) trained on the
+   aggregate (``rounds/r/train/``); the final checkpoint is the next round's student (no
+   selection on any evaluation);
+4. report: the start-up check and a short closed-loop table on the training cells, under the
+   round's perturbations (``rounds/r/report.json``).
+
+Only the RL teacher labels: it reads nothing but the observation, so its label on a state the
+student visited is exactly what it would do there. The MPC teacher cannot: its action depends on
+its own gait state (stance foot, phase, planned step) built up over the episode it walked, which
+a state visited by another controller does not carry.
+
+Every artefact is written atomically; ``dagger.json`` lists the finished stages, and a run
+started again with the same ``--out`` and options continues after the last finished one (a
+killed training resumes from its ``latest.pt``).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, replace
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+
+from biro_model.atomic import write_json
+from biro_model.dataset_io import DatasetReader
+from biro_model.demo_recorder import Mixing, RecordConfig, record_demos
+from biro_model.errors import ConfigError
+from biro_model.perturbations import parse_perturbations
+from biro_model.provenance import code_revision
+from biro_model.robot_config import RobotConfig
+from biro_model.walk_batch import WalkConfig
+from diffusion.config import TrainConfig
+
+
+@dataclass(frozen=True)
+class DaggerConfig:
+    rounds: int = 3
+    beta0: float = 0.5  # teacher share of the executed actions in round 1
+    beta_decay: float = 0.5  # beta_r = beta0 * beta_decay^(r - 1)
+    terrains: tuple[str, ...] = ("flat", "slope:deg=5.7", "slope:deg=10.2")  # the training cells
+    speeds: tuple[float, ...] = (0.3, 1.0)
+    steps_per_cell: int = 5000  # labelled steps per cell and round
+    episode_s: float = 10.0
+    num_envs: int = 16
+    perturb: str = ""  # perturbations of the rounds' env, e.g. "obs_noise=1,push=0.5,push_every=5"
+    train: TrainConfig = field(default_factory=lambda: TrainConfig(epochs=30, lr=3e-4, lr_warmup_steps=10))
+    report_episodes: int = 3
+    report_duration: float = 20.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.rounds < 1:
+            raise ConfigError(f"dagger rounds: expected >= 1, found {self.rounds}")
+        if not 0 <= self.beta0 <= 1 or not 0 <= self.beta_decay <= 1:
+            raise ConfigError(f"dagger beta0, beta_decay: expected in [0, 1], found {self.beta0}, {self.beta_decay}")
+        if self.report_episodes < 1 or self.report_duration <= 0:
+            raise ConfigError("dagger report: expected episodes >= 1 and duration > 0")
+        parse_perturbations(self.perturb)  # refuse a bad spec before any work
+
+    def beta(self, round_: int) -> float:
+        return self.beta0 * self.beta_decay ** (round_ - 1)
+
+
+def _student_factory(path: str, seed: int):
+    from diffusion.policy import DiffusionController
+
+    robot = RobotConfig()
+    return partial(
+        DiffusionController,
+        path,
+        seed=seed,
+        joint_lower=np.asarray(robot.joint_lower),
+        joint_upper=np.asarray(robot.joint_upper),
+    )
+
+
+def _actor(path: str, seed: int, n: int, rate):
+    return _student_factory(path, seed)()
+
+
+def _teacher(path: str, n: int, rate):
+    from rl_teacher.policy import RLController
+
+    return RLController(path)
+
+
+class DaggerRun:
+    """The state of one run folder: which stages are done, read from and written to dagger.json."""
+
+    def __init__(self, out: Path, settings: dict):
+        self.out, self.path = out, out / "dagger.json"
+        if self.path.exists():
+            state = json.loads(self.path.read_text())
+            if state["settings"] != settings:
+                changed = sorted(k for k in settings if state["settings"].get(k) != settings[k])
+                raise ConfigError(
+                    f"{self.path}: a DAgger run with other settings ({', '.join(changed)}); choose another --out"
+                )
+            self.state = state
+        else:
+            self.state = {"settings": settings, "done": {}, "rounds": []}
+
+    def done(self, stage: str) -> bool:
+        return stage in self.state["done"]
+
+    def finish(self, stage: str, value) -> None:
+        self.state["done"][stage] = value
+        write_json(self.path, self.state)
+
+
+def dagger(
+    student: str,
+    teacher: str,
+    demos: list[str],
+    out: str | Path,
+    config: DaggerConfig | None = None,
+    progress: bool = True,
+    log=print,
+) -> dict:
+    """Run (or continue) the rounds; -> the summary (also in ``out``/dagger.json)."""
+    from biro_model.dataset_merge import merge_datasets
+    from diffusion.train import train
+    from eval.evaluate import EvalConfig, cell_metrics, run_cell
+    from eval.startup import describe, startup_check
+
+    config = config or DaggerConfig()
+    for path in [student, teacher, *demos]:
+        if not Path(path).is_file():
+            raise ConfigError(f"{path}: no such file")
+    for path in demos:
+        DatasetReader(path).close()  # a bad dataset fails here, before any work
+    out = Path(out)
+    settings = {"student": str(student), "teacher": str(teacher), "demos": [str(d) for d in demos], **asdict(config)}
+    settings = json.loads(json.dumps(settings))  # tuples as lists, as read back
+    run = DaggerRun(out, settings)
+    walk = WalkConfig(perturb=parse_perturbations(config.perturb))
+    current = str(student)
+    labels: list[str] = []
+    for r in range(1, config.rounds + 1):
+        folder = out / "rounds" / str(r)
+        beta = config.beta(r)
+        label_path = folder / "labels.h5"
+        if not run.done(f"{r}/labels"):
+            record = RecordConfig(
+                speeds=config.speeds,
+                terrains=config.terrains,
+                steps_per_cell=config.steps_per_cell,
+                episode_s=config.episode_s,
+                num_envs=config.num_envs,
+                seed=config.seed + 1000 * r,
+                keep_fallen=True,
+            )
+            source = {
+                "kind": "rl_dagger",
+                "labeller": {"kind": "rl", "checkpoint": str(teacher)},
+                "actor": {"kind": "diffusion", "checkpoint": current, "beta": beta, "round": r},
+                "code": code_revision(),
+            }
+            report = record_demos(
+                partial(_teacher, str(teacher)),
+                record,
+                label_path,
+                source,
+                overwrite=True,
+                progress=progress,
+                walk=walk,
+                mixing=Mixing(partial(_actor, current, config.seed + r), beta),
+            )
+            falls = sum(c["fallen_episodes"] for c in report["cells"])
+            run.finish(f"{r}/labels", {"steps": report["steps"], "fallen_episodes": falls})
+            log(f"round {r}: labelled {report['steps']} steps (beta {beta:.3g}, {falls} fallen episodes kept)")
+        labels.append(str(label_path))
+        aggregate = folder / "aggregate.h5"
+        if not run.done(f"{r}/aggregate"):
+            merged = merge_datasets([*demos, *labels], aggregate, overwrite=True)
+            run.finish(f"{r}/aggregate", {"episodes": merged.episodes, "steps": merged.steps})
+            log(f"round {r}: aggregate of {merged.steps} steps")
+        train_dir = folder / "train"
+        if not run.done(f"{r}/train"):
+            resume = train_dir / "latest.pt"
+            cfg = replace(config.train, seed=config.seed + r)
+            summary = train(
+                aggregate,
+                train_dir,
+                cfg,
+                resume=str(resume) if resume.exists() else None,
+                init=None if resume.exists() else current,
+                progress=progress,
+            )
+            run.finish(f"{r}/train", summary)
+        current = str(train_dir / "latest.pt")
+        if not run.done(f"{r}/report"):
+            make = _student_factory(current, config.seed)
+            startup = startup_check(make)
+            protocol = replace(
+                EvalConfig(),
+                episodes=config.report_episodes,
+                duration=config.report_duration,
+                seed=config.seed,
+                perturb=walk.perturb,
+            )
+            cells = [
+                {"terrain": t, "speed": v, **cell_metrics(run_cell(make(), t, v, protocol))}
+                for t in config.terrains
+                for v in config.speeds
+            ]
+            report = {"round": r, "beta": beta, "student": current, "startup_check": startup, "cells": cells}
+            write_json(folder / "report.json", report)
+            run.state["rounds"].append(report)
+            run.finish(f"{r}/report", True)
+            log(f"round {r}: {describe(startup)}")
+            for c in cells:
+                log(
+                    f"  {c['terrain']} @ {c['speed']:g} m/s: {c['success_rate']:.0%} walked, "
+                    f"mean {c['survival_mean_s']:.1f} s, speed {c['speed_mean']:.2f} m/s"
+                )
+    return {"out_dir": str(out), "student": current, "rounds": run.state["rounds"]}

@@ -1,0 +1,115 @@
+"""DAgger: the student acts, the teacher labels from the clean observation, the run resumes."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from biro_model.contract import histories_from_episode
+from biro_model.dataset_io import DatasetReader
+from biro_model.demo_recorder import Mixing, RecordConfig, record_demos
+from biro_model.errors import ConfigError
+from biro_model.perturbations import parse_perturbations
+from biro_model.robot_config import RobotConfig
+from biro_model.walk_batch import WalkConfig
+from diffusion import checkpoint
+from diffusion.config import DiffusionConfig, TrainConfig
+from diffusion.train import train
+from eval.bench_data import synthetic_dataset
+from eval.controllers import DEFAULTS, StandController
+from eval.dagger import DaggerConfig, dagger
+from rl_teacher.policy import RLController
+
+SMALL_CONTRACT = DiffusionConfig(
+    latent_hidden=16, latent_dim=8, denoiser_hidden=32, denoiser_layers=2, time_embedding=16
+)
+TEACHER = str(DEFAULTS["rl"])
+TINY = RecordConfig(speeds=(1.0,), terrains=("flat",), steps_per_cell=120, episode_s=1.5, num_envs=3, seed=4)
+
+
+def _teacher(n, rate):
+    return RLController(TEACHER)
+
+
+def _stand(n, rate):
+    return StandController()
+
+
+def _read(path):
+    with DatasetReader(path) as reader:
+        return reader.read("states"), reader.read("actions"), reader.episodes(), reader.metadata
+
+
+@pytest.mark.parametrize("perturb", ["", "obs_noise=1,push=0.5,push_every=0.5"])
+def test_labels_are_the_teachers_action_on_the_clean_observation(tmp_path, perturb):
+    walk = WalkConfig(perturb=parse_perturbations(perturb))
+    config = RecordConfig(**{**vars(TINY), "keep_fallen": True})
+    report = record_demos(
+        _teacher,
+        config,
+        tmp_path / "d.h5",
+        {"kind": "rl_dagger"},
+        progress=False,
+        walk=walk,
+        mixing=Mixing(_stand, 0.3),
+    )
+    states, actions, episodes, meta = _read(tmp_path / "d.h5")
+    assert meta["source"]["kind"] == "rl_dagger" and report["steps"] == len(states)
+    assert 0.1 < report["cells"][0]["teacher_acted_share"] < 0.5
+    teacher, robot = RLController(TEACHER), RobotConfig()
+    for ep in episodes:
+        obs = histories_from_episode(states[ep.start : ep.start + ep.length])
+        label = np.clip(teacher.act(obs), robot.joint_lower, robot.joint_upper)
+        np.testing.assert_allclose(actions[ep.start : ep.start + ep.length], label, atol=1e-6)
+    # the standing student falls (a point-foot biped cannot stand still): its episodes are kept to the fall
+    assert report["cells"][0]["fallen_episodes"] > 0 and len(states) > 0
+
+
+def test_mixing_with_beta_one_equals_the_teacher_alone(tmp_path):
+    alone = record_demos(_teacher, TINY, tmp_path / "a.h5", {"kind": "rl"}, progress=False)
+    mixed = record_demos(_teacher, TINY, tmp_path / "b.h5", {"kind": "rl"}, progress=False, mixing=Mixing(_stand, 1.0))
+    assert alone["steps"] == mixed["steps"] > 0
+    for a, b in zip(_read(tmp_path / "a.h5")[:2], _read(tmp_path / "b.h5")[:2], strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_dagger_round_labels_aggregates_fine_tunes_and_resumes(tmp_path):
+    demos = synthetic_dataset(tmp_path / "demos.h5", 3000, "rl", 0, episode_steps=300)
+    student = tmp_path / "student"
+    train(demos, student, TrainConfig(epochs=1, batch_size=500, save_every=1), model_cfg=SMALL_CONTRACT, progress=False)
+    config = DaggerConfig(
+        rounds=1,
+        terrains=("flat",),
+        speeds=(1.0,),
+        steps_per_cell=100,
+        episode_s=1.0,
+        num_envs=2,
+        perturb="obs_noise=1",
+        train=TrainConfig(epochs=1, batch_size=500, save_every=1, obs_noise=1.0),
+        report_episodes=1,
+        report_duration=0.5,
+    )
+    out = tmp_path / "dagger"
+    lines = []
+    summary = dagger(str(student / "latest.pt"), TEACHER, [str(demos)], out, config, progress=False, log=lines.append)
+    round_dir = out / "rounds" / "1"
+    states, actions, episodes, meta = _read(round_dir / "labels.h5")
+    assert meta["source"]["actor"]["beta"] == 0.5 and meta["source"]["labeller"]["kind"] == "rl"
+    assert {ep.source for ep in episodes} == {"rl_dagger"}
+    _, _, merged_episodes, _ = _read(round_dir / "aggregate.h5")
+    assert {ep.source for ep in merged_episodes} == {"rl", "rl_dagger"}
+    info = checkpoint.load(round_dir / "train" / "latest.pt")[3]
+    assert info["init"] == str(student / "latest.pt") and info["train_config"]["obs_noise"] == 1.0
+    before = checkpoint.load(student / "latest.pt")[1].state_dict()
+    after = checkpoint.load(round_dir / "train" / "latest.pt")[1].state_dict()
+    assert any(not torch.equal(before[k], after[k]) for k in before)  # fine-tuned
+    report = json.loads((round_dir / "report.json").read_text())
+    assert report["startup_check"]["speeds"] and report["cells"][0]["terrain"] == "flat"
+    assert summary["student"] == str(round_dir / "train" / "latest.pt") and lines
+    # Run again with the same folder and settings: every stage is done, nothing is redone.
+    stamp = (round_dir / "labels.h5").stat().st_mtime_ns
+    again = dagger(str(student / "latest.pt"), TEACHER, [str(demos)], out, config, progress=False, log=lines.append)
+    assert (round_dir / "labels.h5").stat().st_mtime_ns == stamp and again["student"] == summary["student"]
+    with pytest.raises(ConfigError, match="other settings"):
+        dagger(str(student / "latest.pt"), TEACHER, [str(demos)], out, DaggerConfig(rounds=2), progress=False)
