@@ -32,6 +32,17 @@ test: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .
 	$(BIN)/pytest
 
+# The RL teacher from random weights under the current code: rl-train's defaults (flat ground and
+# 5.7/10.2/14 deg slopes, Bolt's field randomisation, 1100 PPO iterations of 1024 robots; about
+# 40 min on 2 cores), shipped with the command that rebuilds it. The final checkpoint is shipped: no
+# checkpoint is chosen, so nothing unseen (rough, steps, discrete) enters the choice.
+TEACHER_RUN ?= runs/teacher
+TEACHER_SEED ?= 0
+teacher: $(STAMP)
+	$(BIN)/birodiff rl-train --seed $(TEACHER_SEED) --out $(TEACHER_RUN)
+	$(BIN)/birodiff ship --kind rl --run $(TEACHER_RUN)/latest.pt --out checkpoints/rl \
+	  --command-line "make teacher (birodiff rl-train --seed $(TEACHER_SEED) --out $(TEACHER_RUN))"
+
 # The recipe of the shipped checkpoints (measured here on 2026-12-16: data 3.5 min; trainings merged
 # 10.4 min, rl-only 5.7, bc 10.6; mpc-only 4.9 on 2026-12-14):
 # demos of both teachers in the training cells (Table I: flat and 5.7/10.2 deg slopes at 0.3 and
@@ -74,4 +85,4 @@ gifs: $(STAMP)
 	  --duration 6 --video gif --out docs/results/gifs
 TERRAINS_UNSEEN := rough,rough_slope,steps,discrete
 
-.PHONY: install demo test data checkpoints table gifs
+.PHONY: install demo test teacher data checkpoints table gifs

@@ -23,8 +23,8 @@ from tqdm import tqdm
 
 from biro_model.atomic import atomic_path
 from biro_model.contract import HISTORY
-from biro_model.dataset_io import DatasetReader
-from biro_model.demo_loader import DemoLoader
+from biro_model.data.io import DatasetReader
+from biro_model.data.loader import DemoLoader
 from biro_model.errors import ConfigError
 from biro_model.perturbations import Perturbations
 from biro_model.provenance import code_revision

@@ -108,7 +108,7 @@ def _bench(args) -> int:
 
 
 def _merge(args) -> int:
-    from biro_model.dataset_merge import format_summary, merge_datasets
+    from biro_model.data.merge import format_summary, merge_datasets
 
     report = merge_datasets(args.inputs, args.output, balance=args.balance, overwrite=args.overwrite)
     if args.json:
@@ -136,8 +136,8 @@ def _merge(args) -> int:
 
 
 def _data_info(args) -> int:
-    from biro_model.dataset_io import DatasetReader
-    from biro_model.dataset_merge import format_summary, summarise
+    from biro_model.data.io import DatasetReader
+    from biro_model.data.merge import format_summary, summarise
 
     with DatasetReader(args.file, allow_incomplete=args.allow_incomplete) as reader:
         summary = summarise(reader)
@@ -256,7 +256,7 @@ def _rl_train(args) -> int:
 
 
 def _record_config(args):
-    from biro_model.demo_recorder import RecordConfig
+    from biro_model.data.recorder import RecordConfig
 
     return RecordConfig(
         speeds=_floats(args.speeds),
@@ -280,7 +280,7 @@ def _demo_walk(args):
 
 
 def _rl_demos(args) -> int:
-    from biro_model.demo_recorder import record_demos
+    from biro_model.data.recorder import record_demos
     from biro_model.provenance import code_revision
     from rl_teacher.policy import DEFAULT_CHECKPOINT, RLController
 
@@ -314,7 +314,7 @@ def _print_record_report(report: dict, as_json: bool) -> None:
 def _mpc_demos(args) -> int:
     from functools import partial
 
-    from biro_model.demo_recorder import record_demos
+    from biro_model.data.recorder import record_demos
     from mpc_teacher.config import MPCConfig, load_config
     from mpc_teacher.controller import demo_source, make_mpc
 
@@ -458,6 +458,30 @@ def _dagger(args) -> int:
         print(json.dumps(summary, indent=2))
     else:
         print(f"done: {summary['out_dir']}; final student {summary['student']}")
+    return 0
+
+
+def _robustness(args) -> int:
+    from pathlib import Path
+
+    from biro_model.atomic import write_json, write_text
+    from eval.controllers import parse_controller
+    from eval.robustness import PERTURBATIONS, RobustnessConfig, robustness, table_markdown
+
+    controllers = dict(parse_controller(spec, args.seed) for spec in args.controller)
+    config = RobustnessConfig(
+        terrains=_specs(args.terrains),
+        speeds=_floats(args.speeds),
+        episodes=args.episodes,
+        duration=args.duration,
+        seed=args.seed,
+        perturbations=tuple(args.perturbations.split(",")) if args.perturbations else tuple(PERTURBATIONS),
+    )
+    result = robustness(controllers, config, progress=not args.json, workers=args.workers)
+    out = Path(args.out)
+    write_json(out / "results.json", result)
+    write_text(out / "table.md", table_markdown(result))
+    print(json.dumps(result, indent=2) if args.json else table_markdown(result))
     return 0
 
 
@@ -616,6 +640,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="run folder; the same --out and options continue a killed run")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_dagger)
+
+    from eval.robustness import PERTURBATIONS, RobustnessConfig
+
+    rc = RobustnessConfig()
+    p = sub.add_parser("robustness", help="controllers under each env perturbation beside a baseline (the first)")
+    p.add_argument("--controller", action="append", required=True, help="repeat; the first is the baseline")
+    p.add_argument("--terrains", default=",".join(rc.terrains), help="%(default)s")
+    p.add_argument("--speeds", default=",".join(f"{v:g}" for v in rc.speeds), help="%(default)s")
+    p.add_argument("--episodes", type=int, default=rc.episodes, help="per cell (%(default)s)")
+    p.add_argument("--duration", type=float, default=rc.duration, help="s per episode (%(default)s)")
+    p.add_argument(
+        "--perturbations", default="", help=f"names, comma-separated (default all: {', '.join(PERTURBATIONS)})"
+    )
+    p.add_argument("--seed", type=int, default=rc.seed)
+    p.add_argument("--workers", type=int, default=1, help="parallel processes")
+    p.add_argument("--out", required=True)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_robustness)
 
     p = sub.add_parser("eval", help="closed-loop evaluation of controllers on terrains and speeds")
     p.add_argument(

@@ -34,8 +34,8 @@ from pathlib import Path
 import numpy as np
 
 from biro_model.atomic import write_json
-from biro_model.dataset_io import DatasetReader
-from biro_model.demo_recorder import Mixing, RecordConfig, record_demos
+from biro_model.data.io import DatasetReader
+from biro_model.data.recorder import Mixing, RecordConfig, record_demos
 from biro_model.errors import ConfigError
 from biro_model.perturbations import parse_perturbations
 from biro_model.provenance import code_revision
@@ -130,7 +130,7 @@ def dagger(
     log=print,
 ) -> dict:
     """Run (or continue) the rounds; -> the summary (also in ``out``/dagger.json)."""
-    from biro_model.dataset_merge import merge_datasets
+    from biro_model.data.merge import merge_datasets
     from diffusion.train import train
     from eval.evaluate import EvalConfig, cell_metrics, run_cell
     from eval.startup import describe, startup_check

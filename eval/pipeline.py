@@ -17,8 +17,8 @@ from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 
-from biro_model.dataset_merge import merge_datasets
-from biro_model.demo_recorder import RecordConfig, record_demos
+from biro_model.data.merge import merge_datasets
+from biro_model.data.recorder import RecordConfig, record_demos
 from diffusion.config import TrainConfig
 from diffusion.train import train
 from eval.controllers import parse_controller

@@ -37,6 +37,16 @@ def _copy_curve(run_dir: Path, out: Path) -> None:
                 shutil.copyfile(run_dir / name, tmp)
 
 
+def portable_path(path: str | Path) -> str:
+    """A path as a manifest records it: relative to the working directory when inside it (the
+    repository's checkpoints/...), else the file's own name; never one machine's absolute path."""
+    path = Path(path).resolve()
+    try:
+        return str(path.relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return path.name
+
+
 def machine() -> str:
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU"
     return f"{os.cpu_count()}-core {platform.machine()} CPU ({platform.processor() or 'unknown model'}), {gpu}"
@@ -97,11 +107,11 @@ def ship_run(
     _copy_curve(best.parent, out)
     curve = info.get("curve", [])
     manifest = {
-        "artefact": str(out / "policy.pt"),
+        "artefact": portable_path(out / "policy.pt"),
         "kind": kind,
         "weights": "EMA at the best validation epoch" if "ema" in payload else "the best validation epoch",
         "command": command,
-        "data": info.get("data"),
+        "data": portable_path(info["data"]) if info.get("data") else None,
         "data_digest": info.get("data_digest"),  # the file's (its metadata records the code revision)
         "data_arrays_digest": info.get("data_arrays_digest"),  # the arrays' only: equal data, equal digest
         "data_source": info.get("source"),
@@ -156,7 +166,7 @@ def ship_rl(run_checkpoint: str | Path, out: str | Path, command: str) -> Path:
     _copy_curve(src.parent, out)
     config = json.loads(state["config_json"])
     manifest = {
-        "artefact": str(out / "policy.pt"),
+        "artefact": portable_path(out / "policy.pt"),
         "kind": "rl",
         "what": "RL teacher: PPO (rsl-rl-lib) actor MLP with empirical obs normalisation; input = the contract "
         "observation (150), output a, joint targets = default + 0.5 a",

@@ -1,1 +1,2 @@
-"""Empty until its issue lands (see the issues list)."""
+"""The reinforcement-learning teacher: PPO (rsl-rl-lib) in the batched MuJoCo env, its rewards, and
+the trained actor as a controller of the observation/action contract."""

@@ -83,6 +83,7 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
         if earlier.exists():
             with earlier.open() as f:
                 rows = [r for r in csv.DictReader(f) if int(r["iteration"]) < start_it]
+    code = code_revision()  # the code this run started with (a later commit does not change it)
     alg.train_mode()
     obs = env.get_observations()
     t_start = time.time()
@@ -132,8 +133,8 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
         last = it == config.iterations - 1
         if (it + 1) % config.save_every == 0 or last:
             _write_curve(curve_path, rows)
-            save_checkpoint(out / f"model_{it + 1}.pt", alg, it, config, row["wall_s"], {"code": code_revision()})
-            save_checkpoint(out / "latest.pt", alg, it, config, row["wall_s"], {"code": code_revision()})
+            save_checkpoint(out / f"model_{it + 1}.pt", alg, it, config, row["wall_s"], {"code": code})
+            save_checkpoint(out / "latest.pt", alg, it, config, row["wall_s"], {"code": code})
             plot_curve(rows, out / "curve.png")
     return {
         "iterations": config.iterations,

@@ -16,7 +16,7 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from biro_model.contract import ACTION_DIM, ControlRate
+from biro_model.contract import ACTION_DIM, STATE_SLICES, ControlRate
 from biro_model.kinematics import BatchKinematics
 from biro_model.walk_batch import BatchWalkEnv, WalkConfig
 from rl_teacher.config import RLEnvConfig
@@ -159,7 +159,7 @@ class BoltVecEnv(VecEnv):
         self.air_time += self.dt
         foot_vel = (info["foot_pos"] - self.prev_foot_pos) / self.dt
         terrain_rate = (info["terrain_height"] - self.prev_terrain) / self.dt
-        joint_pos = states[:, 12:18] + self.default_joint_pos
+        joint_pos = states[:, STATE_SLICES["joint_pos"]] + self.default_joint_pos
         inputs = RewardInputs(
             states,
             raw,
@@ -184,7 +184,8 @@ class BoltVecEnv(VecEnv):
 
         for name, value in parts.items():
             self.episode_sums[name] += value
-        err = np.linalg.norm(states[:, 0:2] - states[:, 9:11], axis=1)
+        velocity_xy = states[:, STATE_SLICES["base_lin_vel"]][:, :2]
+        err = np.linalg.norm(velocity_xy - states[:, STATE_SLICES["command"]][:, :2], axis=1)
         self.episode_sums["tracking_error"] += err
         done = terminated | truncated
         done_ids = np.flatnonzero(done)

@@ -63,7 +63,7 @@ def test_rl_train_terrain_mix_is_checked_before_any_training(tmp_path, capsys):
 
 
 def test_rl_demos_record_their_perturbations(tmp_path, capsys):
-    from biro_model.dataset_io import DatasetReader
+    from biro_model.data.io import DatasetReader
 
     out = tmp_path / "pushed.h5"
     args = ["rl-demos", "--terrains", "flat", "--speeds", "0.3", "--steps", "200", "--episode-s", "2"]

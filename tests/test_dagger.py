@@ -7,8 +7,9 @@ import pytest
 import torch
 
 from biro_model.contract import histories_from_episode
-from biro_model.dataset_io import DatasetReader
-from biro_model.demo_recorder import Mixing, RecordConfig, record_demos
+from biro_model.data.io import DatasetReader
+from biro_model.data.recorder import Mixing, RecordConfig, record_demos
+from biro_model.data.synthetic import synthetic_dataset
 from biro_model.errors import ConfigError
 from biro_model.perturbations import parse_perturbations
 from biro_model.robot_config import RobotConfig
@@ -16,7 +17,6 @@ from biro_model.walk_batch import WalkConfig
 from diffusion import checkpoint
 from diffusion.config import DiffusionConfig, TrainConfig
 from diffusion.train import train
-from eval.bench_data import synthetic_dataset
 from eval.controllers import DEFAULTS, StandController
 from eval.dagger import DaggerConfig, dagger
 from rl_teacher.policy import RLController

@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 from biro_model.contract import HISTORY, STATE_DIM, ControlRate, histories_from_episode
-from biro_model.dataset_io import DatasetReader, DatasetWriter, partial_path
-from biro_model.dataset_merge import merge_datasets
-from biro_model.dataset_schema import build_metadata
-from biro_model.demo_loader import DemoLoader
+from biro_model.data.io import DatasetReader, DatasetWriter, partial_path
+from biro_model.data.loader import DemoLoader
+from biro_model.data.merge import merge_datasets
+from biro_model.data.schema import build_metadata
+from biro_model.data.synthetic import synthetic_dataset
 from biro_model.errors import ConfigError
 from biro_model.robot_config import RobotConfig
-from eval.bench_data import synthetic_dataset
 from eval.cli import main
 
 
@@ -238,8 +238,8 @@ def test_arrays_digest_follows_the_arrays_not_the_metadata(pair, tmp_path):
 
 
 def test_first_swing_foot_from_rest_and_the_start_mode_warning():
-    from biro_model.dataset_io import Episode
-    from biro_model.dataset_merge import first_swing, start_mode_warning
+    from biro_model.data.io import Episode
+    from biro_model.data.merge import first_swing, start_mode_warning
 
     dt = 0.02
     time = np.concatenate([np.arange(50) * dt] * 3 + [np.arange(50) * dt + 5.0])
@@ -258,7 +258,7 @@ def test_first_swing_foot_from_rest_and_the_start_mode_warning():
 
 def test_a_cell_the_controller_cannot_fill_is_reported_short(tmp_path):
     # The standing pose falls within a second, so no episode of 1.5 s survives to be kept.
-    from biro_model.demo_recorder import RecordConfig, record_demos
+    from biro_model.data.recorder import RecordConfig, record_demos
     from eval.controllers import StandController
 
     config = RecordConfig(
@@ -272,7 +272,7 @@ def test_a_cell_the_controller_cannot_fill_is_reported_short(tmp_path):
 
 
 def test_noise_backs_off_after_a_round_of_falls(tmp_path):
-    from biro_model.demo_recorder import RecordConfig, record_demos
+    from biro_model.data.recorder import RecordConfig, record_demos
     from eval.controllers import StandController
 
     config = RecordConfig(

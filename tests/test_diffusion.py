@@ -3,6 +3,7 @@ import pytest
 import torch
 from numba import njit
 
+from biro_model.data.synthetic import synthetic_dataset
 from diffusion import checkpoint
 from diffusion.config import DiffusionConfig, TrainConfig
 from diffusion.fast_sampler import FastSampler
@@ -12,7 +13,6 @@ from diffusion.samplers import ddim_sample, ddpm_sample
 from diffusion.schedule import make_schedule
 from diffusion.simd_dense import TILE, VEC, aligned, dense, dense_gelu, dense_gelu_batch
 from diffusion.train import NoiseLoss, train
-from eval.bench_data import synthetic_dataset
 
 SMALL = DiffusionConfig(
     obs_dim=4,

@@ -129,3 +129,22 @@ def test_cells_in_parallel_processes_give_the_serial_results():
     parallel = evaluate(controllers, config, progress=False, workers=2)
     assert parallel["cells"] == serial["cells"] and parallel["episodes"] == serial["episodes"]
     assert [c["controller"] for c in parallel["cells"]] == ["stand", "stand", "rl", "rl"]
+
+
+def test_robustness_compares_each_controller_with_the_first_cell_by_cell(tmp_path):
+    from eval.cli import main
+    from eval.robustness import PERTURBATIONS, summarise
+
+    args = ["robustness", "--controller", "rl", "--controller", "stand", "--terrains", "flat", "--speeds", "0.3"]
+    args += ["--episodes", "2", "--duration", "1.5", "--perturbations", "none,obs_noise,all", "--out", str(tmp_path)]
+    assert main(args) == 0
+    result = json.loads((tmp_path / "results.json").read_text())
+    rows = {(r["perturbation"], r["controller"]): r for r in result["rows"]}
+    assert rows[("none", "rl")]["survived"] == 2 and rows[("none", "stand")]["survived"] == 0  # stand falls
+    assert rows[("all", "rl")]["spec"] == PERTURBATIONS["all"]
+    summary = {(s["perturbation"], s["controller"]): s for s in result["summary"]}
+    assert summary[("none", "stand")]["cells_below_baseline"] == ["flat@0.3"]
+    assert summary[("none", "rl")]["cells_below_baseline"] == []
+    assert "below in flat@0.3" in (tmp_path / "table.md").read_text()
+    fake = [dict(rows[("none", "rl")], controller="x", survived=3)]
+    assert summarise(fake + [rows[("none", "rl")]], "rl")[0]["cells_below_baseline"] == []

@@ -100,8 +100,8 @@ def test_ik_reaches_the_feet():
 
 @pytest.mark.parametrize("foot", ["right", "left"])
 def test_the_first_swing_foot_from_rest_is_the_configured_one(foot):
-    from biro_model.dataset_io import Episode
-    from biro_model.dataset_merge import first_swing
+    from biro_model.data.io import Episode
+    from biro_model.data.merge import first_swing
     from biro_model.walk_batch import BatchWalkEnv, WalkConfig
 
     env = BatchWalkEnv(WalkConfig(terrain="flat", episode_s=1.0), num_envs=2, seed=3)

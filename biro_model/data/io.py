@@ -3,11 +3,11 @@
 Why HDF5: one self-describing file per dataset with chunked, compressed, resizable arrays, so a
 teacher appends episode by episode and a killed job keeps what it finished; readers slice any
 step range without loading the file (streaming for data larger than memory); JSON metadata in an
-attribute; the robomimic convention, readable from any language. (Parquet is columnar but
+attribute, readable from any language. (Parquet is columnar but
 awkward for (T, 30) arrays appended live; Zarr is a directory of many files.)
 
 Layout:
-    attrs["metadata"]          JSON (dataset_schema.build_metadata), "complete" flips to true at close
+    attrs["metadata"]          JSON (biro_model.data.schema.build_metadata), "complete" flips to true at close
     steps/<field>              (T_total, ...) concatenated over episodes, float32 unless noted
         states (30), actions (6), time (s, float64), base_pos (3), base_quat (4, wxyz),
         foot_contact (2, uint8), command (3), terrain_height ()
@@ -30,7 +30,7 @@ import h5py
 import numpy as np
 
 from biro_model.contract import ACTION_DIM, STATE_DIM
-from biro_model.dataset_schema import REQUIRED, get_field
+from biro_model.data.schema import REQUIRED, get_field
 from biro_model.errors import ConfigError
 
 STEP_FIELDS: dict[str, tuple[tuple[int, ...], str]] = {

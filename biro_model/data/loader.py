@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from biro_model.contract import HISTORY, STATE_DIM
-from biro_model.dataset_io import DatasetError, DatasetReader
+from biro_model.contract import ACTION_DIM, HISTORY, STATE_DIM
+from biro_model.data.io import DatasetError, DatasetReader
 
-BYTES_PER_STEP = (STATE_DIM + 6) * 4
+BYTES_PER_STEP = (STATE_DIM + ACTION_DIM) * 4
 
 
 class DemoLoader:

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from biro_model.contract import STATE_SLICES
-from biro_model.dataset_io import STEP_FIELDS, DatasetError, DatasetReader, DatasetWriter, Episode
-from biro_model.dataset_schema import MUST_MATCH, RECORDING_FIELDS, get_field, same_value
+from biro_model.data.io import STEP_FIELDS, DatasetError, DatasetReader, DatasetWriter, Episode
+from biro_model.data.schema import MUST_MATCH, RECORDING_FIELDS, get_field, same_value
 
 ACTION_TOLERANCE = 1e-5  # rad outside the joint range (float32 storage)
 GRAVITY_TOLERANCE = 1e-3
@@ -243,7 +243,7 @@ def summarise(reader: DatasetReader) -> dict:
         return {
             "episodes": len(group),
             "steps": int(len(index)),
-            "mean_speed": float(s[:, 0].mean()),  # base-frame forward velocity
+            "mean_speed": float(s[:, STATE_SLICES["base_lin_vel"]][:, 0].mean()),  # base-frame forward velocity
             "state_mean": s.mean(axis=0).round(4).tolist(),
             "state_std": s.std(axis=0).round(4).tolist(),
             "action_mean": a.mean(axis=0).round(4).tolist(),

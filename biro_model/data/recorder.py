@@ -24,8 +24,8 @@ from tqdm import tqdm
 
 from biro_model.contract import ControlRate
 from biro_model.controller import Controller
-from biro_model.dataset_io import DatasetWriter
-from biro_model.dataset_schema import build_metadata
+from biro_model.data.io import DatasetWriter
+from biro_model.data.schema import build_metadata
 from biro_model.episodes import Transition, bind_controller, controller_statistics, run_episodes
 from biro_model.errors import ConfigError
 from biro_model.walk_batch import BatchWalkEnv, WalkConfig

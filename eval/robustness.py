@@ -1,0 +1,124 @@
+"""``birodiff robustness``: controllers side by side under each perturbation of the env, one at a time
+and all together, on the training cells (flat ground and the training slopes at both speeds).
+
+A robustness claim is relative: the first controller given is the baseline (the teacher) and each
+other controller's survival is compared with it in the same run, cell by cell. The perturbations
+are those the teacher trained under (rl_teacher.config.TEACHER_RANDOMISATION), at its scales.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+from biro_model.controller import Controller
+from biro_model.perturbations import parse_perturbations
+from eval.evaluate import EvalConfig, evaluate
+
+# name -> perturbation spec (biro_model.perturbations); "none" is the clean baseline.
+PERTURBATIONS = {
+    "none": "",
+    "obs_noise": "obs_noise=1",
+    "push": "push=0.5,push_every=5",
+    "delay_1": "delay=1",
+    "delay_2": "delay=2",
+    "mass_-20%": "mass=-0.123:-0.123",
+    "mass_+20%": "mass=0.123:0.123",
+    "friction": "friction=0.4:1.5",
+    "all": "obs_noise=1,push=0.5,push_every=5,delay=0:2,mass=-0.123:0.123,friction=0.4:1.5",
+}
+
+
+@dataclass(frozen=True)
+class RobustnessConfig:
+    terrains: tuple[str, ...] = ("flat", "slope:deg=5.7", "slope:deg=10.2")
+    speeds: tuple[float, ...] = (0.3, 1.0)
+    episodes: int = 10
+    duration: float = 30.0
+    seed: int = 0
+    perturbations: tuple[str, ...] = tuple(PERTURBATIONS)
+
+
+def robustness(
+    controllers: dict[str, Callable[[], Controller]],
+    config: RobustnessConfig | None = None,
+    progress: bool = True,
+    workers: int = 1,
+) -> dict:
+    """-> {"config", "rows": [{perturbation, spec, controller, terrain, speed, survived, episodes,
+    survival_mean_s}], "summary": [{perturbation, controller, survived, episodes, vs_baseline}]}."""
+    config = config or RobustnessConfig()
+    unknown = [p for p in config.perturbations if p not in PERTURBATIONS]
+    if unknown:
+        from biro_model.errors import ConfigError
+
+        raise ConfigError(f"perturbations {unknown}: expected names from {', '.join(PERTURBATIONS)}")
+    base = EvalConfig(
+        terrains=config.terrains,
+        speeds=config.speeds,
+        episodes=config.episodes,
+        duration=config.duration,
+        seed=config.seed,
+    )
+    rows = []
+    for name in config.perturbations:
+        spec = PERTURBATIONS[name]
+        result = evaluate(controllers, replace(base, perturb=parse_perturbations(spec)), progress, workers=workers)
+        for cell in result["cells"]:
+            rows.append(
+                {
+                    "perturbation": name,
+                    "spec": spec,
+                    "controller": cell["controller"],
+                    "terrain": cell["terrain"],
+                    "speed": cell["speed"],
+                    "survived": round(cell["success_rate"] * cell["episodes"]),
+                    "episodes": cell["episodes"],
+                    "survival_mean_s": cell["survival_mean_s"],
+                }
+            )
+    return {"config": vars(config), "rows": rows, "summary": summarise(rows, next(iter(controllers)))}
+
+
+def summarise(rows: list[dict], baseline: str) -> list[dict]:
+    """Per (perturbation, controller): episodes survived over all cells, and the number of cells in
+    which it survived fewer episodes than the baseline (0 = at least as often everywhere)."""
+    by_cell = {(r["perturbation"], r["controller"], r["terrain"], r["speed"]): r for r in rows}
+    summary = {}
+    for r in rows:
+        key = (r["perturbation"], r["controller"])
+        s = summary.setdefault(key, {"perturbation": key[0], "controller": key[1], "survived": 0, "episodes": 0})
+        s["survived"] += r["survived"]
+        s["episodes"] += r["episodes"]
+        ref = by_cell[(r["perturbation"], baseline, r["terrain"], r["speed"])]
+        s.setdefault("cells_below_baseline", [])
+        if r["survived"] < ref["survived"]:
+            s["cells_below_baseline"].append(f"{r['terrain']}@{r['speed']:g}")
+    return list(summary.values())
+
+
+def table_markdown(result: dict) -> str:
+    """Rows: perturbations; columns: controllers; each entry survived/episodes over the cells, and
+    the cells where it falls below the first controller."""
+    summary = result["summary"]
+    controllers = list(dict.fromkeys(s["controller"] for s in summary))
+    perturbations = list(dict.fromkeys(s["perturbation"] for s in summary))
+    index = {(s["perturbation"], s["controller"]): s for s in summary}
+    lines = [
+        "| perturbation | " + " | ".join(controllers) + " |",
+        "|---" * (len(controllers) + 1) + "|",
+    ]
+    for p in perturbations:
+        entries = []
+        for c in controllers:
+            s = index[(p, c)]
+            below = s["cells_below_baseline"]
+            entries.append(f"{s['survived']}/{s['episodes']}" + (f" (below in {', '.join(below)})" if below else ""))
+        lines.append(f"| {p} (`{PERTURBATIONS[p] or 'none'}`) | " + " | ".join(entries) + " |")
+    c = result["config"]
+    lines.append("")
+    lines.append(
+        f"Survived episodes of {c['episodes']} x {c['duration']:g} s per cell over {', '.join(c['terrains'])} at "
+        f"{', '.join(f'{v:g}' for v in c['speeds'])} m/s; seeds {c['seed']}..; baseline: {controllers[0]}."
+    )
+    return "\n".join(lines) + "\n"
