@@ -50,4 +50,5 @@ def bench_data(steps: int = 500_000, seed: int = 0, folder: str | None = None) -
         "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "target_merge_s": 10.0,
         "target_peak_over_disk": 2.0,
+        "target_met": bool(merge_s <= 10.0 and peak / merged_disk <= 2.0),
     }

@@ -65,4 +65,5 @@ def bench_env(num_envs: int = 256, seconds: float = 3.0, seed: int = 0, terrain:
         "ratio": control * decimation / raw,
         "single_env_steps_per_s": single_rate,
         "target_ratio": 0.7,
+        "target_met": bool(control * decimation / raw >= 0.7),
     }

@@ -63,6 +63,7 @@ def bench_sampler(seconds: float = 2.0, seed: int = 0) -> dict:
         "batch256_actions_per_s": 256 / batch_s,
         "control_hz_possible": 1.0 / fast_s,
         "target_speedup": 15.0,
+        "target_met": bool(reference_s / fast_s >= 15.0 and diff <= 1e-4),
     }
 
 
@@ -112,13 +113,14 @@ def bench_train(seconds: float = 5.0, seed: int = 0) -> dict:
         "fraction": model_gflops / matmul_gflops,
         "threads": torch.get_num_threads(),
         "target_fraction": 0.6,
+        "target_met": bool(model_gflops / matmul_gflops >= 0.6),
     }
 
 
 def bench_rl(iterations: int = 3, num_envs: int = 1024, seed: int = 0) -> dict:
     """PPO samples/s: env stepping (with the policy's inference), the update, and both together."""
     from rl_teacher.config import PPOConfig, RLEnvConfig
-    from rl_teacher.train import build_algorithm
+    from rl_teacher.train import TrainConfig, build_algorithm
     from rl_teacher.vec_env import BoltVecEnv
 
     torch.manual_seed(seed)
@@ -148,6 +150,10 @@ def bench_rl(iterations: int = 3, num_envs: int = 1024, seed: int = 0) -> dict:
         "update_samples_per_s": samples / u,
         "total_samples_per_s": samples / (c + u),
         "iteration_s": c + u,
+        # make teacher's iterations at this rate, against its 45 min target
+        "projected_teacher_min": (c + u) * TrainConfig().iterations / 60,
+        "target_teacher_min": 45.0,
+        "target_met": bool((c + u) * TrainConfig().iterations / 60 <= 45.0),
     }
 
 
@@ -176,4 +182,5 @@ def bench_mpc(seconds: float = 10.0, seed: int = 0, terrain: str = "flat", speed
         "budget_ms": 20.0,
         "target_median_ms": 5.0,
         "target_p99_ms": 20.0,
+        "target_met": bool(stats["step_ms_median"] <= 5.0 and stats["step_ms_p99"] <= 20.0),
     }

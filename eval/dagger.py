@@ -41,6 +41,7 @@ from biro_model.perturbations import parse_perturbations
 from biro_model.provenance import code_revision
 from biro_model.robot_config import RobotConfig
 from biro_model.walk_batch import WalkConfig
+from diffusion import checkpoint
 from diffusion.config import TrainConfig
 
 
@@ -141,6 +142,7 @@ def dagger(
             raise ConfigError(f"{path}: no such file")
     for path in demos:
         DatasetReader(path).close()  # a bad dataset fails here, before any work
+    student_kind = checkpoint.load(student)[0]  # diffusion, or the BC baseline
     out = Path(out)
     settings = {"student": str(student), "teacher": str(teacher), "demos": [str(d) for d in demos], **asdict(config)}
     settings = json.loads(json.dumps(settings))  # tuples as lists, as read back
@@ -165,7 +167,7 @@ def dagger(
             source = {
                 "kind": "rl_dagger",
                 "labeller": {"kind": "rl", "checkpoint": str(teacher)},
-                "actor": {"kind": "diffusion", "checkpoint": current, "beta": beta, "round": r},
+                "actor": {"kind": student_kind, "checkpoint": current, "beta": beta, "round": r},
                 "code": code_revision(),
             }
             report = record_demos(
@@ -195,6 +197,7 @@ def dagger(
                 aggregate,
                 train_dir,
                 cfg,
+                kind=student_kind,
                 resume=str(resume) if resume.exists() else None,
                 init=None if resume.exists() else current,
                 progress=progress,

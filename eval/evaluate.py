@@ -20,6 +20,15 @@ from biro_model.episodes import walk_cell
 from biro_model.perturbations import Perturbations
 from biro_model.walk_batch import WalkConfig
 
+# Named terrain sets of ``birodiff eval --terrains``. "paper": the evaluation set of the paper's
+# Table III (flat ground, the training slopes and a slope sweep, rough ground, rough slopes, steps,
+# discrete blocks); "training": the cells the teachers' demos cover (Table I).
+TERRAIN_SETS = {
+    "training": ("flat", "slope:deg=5.7", "slope:deg=10.2"),
+    "paper": ("flat", "slope:deg=5.7", "slope:deg=10.2", "rough", "rough_slope", "steps", "discrete"),
+}
+PAPER_SWEEP = "slope:deg=12..24:2"  # the hardest slope survived, with the "paper" set
+
 
 @dataclass(frozen=True)
 class EvalConfig:

@@ -79,3 +79,76 @@ def test_demo_noise_backoff_out_of_range_is_refused(tmp_path, capsys):
     assert main(["mpc-demos", "--noise-backoff", "1.5", "--out", str(out)]) == 2
     assert "noise_backoff_fall_rate: expected 0 <= rate < 1" in capsys.readouterr().err
     assert not out.exists()
+
+
+def _defaults(command: str, *required: str) -> dict:
+    from eval.cli import build_parser
+
+    return vars(build_parser().parse_args([command, *required]))
+
+
+def test_every_cli_default_is_its_config_dataclass_default():
+    from biro_model.data.recorder import RecordConfig
+    from diffusion.config import TrainConfig as DiffusionTrainConfig
+    from eval.dagger import DaggerConfig
+    from eval.evaluate import EvalConfig
+    from eval.robustness import RobustnessConfig
+    from mpc_teacher.tuning import TuneConfig
+    from rl_teacher.train import TrainConfig as RLTrainConfig
+
+    rl, rc, dt, dg = RLTrainConfig(), RecordConfig(), DiffusionTrainConfig(), DaggerConfig()
+    checks = {
+        ("rl-train",): {
+            "iterations": rl.iterations,
+            "envs": rl.env.num_envs,
+            "seed": rl.seed,
+            "out": rl.out_dir,
+            "save_every": rl.save_every,
+        },
+        ("train", "--data", "d.h5", "--out", "o"): {
+            "epochs": dt.epochs,
+            "batch": dt.batch_size,
+            "lr": dt.lr,
+            "ema": dt.ema_decay,
+            "seed": dt.seed,
+            "save_every": dt.save_every,
+            "obs_noise": dt.obs_noise,
+        },
+        ("dagger", "--demos", "d.h5", "--out", "o"): {
+            "rounds": dg.rounds,
+            "beta0": dg.beta0,
+            "beta_decay": dg.beta_decay,
+            "steps": dg.steps_per_cell,
+            "episode_s": dg.episode_s,
+            "envs": dg.num_envs,
+            "epochs": dg.train.epochs,
+            "lr": dg.train.lr,
+            "seed": dg.seed,
+        },
+        ("eval", "--controller", "rl", "--out", "o"): {
+            "episodes": EvalConfig().episodes,
+            "duration": EvalConfig().duration,
+            "seed": EvalConfig().seed,
+        },
+        ("robustness", "--controller", "rl", "--out", "o"): {
+            "episodes": RobustnessConfig().episodes,
+            "duration": RobustnessConfig().duration,
+        },
+        ("mpc-tune", "--out", "o"): {
+            k: getattr(TuneConfig(), k)
+            for k in ("trials", "population", "episodes", "duration", "eval_seed", "seed", "workers")
+        },
+    }
+    for demo in ("rl-demos", "mpc-demos"):
+        checks[(demo, "--out", "o")] = {
+            "steps": rc.steps_per_cell,
+            "seed": rc.seed,
+            "action_noise": rc.action_noise,
+            "noise_backoff": rc.noise_backoff_fall_rate,
+            "control_hz": rc.control_hz,
+            "envs": rc.num_envs,
+            "episode_s": rc.episode_s,
+        }
+    for argv, expected in checks.items():
+        parsed = _defaults(*argv)
+        assert {k: parsed[k] for k in expected} == expected, argv[0]

@@ -36,8 +36,8 @@ class RecordConfig:
     speeds: tuple[float, ...] = (0.3, 1.0)
     terrains: tuple[str, ...] = ("flat", "slope:deg=5.7", "slope:deg=10.2")
     steps_per_cell: int = 2000
-    episode_s: float = 10.0
-    num_envs: int = 32
+    episode_s: float = 20.0
+    num_envs: int = 16
     seed: int = 0
     action_noise: float = 0.0
     control_hz: float = 50.0

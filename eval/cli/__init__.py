@@ -1,0 +1,47 @@
+"""``birodiff``: one command, a subcommand per job. It parses arguments and calls library code.
+
+One module per group of subcommands, each registering its own (``register(sub)``): model and
+terrain, data, teachers, training, evaluation, bench. A user's mistake (a ``ConfigError`` or a
+``DatasetError``) ends in one line on stderr and exit code 2; ``--debug`` shows the traceback.
+Ctrl-C ends with exit code 130 and one line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from biro_model.data.io import DatasetError
+from biro_model.errors import ConfigError
+from eval.cli import bench, data, evaluation, model, teachers, training
+
+GROUPS = (model, data, teachers, training, evaluation, bench)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="birodiff", description="BiRoDiff: diffusion policies for bipedal walking")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for group in GROUPS:
+        group.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except (ConfigError, DatasetError) as error:
+        if args.debug:
+            raise
+        print(f"birodiff {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print(f"birodiff {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,52 @@
+"""Benchmarks: bench."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def _bench(args) -> int:
+    """Each bench measures in one run and judges its own target (``target_met``)."""
+    if args.what == "env":
+        from eval.bench_env import bench_env
+
+        result = bench_env(num_envs=args.envs or 256, seconds=args.seconds, seed=args.seed)
+    elif args.what == "data":
+        from eval.bench_data import bench_data
+
+        result = bench_data(steps=args.steps, seed=args.seed)
+    elif args.what == "sampler":
+        from eval.bench_models import bench_sampler
+
+        result = bench_sampler(seconds=args.seconds, seed=args.seed)
+    elif args.what == "train":
+        from eval.bench_models import bench_train
+
+        result = bench_train(seconds=args.seconds, seed=args.seed)
+    elif args.what == "mpc":
+        from eval.bench_models import bench_mpc
+
+        result = bench_mpc(seconds=max(args.seconds, 5.0), seed=args.seed)
+    else:
+        from eval.bench_models import bench_rl
+
+        result = bench_rl(num_envs=args.envs or 1024, seed=args.seed)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        for key, value in result.items():
+            print(f"{key:32s} {value:,.3f}" if isinstance(value, float) else f"{key:32s} {value}")
+        print("target met" if result["target_met"] else "TARGET MISSED")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("bench", help="benchmarks")
+    p.add_argument("what", choices=["env", "data", "sampler", "train", "rl", "mpc"])
+    p.add_argument("--steps", type=int, default=500_000, help="bench data: total steps of the pair")
+    p.add_argument("--envs", type=int, default=None, help="robots (env: 256, rl: 1024)")
+    p.add_argument("--seconds", type=float, default=3.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_bench)

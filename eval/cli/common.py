@@ -1,0 +1,49 @@
+"""Parsers shared by the subcommands: numbers, terrain specs, SPEC@VALUE items."""
+
+from __future__ import annotations
+
+from biro_model.errors import ConfigError
+
+
+def floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError as error:
+        raise ConfigError(f"expected comma-separated numbers, found {text!r}") from error
+
+
+def specs(text: str) -> tuple[str, ...]:
+    """Terrain specs separated by ';' or by ',' before a known kind (keys use ',' inside a spec)."""
+    from biro_model.terrain_spec import KINDS
+
+    parts, current = [], ""
+    for piece in text.replace(";", ",").split(","):
+        if piece.split(":")[0].strip() in KINDS and current:
+            parts.append(current)
+            current = piece
+        else:
+            current = f"{current},{piece}" if current else piece
+    if current:
+        parts.append(current)
+    return tuple(p.strip() for p in parts if p.strip())
+
+
+def spec_values(
+    items: list[str], flag: str = "--terrain", what: str = "WEIGHT", example: str = "rough@0.2"
+) -> tuple[tuple[str, float], ...]:
+    """``["flat@0.5", "rough@0.5"]`` -> ((spec, value), ...), each value > 0; each spec parsed, so a
+    typo fails here."""
+    from biro_model.terrain_spec import parse_terrain
+
+    out = []
+    for item in items:
+        spec, sep, number = item.rpartition("@")
+        try:
+            value = float(number)
+        except ValueError:
+            value = -1.0
+        if not sep or not spec or value <= 0:
+            raise ConfigError(f"{flag} {item!r}: expected SPEC@{what} with a {what.lower()} > 0, e.g. {example}")
+        parse_terrain(spec)
+        out.append((spec, value))
+    return tuple(out)

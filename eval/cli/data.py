@@ -1,0 +1,185 @@
+"""Demo data: merge, data-info, rl-demos, mpc-demos."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from eval.cli.common import floats, specs
+
+
+def _merge(args) -> int:
+    from biro_model.data.merge import format_summary, merge_datasets
+
+    report = merge_datasets(args.inputs, args.output, balance=args.balance, overwrite=args.overwrite)
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "output": report.output,
+                    "episodes": report.episodes,
+                    "steps": report.steps,
+                    "dropped": [vars(d) for d in report.dropped],
+                    **report.summary,
+                },
+                indent=2,
+            )
+        )
+    else:
+        for d in report.dropped:
+            print(f"dropped {d.file} episode {d.episode}: {d.reason}")
+        print(format_summary(report.summary))
+        print(
+            f"\nwrote {report.output}: {report.episodes} episodes, {report.steps} steps, "
+            f"{len(report.dropped)} episodes dropped"
+        )
+    return 0
+
+
+def _data_info(args) -> int:
+    from biro_model.data.io import DatasetReader
+    from biro_model.data.merge import format_summary, summarise
+
+    with DatasetReader(args.file, allow_incomplete=args.allow_incomplete) as reader:
+        summary = summarise(reader)
+        summary["complete"] = reader.metadata["complete"]
+        summary["source"] = reader.metadata["source"]
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(format_summary(summary))
+    return 0
+
+
+def _record_config(args):
+    from biro_model.data.recorder import RecordConfig
+
+    return RecordConfig(
+        speeds=floats(args.speeds),
+        terrains=specs(args.terrains),
+        steps_per_cell=args.steps,
+        seed=args.seed,
+        action_noise=args.action_noise,
+        control_hz=args.control_hz,
+        num_envs=args.envs,
+        episode_s=args.episode_s,
+        noise_backoff_fall_rate=args.noise_backoff,
+    )
+
+
+def _demo_walk(args):
+    """The env of a demo recording: default, with ``--perturb`` applied (pushes, friction, ...)."""
+    from biro_model.perturbations import parse_perturbations
+    from biro_model.walk_batch import WalkConfig
+
+    return WalkConfig(perturb=parse_perturbations(args.perturb))
+
+
+def _rl_demos(args) -> int:
+    from biro_model.data.recorder import record_demos
+    from biro_model.provenance import code_revision
+    from rl_teacher.policy import DEFAULT_CHECKPOINT, RLController
+
+    checkpoint = args.checkpoint or str(DEFAULT_CHECKPOINT)
+    RLController(checkpoint)  # fail early on a bad checkpoint
+    if args.control_hz != 50.0:
+        print(f"note: the RL teacher was trained at 50 Hz; recording at {args.control_hz} Hz as asked")
+    source = {"kind": "rl", "checkpoint": checkpoint, "code": code_revision()}
+    report = record_demos(
+        lambda n, rate: RLController(checkpoint),
+        _record_config(args),
+        args.out,
+        source,
+        overwrite=args.overwrite,
+        progress=not args.json,
+        walk=_demo_walk(args),
+    )
+    _print_record_report(report, args.json)
+    return 0
+
+
+def _print_record_report(report: dict, as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(report, indent=2))
+        return
+    print(f"wrote {report['path']}: {report['steps']} steps")
+    for cell in report["short_cells"]:
+        print(f"warning: cell {cell}: the controller fell too often to fill it", file=sys.stderr)
+
+
+def _mpc_demos(args) -> int:
+    from functools import partial
+
+    from biro_model.data.recorder import record_demos
+    from mpc_teacher.config import MPCConfig, load_config
+    from mpc_teacher.controller import demo_source, make_mpc
+
+    config = load_config(args.config) if args.config else MPCConfig()
+    report = record_demos(
+        partial(make_mpc, config=config),
+        _record_config(args),
+        args.out,
+        demo_source(config),
+        overwrite=args.overwrite,
+        progress=not args.json,
+        walk=_demo_walk(args),
+        workers=args.workers,
+    )
+    _print_record_report(report, args.json)
+    return 0
+
+
+def demo_args(p: argparse.ArgumentParser) -> None:
+    """The options rl-demos and mpc-demos share; their defaults are RecordConfig's."""
+    from biro_model.data.recorder import RecordConfig
+
+    rc = RecordConfig()
+    p.add_argument("--speeds", default=",".join(f"{v:g}" for v in rc.speeds), help="m/s (%(default)s)")
+    p.add_argument("--terrains", default=",".join(rc.terrains), help="%(default)s")
+    p.add_argument("--steps", type=int, default=rc.steps_per_cell, help="steps per (speed, terrain) cell (%(default)s)")
+    p.add_argument("--seed", type=int, default=rc.seed)
+    p.add_argument(
+        "--action-noise", type=float, default=rc.action_noise, help="DART noise std on executed actions (rad)"
+    )
+    p.add_argument(
+        "--noise-backoff",
+        type=float,
+        default=rc.noise_backoff_fall_rate,
+        metavar="RATE",
+        help="halve a cell's DART noise after a round of episodes in which more than RATE of the robots fell",
+    )
+    p.add_argument("--control-hz", type=float, default=rc.control_hz, help="%(default)s")
+    p.add_argument("--envs", type=int, default=rc.num_envs, help="robots in parallel per cell (%(default)s)")
+    p.add_argument("--episode-s", type=float, default=rc.episode_s, help="s per episode (%(default)s)")
+    p.add_argument("--perturb", default="", help="env perturbations while recording, e.g. push=0.3,push_every=2")
+    p.add_argument("--out", required=True)
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--json", action="store_true")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("merge", help="merge demo datasets with alignment checks")
+    p.add_argument("inputs", nargs="+", help="input datasets (.h5)")
+    p.add_argument("-o", "--output", required=True)
+    p.add_argument("--balance", choices=["none", "source", "cell"], default="none")
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_merge)
+
+    p = sub.add_parser("data-info", help="summary of one demo dataset")
+    p.add_argument("file")
+    p.add_argument("--allow-incomplete", action="store_true", help="read a killed job's .partial file")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_data_info)
+
+    p = sub.add_parser("rl-demos", help="record demonstrations of the RL teacher")
+    p.add_argument("--checkpoint")
+    demo_args(p)
+    p.set_defaults(run=_rl_demos)
+
+    p = sub.add_parser("mpc-demos", help="record demonstrations of the optimal-control teacher")
+    p.add_argument("--workers", type=int, default=2, help="cells recorded in parallel processes")
+    p.add_argument("--config", help="MPCConfig JSON (e.g. mpc-tune's best.json); default: the shipped gains")
+    demo_args(p)
+    p.set_defaults(run=_mpc_demos)

@@ -1,0 +1,148 @@
+"""Closed-loop evaluation: eval, report, robustness."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+from eval.cli.common import floats, specs
+
+
+def _eval(args) -> int:
+    from pathlib import Path
+
+    from biro_model.perturbations import parse_perturbations
+    from eval.controllers import parse_controller
+    from eval.evaluate import PAPER_SWEEP, TERRAIN_SETS, EvalConfig, evaluate
+
+    controllers = dict(parse_controller(spec, args.seed) for spec in args.controller)
+    terrains = TERRAIN_SETS.get(args.terrains) or specs(args.terrains)
+    config = EvalConfig(
+        terrains=terrains,
+        speeds=floats(args.speeds),
+        episodes=args.episodes,
+        duration=args.duration,
+        seed=args.seed,
+        perturb=parse_perturbations(args.perturb),
+    )
+    out = Path(args.out)
+    sweeps = tuple(args.sweep or ((PAPER_SWEEP,) if args.terrains == "paper" else ()))
+    results = evaluate(
+        controllers,
+        config,
+        progress=not args.json,
+        sweeps=sweeps,
+        video_dir=out / "videos" if args.video else None,
+        video_format=args.video or "mp4",
+        workers=args.workers or os.cpu_count(),
+    )
+    results["command"] = "birodiff " + " ".join(sys.argv[1:])
+    return _print_results(results, out, args.json)
+
+
+def _print_results(results: dict, out, as_json: bool) -> int:
+    from eval.report import table_markdown, write_outputs
+
+    paths = write_outputs(results, out)
+    if as_json:
+        print(json.dumps({"cells": results["cells"], "out": str(out)}, indent=2))
+    else:
+        print(table_markdown(results))
+        print("wrote " + ", ".join(str(p) for p in paths.values()))
+    return 0
+
+
+def _report(args) -> int:
+    from pathlib import Path
+
+    from eval.report import combine_results
+
+    return _print_results(combine_results(args.results), Path(args.out), args.json)
+
+
+def _robustness(args) -> int:
+    from pathlib import Path
+
+    from biro_model.atomic import write_json, write_text
+    from eval.controllers import parse_controller
+    from eval.robustness import PERTURBATIONS, RobustnessConfig, robustness, table_markdown
+
+    controllers = dict(parse_controller(spec, args.seed) for spec in args.controller)
+    config = RobustnessConfig(
+        terrains=specs(args.terrains),
+        speeds=floats(args.speeds),
+        episodes=args.episodes,
+        duration=args.duration,
+        seed=args.seed,
+        perturbations=tuple(args.perturbations.split(",")) if args.perturbations else tuple(PERTURBATIONS),
+    )
+    result = robustness(controllers, config, progress=not args.json, workers=args.workers)
+    out = Path(args.out)
+    write_json(out / "results.json", result)
+    write_text(out / "table.md", table_markdown(result))
+    print(json.dumps(result, indent=2) if args.json else table_markdown(result))
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("eval", help="closed-loop evaluation of controllers on terrains and speeds")
+    p.add_argument(
+        "--controller",
+        action="append",
+        required=True,
+        help="rl[:CKPT], diffusion[:CKPT][?sampler=ddim&steps=10], bc, mpc[:CONFIG.json], stand",
+    )
+    from eval.evaluate import PAPER_SWEEP, TERRAIN_SETS, EvalConfig
+
+    ec = EvalConfig()
+    p.add_argument(
+        "--terrains",
+        default="paper",
+        help=f"terrain specs, or a named set: {', '.join(f'{k} ({chr(44).join(v)})' for k, v in TERRAIN_SETS.items())}"
+        f"; paper adds --sweep {PAPER_SWEEP} unless one is given (default %(default)s)",
+    )
+    p.add_argument("--speeds", default=",".join(f"{v:g}" for v in ec.speeds), help="m/s (%(default)s)")
+    p.add_argument("--episodes", type=int, default=ec.episodes, help="robots per cell (%(default)s)")
+    p.add_argument("--duration", type=float, default=ec.duration, help="s per episode (%(default)s)")
+    p.add_argument("--seed", type=int, default=ec.seed, help="episode seeds seed.. (%(default)s)")
+    p.add_argument("--perturb", default="", help="e.g. friction=0.5:1.25,push=0.5,obs_noise=1,delay=1")
+    p.add_argument("--sweep", action="append", help="find the hardest value survived, e.g. slope:deg=0..25:1")
+    p.add_argument(
+        "--video",
+        nargs="?",
+        const="mp4",
+        choices=["mp4", "gif"],
+        help="a video of episode 0 of every cell under OUT/videos (mp4, or gif)",
+    )
+    p.add_argument("--workers", type=int, default=0, help="cells in parallel processes (0: one per core)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_eval)
+
+    p = sub.add_parser("report", help="one table and plot from several eval results.json of one protocol")
+    p.add_argument("results", nargs="+", help="results.json files written by birodiff eval")
+    p.add_argument("--out", required=True)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_report)
+
+    from eval.robustness import PERTURBATIONS, RobustnessConfig
+
+    rc = RobustnessConfig()
+    p = sub.add_parser("robustness", help="controllers under each env perturbation beside a baseline (the first)")
+    p.add_argument("--controller", action="append", required=True, help="repeat; the first is the baseline")
+    p.add_argument("--terrains", default=",".join(rc.terrains), help="%(default)s")
+    p.add_argument("--speeds", default=",".join(f"{v:g}" for v in rc.speeds), help="%(default)s")
+    p.add_argument("--episodes", type=int, default=rc.episodes, help="per cell (%(default)s)")
+    p.add_argument("--duration", type=float, default=rc.duration, help="s per episode (%(default)s)")
+    p.add_argument(
+        "--perturbations",
+        default="",
+        help=f"names, comma-separated (default all: {', '.join(PERTURBATIONS)})".replace("%", "%%"),
+    )
+    p.add_argument("--seed", type=int, default=rc.seed)
+    p.add_argument("--workers", type=int, default=1, help="parallel processes")
+    p.add_argument("--out", required=True)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_robustness)

@@ -1,0 +1,181 @@
+"""The student: train, dagger, ship, pipeline."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from biro_model.errors import ConfigError
+from eval.cli.common import floats, specs
+
+
+def _train(args) -> int:
+    from diffusion.config import TrainConfig
+    from diffusion.train import train
+
+    config = TrainConfig(
+        epochs=args.epochs,
+        batch_size=args.batch,
+        lr=args.lr,
+        seed=args.seed,
+        save_every=args.save_every,
+        ema_decay=args.ema,
+        obs_noise=args.obs_noise,
+    )
+    summary = train(
+        args.data, args.out, config, kind=args.kind, resume=args.resume, progress=not args.json, init=args.init
+    )
+    print(json.dumps(summary, indent=2) if args.json else f"done: {summary}")
+    return 0
+
+
+def _dagger(args) -> int:
+    from dataclasses import replace
+
+    from eval.controllers import DEFAULTS
+    from eval.dagger import DaggerConfig, dagger
+
+    kind, _, path = args.teacher.partition(":")
+    if kind != "rl":
+        raise ConfigError(
+            f"--teacher {args.teacher!r}: only the RL teacher (rl[:CKPT]) labels states it did not produce "
+            "(the MPC teacher's action depends on the gait state of the episode it walked itself)"
+        )
+    defaults = DaggerConfig()
+    config = DaggerConfig(
+        rounds=args.rounds,
+        beta0=args.beta0,
+        beta_decay=args.beta_decay,
+        terrains=specs(args.terrains),
+        speeds=floats(args.speeds),
+        steps_per_cell=args.steps,
+        episode_s=args.episode_s,
+        num_envs=args.envs,
+        perturb=args.perturb,
+        train=replace(defaults.train, epochs=args.epochs, lr=args.lr, obs_noise=args.obs_noise, lr_warmup_steps=10),
+        seed=args.seed,
+    )
+    summary = dagger(
+        args.student or str(DEFAULTS["diffusion"]),
+        path or str(DEFAULTS["rl"]),
+        args.demos,
+        args.out,
+        config,
+        progress=not args.json,
+        log=(lambda *a, **k: None) if args.json else print,
+    )
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"done: {summary['out_dir']}; final student {summary['student']}")
+    return 0
+
+
+def _ship(args) -> int:
+    from eval.ship import add_evaluation, ship_rl, ship_run
+
+    if args.run_path is None:
+        if args.evaluation is None or args.controller is None:
+            raise ConfigError("ship: expected --run, or --evaluation with --controller to update a manifest")
+        print(f"wrote {add_evaluation(args.out, args.evaluation, args.controller)}")
+        return 0
+    if args.kind == "rl":
+        out = ship_rl(args.run_path, args.out, args.command_line)
+        if args.evaluation:
+            add_evaluation(out, args.evaluation, args.controller or "rl")
+    else:
+        from eval.startup import StartupCheckConfig
+
+        startup = None if args.no_startup_check else StartupCheckConfig(max_falls=args.startup_max_falls)
+        out = ship_run(args.run_path, args.out, args.command_line, args.evaluation, args.controller, startup)
+    print(f"shipped {args.run_path} -> {out}")
+    return 0
+
+
+def _pipeline(args) -> int:
+    from eval.pipeline import run_pipeline
+    from eval.report import table_markdown
+    from eval.startup import describe
+
+    results = run_pipeline(args.preset, args.out, seed=args.seed, progress=not args.json)
+    if args.json:
+        print(json.dumps({"cells": results["cells"], "pipeline": results["pipeline"]}, indent=2, default=str))
+    else:
+        print(table_markdown(results))
+        print(describe(results["pipeline"]["startup_check"]))
+        print(f"pipeline {args.preset}: {results['pipeline']['total_s']:.0f} s, outputs in {args.out}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train", help="train the diffusion policy (or the BC baseline) on demos")
+    p.add_argument("--data", required=True)
+    p.add_argument("--kind", choices=["diffusion", "bc"], default="diffusion")
+    from diffusion.config import TrainConfig as DiffusionTrainConfig
+
+    defaults = DiffusionTrainConfig()
+    p.add_argument("--epochs", type=int, default=defaults.epochs, help="passes over the training split (%(default)s)")
+    p.add_argument("--batch", type=int, default=defaults.batch_size, help="samples per step (%(default)s)")
+    p.add_argument("--lr", type=float, default=defaults.lr, help="Adam learning rate (%(default)s)")
+    p.add_argument("--ema", type=float, default=defaults.ema_decay, help="EMA decay, 0 = off (%(default)s)")
+    p.add_argument("--seed", type=int, default=defaults.seed)
+    p.add_argument("--save-every", type=int, default=defaults.save_every, help="epochs between checkpoints")
+    p.add_argument(
+        "--obs-noise",
+        type=float,
+        default=defaults.obs_noise,
+        help="noisy observations with clean labels: noise scale as the env's obs_noise (%(default)s = off)",
+    )
+    p.add_argument("--out", required=True)
+    p.add_argument("--resume", help="continue this run's checkpoint (OUT/latest.pt)")
+    p.add_argument("--init", metavar="CKPT", help="fine-tune from this checkpoint's weights and normaliser")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_train)
+
+    from eval.dagger import DaggerConfig
+
+    dg = DaggerConfig()
+    p = sub.add_parser("dagger", help="DAgger rounds: the student walks, the RL teacher labels, the student fine-tunes")
+    p.add_argument("--student", help="diffusion checkpoint to start from (default: the shipped merged-data policy)")
+    p.add_argument("--teacher", default="rl", help="the labelling teacher, rl[:CKPT] (default: the shipped one)")
+    p.add_argument("--demos", nargs="+", required=True, help="the student's original demo dataset(s), aggregated")
+    p.add_argument("--rounds", type=int, default=dg.rounds, help="%(default)s")
+    p.add_argument("--beta0", type=float, default=dg.beta0, help="teacher share of actions in round 1 (%(default)s)")
+    p.add_argument("--beta-decay", type=float, default=dg.beta_decay, help="beta factor per round (%(default)s)")
+    p.add_argument("--terrains", default=",".join(dg.terrains), help="cells walked each round (%(default)s)")
+    p.add_argument("--speeds", default=",".join(f"{v:g}" for v in dg.speeds), help="%(default)s")
+    p.add_argument("--steps", type=int, default=dg.steps_per_cell, help="labelled steps per cell and round")
+    p.add_argument("--episode-s", type=float, default=dg.episode_s, help="%(default)s")
+    p.add_argument("--envs", type=int, default=dg.num_envs, help="robots in parallel per cell (%(default)s)")
+    p.add_argument("--perturb", default=dg.perturb, help="perturbations of the rounds, e.g. obs_noise=1,push=0.5")
+    p.add_argument("--epochs", type=int, default=dg.train.epochs, help="fine-tune epochs per round (%(default)s)")
+    p.add_argument("--lr", type=float, default=dg.train.lr, help="fine-tune learning rate (%(default)s)")
+    p.add_argument("--obs-noise", type=float, default=dg.train.obs_noise, help="training noise augmentation")
+    p.add_argument("--seed", type=int, default=dg.seed)
+    p.add_argument("--out", required=True, help="run folder; the same --out and options continue a killed run")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_dagger)
+
+    p = sub.add_parser("ship", help="make a shipped checkpoint folder (policy + manifest) from a run")
+    p.add_argument("--run", dest="run_path", help="training folder (its best.pt) or a .pt (rl: model_N.pt)")
+    p.add_argument("--out", required=True, help="the shipped folder, e.g. checkpoints/diffusion_merged")
+    p.add_argument("--kind", choices=["diffusion", "rl"], default="diffusion", help="diffusion covers bc too")
+    p.add_argument("--command-line", default="", help="the command that trained the run, for the manifest")
+    p.add_argument("--evaluation", help="an eval results.json whose cells go into the manifest")
+    p.add_argument("--controller", help="the controller's name in that results.json")
+    p.add_argument(
+        "--startup-max-falls",
+        type=int,
+        default=0,
+        help="start-up check (10 robots x 3 s on flat at 0.3 and 1.0 m/s, run before shipping a learned "
+        "policy): the most robots per speed allowed to fall (default 0)",
+    )
+    p.add_argument("--no-startup-check", action="store_true", help="ship without the start-up check")
+    p.set_defaults(run=_ship)
+
+    p = sub.add_parser("pipeline", help="demos -> merge -> train -> evaluate, with embedded defaults")
+    p.add_argument("--preset", choices=["smoke", "quick", "paper"], default="quick")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs/pipeline")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_pipeline)
