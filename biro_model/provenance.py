@@ -1,15 +1,36 @@
-"""Where an artefact came from: the git revision of the code that made it."""
+"""Where an artefact came from: the version and the git revision of the code that made it."""
 
 from __future__ import annotations
 
 import subprocess
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+
+SOURCE_ROOT = Path(__file__).resolve().parent.parent  # the folder holding the packages
 
 
 def code_revision() -> str:
-    """``HEAD``'s commit, with ``-dirty`` when the work tree has uncommitted changes; ``unknown`` outside git."""
+    """The commit of the source tree these packages were imported from (not the working
+    directory's repository), with ``-dirty`` when tracked files differ from it; ``unknown`` when the
+    packages do not sit in a git work tree (an installed wheel)."""
+
+    def git(*args: str) -> str:
+        return subprocess.run(
+            ["git", "-C", str(SOURCE_ROOT), *args], capture_output=True, text=True, check=True
+        ).stdout.strip()
+
     try:
-        rev = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain"], capture_output=True, text=True).stdout.strip()
-        return rev + ("-dirty" if dirty else "")
+        top = Path(git("rev-parse", "--show-toplevel")).resolve()
+        if top != SOURCE_ROOT:  # the packages are inside some other repository (a venv in a checkout)
+            return "unknown"
+        dirty = git("status", "--porcelain", "--untracked-files=no")
+        return git("rev-parse", "HEAD") + ("-dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def package_version() -> str:
+    try:
+        return version("birodiff")
+    except PackageNotFoundError:
         return "unknown"

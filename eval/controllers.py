@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from functools import partial
-from pathlib import Path
 from urllib.parse import parse_qs
 
 import numpy as np
@@ -13,16 +12,16 @@ import numpy as np
 from biro_model.controller import Controller
 from biro_model.errors import ConfigError
 from biro_model.robot_config import RobotConfig
+from biro_model.shipped import shipped_checkpoint
 
-CHECKPOINTS = Path(__file__).resolve().parent.parent / "checkpoints"
 DEFAULTS = {
-    "rl": CHECKPOINTS / "rl" / "policy.pt",
-    "diffusion": CHECKPOINTS / "diffusion_merged" / "policy.pt",
-    "bc": CHECKPOINTS / "bc_merged" / "policy.pt",
+    "rl": shipped_checkpoint("rl"),
+    "diffusion": shipped_checkpoint("diffusion_merged"),
+    "bc": shipped_checkpoint("bc_merged"),
 }
 ALIASES = {  # shipped variants by name
-    "diffusion_mpc": CHECKPOINTS / "diffusion_mpc" / "policy.pt",
-    "diffusion_rl": CHECKPOINTS / "diffusion_rl" / "policy.pt",
+    "diffusion_mpc": shipped_checkpoint("diffusion_mpc"),
+    "diffusion_rl": shipped_checkpoint("diffusion_rl"),
 }
 
 

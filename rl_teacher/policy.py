@@ -16,8 +16,9 @@ from tensordict import TensorDict
 
 from biro_model.contract import ACTION_DIM, OBS_DIM
 from biro_model.errors import ConfigError
+from biro_model.shipped import shipped_checkpoint
 
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "rl" / "policy.pt"
+DEFAULT_CHECKPOINT = shipped_checkpoint("rl")
 
 
 class RLController:

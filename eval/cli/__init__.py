@@ -13,14 +13,24 @@ import sys
 
 from biro_model.data.io import DatasetError
 from biro_model.errors import ConfigError
+from biro_model.provenance import code_revision, package_version
 from eval.cli import bench, data, evaluation, model, teachers, training
 
 GROUPS = (model, data, teachers, training, evaluation, bench)
 
 
+class _Version(argparse.Action):
+    """``--version``: reads the revision only when asked (git calls)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"birodiff {package_version()} (code {code_revision()})")
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="birodiff", description="BiRoDiff: diffusion policies for bipedal walking")
     parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
+    parser.add_argument("--version", action="version", version=f"birodiff {package_version()} (code {code_revision()})")
     sub = parser.add_subparsers(dest="command", required=True)
     for group in GROUPS:
         group.register(sub)

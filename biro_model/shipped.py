@@ -1,0 +1,30 @@
+"""Where the shipped checkpoints are, in a checkout and in an installed wheel: one definition.
+
+Looked up in this order: ``$BIRODIFF_CHECKPOINTS`` when set; ``checkpoints/`` of the source tree
+(the repository beside the packages); the package data of an installed wheel
+(``biro_model.shipped_checkpoints``, the same folder packaged by pyproject.toml).
+"""
+
+from __future__ import annotations
+
+import os
+from importlib.resources import files
+from pathlib import Path
+
+PACKAGE = "biro_model.shipped_checkpoints"
+
+
+def shipped_dir() -> Path:
+    """The folder holding ``rl/``, ``diffusion_merged/``, ... each with policy.pt and manifest.json."""
+    override = os.environ.get("BIRODIFF_CHECKPOINTS")
+    if override:
+        return Path(override)
+    source = Path(__file__).resolve().parent.parent / "checkpoints"
+    if source.is_dir():
+        return source
+    return Path(str(files(PACKAGE)))
+
+
+def shipped_checkpoint(name: str) -> Path:
+    """``shipped_checkpoint("rl")`` -> .../rl/policy.pt."""
+    return shipped_dir() / name / "policy.pt"
