@@ -1,10 +1,19 @@
-"""Controller specs for the command line: ``rl[:CKPT]``, ``diffusion[:CKPT][?sampler=ddim&steps=10]``,
-``bc[:CKPT]``, ``mpc[:CONFIG.json]``, ``stand``. Checkpoints default to the shipped ones under checkpoints/."""
+"""The controller registry: one table from a controller's name to how it is built, what checkpoint it
+reads and which shipped checkpoint it uses by default. The command line (``--controller``) and the
+Python API (``load_controller``) both read it; adding a policy kind is one module and one
+``register`` call.
+
+Specs: ``NAME[:PATH][?key=value&...]``, e.g. ``rl``, ``diffusion:runs/train/best.pt?sampler=ddim&steps=10``,
+``mpc:best.json``, ``stand``. Every spec is checked when parsed, before any work: the name, the
+options, and that the checkpoint exists, is readable and holds the kind the name expects.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from functools import partial
+from pathlib import Path
 from urllib.parse import parse_qs
 
 import numpy as np
@@ -13,16 +22,6 @@ from biro_model.controller import Controller
 from biro_model.errors import ConfigError
 from biro_model.robot_config import RobotConfig
 from biro_model.shipped import shipped_checkpoint
-
-DEFAULTS = {
-    "rl": shipped_checkpoint("rl"),
-    "diffusion": shipped_checkpoint("diffusion_merged"),
-    "bc": shipped_checkpoint("bc_merged"),
-}
-ALIASES = {  # shipped variants by name
-    "diffusion_mpc": shipped_checkpoint("diffusion_mpc"),
-    "diffusion_rl": shipped_checkpoint("diffusion_rl"),
-}
 
 
 class StandController:
@@ -40,47 +39,141 @@ class StandController:
         return np.tile(self.q0, (len(observations), 1))
 
 
-def parse_controller(spec: str, seed: int = 0) -> tuple[str, Callable[[], Controller]]:
-    """-> (label, factory)."""
+@dataclass(frozen=True)
+class ControllerKind:
+    """How to build one kind of controller: ``build(path or None, options, seed) -> Controller``."""
+
+    build: Callable[[str | None, dict[str, str], int], Controller]
+    checkpoint_kind: str | None = None  # what its checkpoint holds ("rl", "diffusion", "bc"); None: no checkpoint
+    default: str | None = None  # the shipped checkpoint it uses without a path (checkpoints/<default>/)
+    options: tuple[str, ...] = ()  # the ?key=value options it accepts
+    help: str = ""
+    check: Callable[[dict[str, str]], None] | None = None  # refuses bad option values before any work
+
+
+REGISTRY: dict[str, ControllerKind] = {}
+
+
+def register(name: str, kind: ControllerKind) -> None:
+    """Add a controller kind under ``name`` (a later registration of the same name replaces it)."""
+    REGISTRY[name] = kind
+
+
+def checkpoint_kind(path: str | Path) -> str:
+    """What a checkpoint file holds: "rl", "diffusion", "bc"; a clear error for anything else.
+    Reads with ``weights_only=True`` (no code executes)."""
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such checkpoint")
+    try:
+        payload = torch.load(path, weights_only=True, map_location="cpu")
+    except Exception as error:  # noqa: BLE001 - any unreadable file is the same user error
+        raise ConfigError(f"{path}: not a readable checkpoint ({error.__class__.__name__})") from error
+    if isinstance(payload, dict) and payload.get("kind") in ("diffusion", "bc"):
+        return payload["kind"]
+    if isinstance(payload, dict) and "actor" in payload and "config_json" in payload:
+        return "rl"
+    raise ConfigError(f"{path}: not a checkpoint of this project (no 'kind' or PPO 'actor' entry)")
+
+
+def _options(spec: str, kind: ControllerKind, query: str) -> dict[str, str]:
+    options = {k: v[-1] for k, v in parse_qs(query, keep_blank_values=True).items()}
+    unknown = sorted(set(options) - set(kind.options))
+    if unknown:
+        allowed = ", ".join(kind.options) or "none"
+        raise ConfigError(f"controller {spec!r}: unknown option(s) {', '.join(unknown)} (allowed: {allowed})")
+    return options
+
+
+def resolve(spec: str) -> tuple[str, ControllerKind, str | None, dict[str, str]]:
+    """``spec`` -> (name, kind, checkpoint path or None, options), every part checked."""
     head, _, query = spec.partition("?")
-    kind, _, path = head.partition(":")
-    options = {k: v[-1] for k, v in parse_qs(query).items()}
-    if kind in ALIASES and not path:
-        kind, path = "diffusion", str(ALIASES[kind])
-    if kind == "stand":
-        return "stand", StandController
-    if kind == "rl":
-        from rl_teacher.policy import RLController
+    name, _, path = head.partition(":")
+    if name not in REGISTRY:
+        choices = ", ".join(sorted(REGISTRY))
+        raise ConfigError(f"controller {spec!r}: expected one of {choices} (with :PATH and ?options)")
+    kind = REGISTRY[name]
+    options = _options(spec, kind, query)
+    if kind.check is not None:
+        kind.check(options)
+    if kind.checkpoint_kind is not None:
+        path = path or str(shipped_checkpoint(kind.default))
+        found = checkpoint_kind(path)
+        if found != kind.checkpoint_kind:
+            raise ConfigError(f"{path}: a {found} checkpoint, expected {kind.checkpoint_kind} (controller {spec!r})")
+    elif path and not Path(path).is_file():
+        raise ConfigError(f"controller {spec!r}: {path}: no such file")
+    return name, kind, path or None, options
 
-        ckpt = path or str(DEFAULTS["rl"])
-        return spec, partial(RLController, ckpt)
-    if kind in ("diffusion", "bc"):
-        from diffusion.policy import DiffusionController
 
-        ckpt = path or str(DEFAULTS[kind])
-        sampler = options.get("sampler", "ddpm")
-        if sampler not in ("ddpm", "ddim"):
-            raise ConfigError(f"controller {spec!r}: sampler expected ddpm or ddim, found {sampler!r}")
-        steps = int(options.get("steps", 10))
-        deterministic = options.get("deterministic", "0") in ("1", "true")
-        fixed_noise = options.get("fixed_noise", "0") in ("1", "true")
-        robot = RobotConfig()
-        return spec, partial(
-            DiffusionController,
-            ckpt,
-            sampler=sampler,
-            steps=steps,
-            deterministic=deterministic,
-            seed=seed,
-            fixed_noise=fixed_noise,
-            joint_lower=np.asarray(robot.joint_lower),
-            joint_upper=np.asarray(robot.joint_upper),
-        )
-    if kind == "mpc":
-        from mpc_teacher.config import load_config
-        from mpc_teacher.controller import MPCController
+def parse_controller(spec: str, seed: int = 0) -> tuple[str, Callable[[], Controller]]:
+    """-> (label, factory): the factory is picklable (for parallel evaluation)."""
+    _, kind, path, options = resolve(spec)
+    return spec, partial(kind.build, path, options, seed)
 
-        if path:  # mpc:CONFIG.json, e.g. the best.json of `birodiff mpc-tune`
-            return spec, partial(MPCController, config=load_config(path))
-        return "mpc", MPCController
-    raise ConfigError(f"controller {spec!r}: expected rl, diffusion, bc, mpc or stand (with :CKPT and ?options)")
+
+# ---- the shipped kinds --------------------------------------------------------------------------
+def _flag(options: dict[str, str], key: str) -> bool:
+    return options.get(key, "0") in ("1", "true")
+
+
+def _check_diffusion(options: dict[str, str]) -> None:
+    sampler = options.get("sampler", "ddpm")
+    if sampler not in ("ddpm", "ddim"):
+        raise ConfigError(f"controller option sampler: expected ddpm or ddim, found {sampler!r}")
+    steps = options.get("steps", "10")
+    if not steps.isdigit() or int(steps) < 1:
+        raise ConfigError(f"controller option steps: expected an integer >= 1, found {steps!r}")
+    for flag in ("deterministic", "fixed_noise"):
+        if options.get(flag, "0") not in ("0", "1", "true", "false"):
+            raise ConfigError(f"controller option {flag}: expected 0 or 1, found {options[flag]!r}")
+
+
+def _build_diffusion(path: str | None, options: dict[str, str], seed: int) -> Controller:
+    from diffusion.policy import DiffusionController
+
+    robot = RobotConfig()
+    return DiffusionController(
+        path,
+        sampler=options.get("sampler", "ddpm"),
+        steps=int(options.get("steps", 10)),
+        deterministic=_flag(options, "deterministic"),
+        seed=seed,
+        fixed_noise=_flag(options, "fixed_noise"),
+        joint_lower=np.asarray(robot.joint_lower),
+        joint_upper=np.asarray(robot.joint_upper),
+    )
+
+
+def _build_rl(path: str | None, options: dict[str, str], seed: int) -> Controller:
+    from rl_teacher.policy import RLController
+
+    return RLController(path)
+
+
+def _build_mpc(path: str | None, options: dict[str, str], seed: int) -> Controller:
+    from mpc_teacher.config import load_config
+    from mpc_teacher.controller import MPCController
+
+    return MPCController(config=load_config(path)) if path else MPCController()
+
+
+def _build_stand(path: str | None, options: dict[str, str], seed: int) -> Controller:
+    return StandController()
+
+
+DIFFUSION_OPTIONS = ("sampler", "steps", "deterministic", "fixed_noise")
+register("stand", ControllerKind(_build_stand, help="hold the default pose (the no-controller baseline)"))
+register("rl", ControllerKind(_build_rl, "rl", "rl", help="the PPO teacher"))
+register("mpc", ControllerKind(_build_mpc, help="the optimal-control teacher; mpc:CONFIG.json for other gains"))
+for _name, _default, _text in (
+    ("diffusion", "diffusion_merged", "the student trained on both teachers' demos"),
+    ("diffusion_rl", "diffusion_rl", "the student trained on RL demos only"),
+    ("diffusion_mpc", "diffusion_mpc", "the student trained on MPC demos only"),
+):
+    register(_name, ControllerKind(_build_diffusion, "diffusion", _default, DIFFUSION_OPTIONS, _text, _check_diffusion))
+register("bc", ControllerKind(_build_diffusion, "bc", "bc_merged", help="the BC baseline (MSE MLP) on merged demos"))
+
+DEFAULTS = {name: shipped_checkpoint(REGISTRY[name].default) for name in ("rl", "diffusion", "bc")}
