@@ -32,6 +32,11 @@ test: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .
 	$(BIN)/pytest
 
+# The suite without the closed-loop walks of shipped checkpoints and the wheel test (about a minute).
+test-fast: $(STAMP)
+	$(BIN)/ruff check . && $(BIN)/ruff format --check .
+	$(BIN)/pytest -m "not slow and not closed_loop"
+
 # The RL teacher from random weights under the current code: rl-train's defaults (flat ground and
 # 5.7/10.2/14 deg slopes, Bolt's field randomisation, 1100 PPO iterations of 1024 robots; about
 # 40 min on 2 cores), shipped with the command that rebuilds it. The final checkpoint is shipped: no
@@ -85,4 +90,4 @@ gifs: $(STAMP)
 	  --duration 6 --video gif --out docs/results/gifs
 TERRAINS_UNSEEN := rough,rough_slope,steps,discrete
 
-.PHONY: install demo test teacher data checkpoints table gifs
+.PHONY: install demo test test-fast teacher data checkpoints table gifs

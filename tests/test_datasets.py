@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from biro_model.contract import HISTORY, STATE_DIM, ControlRate, histories_from_episode
-from biro_model.data.io import DatasetReader, DatasetWriter, partial_path
+from biro_model.data.io import DatasetReader, DatasetWriter, partial_paths
 from biro_model.data.loader import DemoLoader
 from biro_model.data.merge import merge_datasets
 from biro_model.data.schema import build_metadata
@@ -98,7 +98,7 @@ def test_bad_file_is_refused_cleanly(case, pair, tmp_path, capsys):
     code, _, err = run_cli(capsys, "merge", bad, pair[1], "-o", out)
     assert code != 0 and BAD_INPUTS[case][1] in err and str(bad) in err
     assert err.count("\n") == 1 and "Traceback" not in err
-    assert not out.exists() and not partial_path(out).exists()
+    assert not out.exists() and not partial_paths(out)
     assert before == {p: digest(p) for p in before}
 
 
@@ -169,8 +169,8 @@ def test_killed_job_keeps_finished_episodes_and_is_marked_incomplete(pair, tmp_p
         }
     writer.append_episode(steps, "rl", "flat", 1.0, 0)
     writer.file.close()  # the process dies here: no close()
-    killed = partial_path(tmp_path / "killed.h5")
-    assert killed.exists() and not (tmp_path / "killed.h5").exists()
+    (killed,) = partial_paths(tmp_path / "killed.h5")
+    assert not (tmp_path / "killed.h5").exists()
     code, _, err = run_cli(capsys, "merge", killed, pair[1], "-o", tmp_path / "out.h5")
     assert code != 0 and "incomplete" in err
     code, stdout, _ = run_cli(capsys, "data-info", killed, "--allow-incomplete", "--json")
@@ -293,3 +293,41 @@ def test_merge_keeps_how_each_input_was_recorded_with_that_input(pair, tmp_path)
     assert all("action_noise" in i and "seeds" in i and "created" in i for i in inputs)
     assert "action_noise" not in meta and "record_report" not in meta  # not the first input's, as if all
     assert meta["created"] >= inputs[0]["created"]
+
+
+def test_two_writers_to_one_path_one_wins_and_the_output_is_whole(pair, tmp_path):
+    """Two merge processes started together on the same output: one wins, the other fails with one
+    line, and the output reads back whole (checksums verified)."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "race.h5"
+    argv = [sys.executable, "-m", "eval.cli", "merge", str(pair[0]), str(pair[1]), "-o", str(out)]
+    procs = [subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    results = [(p.wait(), p.stderr.read()) for p in procs]
+    codes = sorted(code for code, _ in results)
+    assert codes == [0, 2], results
+    loser = next(err for code, err in results if code == 2)
+    assert loser.strip().count("\n") == 0 and "Traceback" not in loser and str(out) in loser
+    with DatasetReader(out) as reader:
+        reader.verify()
+    assert not partial_paths(out)
+
+
+def test_a_flipped_byte_is_caught_naming_the_array(pair, tmp_path, capsys):
+    import shutil
+
+    import h5py
+
+    copy = tmp_path / "flipped.h5"
+    shutil.copyfile(pair[0], copy)
+    with h5py.File(copy, "r") as f:
+        offset = f["steps"]["actions"].id.get_chunk_info(0).byte_offset
+    with copy.open("r+b") as f:
+        f.seek(offset + 40)
+        byte = f.read(1)
+        f.seek(offset + 40)
+        f.write(bytes([byte[0] ^ 0xFF]))
+    code, _, err = run_cli(capsys, "merge", copy, pair[1], "-o", tmp_path / "out.h5")
+    assert code == 2 and "steps/actions is corrupt" in err and str(copy) in err
+    assert not (tmp_path / "out.h5").exists()

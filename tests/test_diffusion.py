@@ -258,6 +258,7 @@ def test_ship_refuses_a_policy_that_falls_at_start_and_writes_nothing(tmp_path):
     assert recorded["passed"] and recorded["speeds"][0]["falls"] == 3
 
 
+@pytest.mark.closed_loop
 def test_the_shipped_merged_policy_passes_the_start_up_check():
     from eval.controllers import parse_controller
     from eval.startup import startup_check

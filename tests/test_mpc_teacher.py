@@ -69,6 +69,7 @@ def test_whole_body_failure_path_runs():
     assert not result.success and body.failures == 1 and np.all(np.isfinite(result.tau))
 
 
+@pytest.mark.closed_loop
 def test_mpc_walks_5_s_on_flat_at_0_3():
     controller = MPCController()
     episodes = run_cell(controller, "flat", 0.3, EvalConfig(episodes=2, duration=5.0))
@@ -78,6 +79,7 @@ def test_mpc_walks_5_s_on_flat_at_0_3():
     assert stats["step_qp_failures"] == 0 and stats["wbc_qp_failures"] == 0 and stats["step_qp_solves"] >= 500
 
 
+@pytest.mark.closed_loop
 def test_controller_walks_up_the_steeper_training_slope_at_1_m_s():
     # The hardest training cell: the ramp starts 0.5 m ahead, reached after ~1.3 s; gains before
     # the search fell at 2.4 s here.

@@ -152,6 +152,7 @@ def test_two_iteration_training_smoke(tmp_path):
         assert [int(r["iteration"]) for r in csv.DictReader(f)] == [0, 1, 2, 3]
 
 
+@pytest.mark.closed_loop
 def test_shipped_checkpoint_walks_5_s_on_flat():
     from eval.evaluate import EvalConfig, run_cell
     from rl_teacher.policy import RLController
@@ -161,6 +162,7 @@ def test_shipped_checkpoint_walks_5_s_on_flat():
     assert all(e["distance_m"] > 0.5 for e in episodes)  # it walks (ramping up to 0.3 m/s), not stands
 
 
+@pytest.mark.closed_loop
 def test_shipped_checkpoint_walks_on_a_flat_heightfield_as_on_the_plane():
     # A heightfield makes several contacts per foot where the plane makes one; with soft contacts
     # this made the ground several times stiffer and the plane-trained teacher fell within 1.4 s.
@@ -172,6 +174,7 @@ def test_shipped_checkpoint_walks_on_a_flat_heightfield_as_on_the_plane():
     assert all(e["distance_m"] > 0.5 for e in episodes)
 
 
+@pytest.mark.closed_loop
 def test_shipped_checkpoint_climbs_steps_at_1_m_s():
     # Steps are unseen in its training (flat and slopes); its swing-clearance term lets it clear the
     # 3 cm risers at 1 m/s, where the teacher without it fell within 3-5 s (README).

@@ -14,8 +14,13 @@ Layout:
     episodes/start, length     (E,) int64: steps/<field>[start:start+length] is episode e
     episodes/source, terrain   (E,) strings;  episodes/speed (E,) commanded vx;  episodes/seed (E,)
 
-A writer writes ``<out>.partial`` and renames it to ``<out>`` when closed cleanly: a finished
-file is complete by construction; a killed job leaves only ``.partial`` (complete = false).
+A writer writes a unique ``.<out>.<random>.partial`` beside ``<out>``; when closed cleanly it
+reopens the finished file, checks it (structure, every array against its checksum) and moves it
+into place: with ``overwrite`` by an atomic rename, without it by an exclusive link, so of two
+writers to one path one wins and the other fails with one line; the output is never corrupt. A
+killed job leaves only its ``.partial`` (complete = false), readable with ``allow_incomplete``.
+Every array carries HDF5's fletcher32 checksum, verified whenever it is read: a flipped byte gives
+an error naming the array.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -51,31 +57,45 @@ class DatasetError(ConfigError):
     """A dataset file is unreadable, incomplete, or holds values that break the contract."""
 
 
-def partial_path(path: Path) -> Path:
-    return path.with_name(path.name + ".partial")
+def partial_paths(path: Path) -> list[Path]:
+    """The partial files writers of ``path`` left (a killed job's)."""
+    return sorted(path.parent.glob(f".{path.name}.*.partial"))
 
 
 class DatasetWriter:
     """Append episodes; ``close()`` marks the file complete and moves it into place."""
 
     def __init__(self, path: str | Path, metadata: dict, overwrite: bool = False):
-        self.path = Path(path)
+        self.path, self.overwrite = Path(path), overwrite
+        if self.path.is_dir():
+            raise DatasetError(f"{self.path}: is a folder; expected a dataset file path")
         if self.path.exists() and not overwrite:
             raise DatasetError(f"{self.path}: output already exists (pass --overwrite to replace it)")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = partial_path(self.path)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fd, name = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".partial")
+        except OSError as error:
+            raise DatasetError(f"{self.path}: cannot write in {self.path.parent} ({error.strerror})") from None
+        os.close(fd)
+        self.tmp = Path(name)
         self.metadata = dict(metadata, complete=False)
         self.file = h5py.File(self.tmp, "w")
         self.file.attrs["metadata"] = json.dumps(self.metadata)
         steps = self.file.create_group("steps")
         for name, (shape, dtype) in STEP_FIELDS.items():
             steps.create_dataset(
-                name, shape=(0, *shape), maxshape=(None, *shape), dtype=dtype, chunks=(CHUNK, *shape), compression="lzf"
+                name,
+                shape=(0, *shape),
+                maxshape=(None, *shape),
+                dtype=dtype,
+                chunks=(CHUNK, *shape),
+                compression="lzf",
+                fletcher32=True,
             )
         episodes = self.file.create_group("episodes")
         for name in ("start", "length", "seed"):
-            episodes.create_dataset(name, shape=(0,), maxshape=(None,), dtype="int64", chunks=(1024,))
-        episodes.create_dataset("speed", shape=(0,), maxshape=(None,), dtype="float64", chunks=(1024,))
+            episodes.create_dataset(name, shape=(0,), maxshape=(None,), dtype="int64", chunks=(1024,), fletcher32=True)
+        episodes.create_dataset("speed", shape=(0,), maxshape=(None,), dtype="float64", chunks=(1024,), fletcher32=True)
         for name in ("source", "terrain"):
             episodes.create_dataset(name, shape=(0,), maxshape=(None,), dtype=h5py.string_dtype(), chunks=(1024,))
         self.steps = 0
@@ -116,7 +136,23 @@ class DatasetWriter:
         self.metadata.update(complete=True, episodes=self.episodes, steps=self.steps)
         self.file.attrs["metadata"] = json.dumps(self.metadata)
         self.file.close()
-        os.replace(self.tmp, self.path)
+        try:
+            with DatasetReader(self.tmp) as check:  # the finished file, reopened: structure and checksums
+                check.verify()
+        except DatasetError:
+            self.abort()
+            raise
+        if self.overwrite:
+            os.replace(self.tmp, self.path)
+            return self.path
+        try:
+            os.link(self.tmp, self.path)  # exclusive: fails when another writer finished first
+        except FileExistsError:
+            self.abort()
+            raise DatasetError(
+                f"{self.path}: written by another job meanwhile; this job's output was discarded"
+            ) from None
+        self.tmp.unlink()
         return self.path
 
     def abort(self) -> None:
@@ -196,7 +232,23 @@ class DatasetReader:
         ]
 
     def read(self, name: str, start: int = 0, stop: int | None = None) -> np.ndarray:
-        return self.file["steps"][name][start:stop]
+        try:
+            return self.file["steps"][name][start:stop]
+        except OSError as error:  # a fletcher32 mismatch or an unreadable block
+            raise DatasetError(f"{self.path}: steps/{name} is corrupt (checksum or read failure: {error})") from None
+
+    def verify(self, chunk: int = 1 << 18) -> None:
+        """Read every array once: each block is checked against its checksum as it is read."""
+        for group, names in (("steps", STEP_FIELDS), ("episodes", EPISODE_FIELDS)):
+            for name in names:
+                array = self.file[group][name]
+                try:
+                    for start in range(0, len(array), chunk):
+                        array[start : start + chunk]
+                except OSError as error:
+                    raise DatasetError(
+                        f"{self.path}: {group}/{name} is corrupt (checksum or read failure: {error})"
+                    ) from None
 
     def arrays_digest(self, chunk: int = 1 << 16) -> str:
         """sha256 (16 hex digits) of every step and episode array (names, dtypes, shapes, bytes) and
