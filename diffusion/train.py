@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 from biro_model.atomic import atomic_path
 from biro_model.contract import HISTORY
-from biro_model.data.io import DatasetReader
+from biro_model.data.io import DatasetError, DatasetReader
 from biro_model.data.loader import DemoLoader
 from biro_model.errors import ConfigError
 from biro_model.perturbations import Perturbations
@@ -106,11 +106,18 @@ def train(
             raise ConfigError(f"{init}: a {init_kind} checkpoint, expected {kind} to fine-tune")
         model_cfg = checkpoint.config_of(init_payload)
     data, out = Path(data), Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
     keep_freed_memory()
     train_set = DemoLoader(data, "train", cfg.val_fraction, cfg.seed)
     val_set = DemoLoader(data, "val", cfg.val_fraction, cfg.seed)
+    if len(val_set) == 0 or len(train_set) == 0:
+        episodes = len(train_set.episodes) + len(val_set.episodes)
+        needed = math.ceil(0.5 / cfg.val_fraction) if cfg.val_fraction > 0 else "(val_fraction > 0)"
+        raise DatasetError(
+            f"{data}: {episodes} episodes are too few for a validation split of {cfg.val_fraction:g}; "
+            f"at least {needed} needed"
+        )
+    out.mkdir(parents=True, exist_ok=True)  # only once the data passed every check
     obs_all, act_all = train_set.arrays() if len(train_set) <= 2_000_000 else next(train_set.batches(200_000))
     normalizer = Normalizer.fit(obs_all.astype(np.float64), act_all.astype(np.float64))
     del obs_all, act_all
@@ -197,6 +204,11 @@ def train(
             for group in optimizer.param_groups:
                 group["lr"] = lr_at(epoch * steps_per_epoch + k)
             loss = batch_loss(net, obs, act, generator, augment=True)
+            if not torch.isfinite(loss):
+                raise DatasetError(
+                    f"{data}: training loss is {float(loss)} at epoch {epoch + 1}, step {k + 1}; stopped "
+                    "(no checkpoint written from it)"
+                )
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()

@@ -214,7 +214,7 @@ class DatasetReader:
             raise DatasetError(f"{self.path}: missing array {error}") from None
         if len(set(lengths.values())) != 1:
             raise DatasetError(f"{self.path}: episode table columns differ in length: {lengths}")
-        start, length = episodes["start"][:], episodes["length"][:]
+        start, length = self._column("start"), self._column("length")
         if len(start) and (start.min() < 0 or (start + length).max() > total):
             raise DatasetError(f"{self.path}: episode table points outside the {total} steps")
         self.total_steps = total
@@ -224,12 +224,17 @@ class DatasetReader:
         return len(self.file["episodes"]["start"])
 
     def episodes(self) -> list[Episode]:
-        g = self.file["episodes"]
-        cols = [g[name][:] for name in EPISODE_FIELDS]
+        cols = [self._column(name) for name in EPISODE_FIELDS]
         return [
             Episode(i, int(s), int(n), _str(src), _str(ter), float(v), int(seed))
             for i, (s, n, src, ter, v, seed) in enumerate(zip(*cols, strict=True))
         ]
+
+    def _column(self, name: str) -> np.ndarray:
+        try:
+            return self.file["episodes"][name][:]
+        except OSError as error:
+            raise DatasetError(f"{self.path}: episodes/{name} is corrupt (checksum or read failure: {error})") from None
 
     def read(self, name: str, start: int = 0, stop: int | None = None) -> np.ndarray:
         try:

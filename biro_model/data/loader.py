@@ -14,8 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from biro_model.contract import ACTION_DIM, HISTORY, STATE_DIM
-from biro_model.data.io import DatasetError, DatasetReader
+from biro_model.contract import ACTION_DIM, HISTORY, STATE_DIM, ControlRate
+from biro_model.data.io import STEP_FIELDS, DatasetError, DatasetReader
+from biro_model.data.merge import episode_problems
+from biro_model.data.validate import validate
 
 BYTES_PER_STEP = (STATE_DIM + ACTION_DIM) * 4
 
@@ -33,6 +35,10 @@ class DemoLoader:
             raise DatasetError(f"DemoLoader split: expected train, val or all, found {split!r}")
         self.reader = DatasetReader(path)
         self.metadata = self.reader.metadata
+        # One validation for every consumer: metadata against this code (at the contract's control
+        # rate, the rate every controller runs at), the episode table strictly, and (data in memory)
+        # every value: a bad file is refused before any epoch; merge drops bad episodes instead.
+        validate(self.reader, strict=True, control_hz=ControlRate().control_hz)
         episodes = [ep for ep in self.reader.episodes() if ep.length > 0]
         if not episodes:
             raise DatasetError(f"{path}: dataset has no episodes")
@@ -54,8 +60,16 @@ class DemoLoader:
         self.streaming = self.reader.total_steps * BYTES_PER_STEP > memory_budget
         self.block_steps = max(int(memory_budget / BYTES_PER_STEP / 4), 1)
         if not self.streaming:
-            self.states = self.reader.read("states").astype(np.float32)
-            self.actions = self.reader.read("actions").astype(np.float32)
+            data = {name: self.reader.read(name) for name in STEP_FIELDS}
+            problems = episode_problems(self.reader, self.episodes, data)
+            if problems:
+                index = min(problems)
+                raise DatasetError(
+                    f"{path}: episode {index}: {problems[index]} ({len(problems)} bad episodes; "
+                    "`birodiff merge` drops them into a clean file)"
+                )
+            self.states = data["states"].astype(np.float32)
+            self.actions = data["actions"].astype(np.float32)
 
     def __len__(self) -> int:
         return self.num_samples

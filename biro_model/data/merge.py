@@ -18,6 +18,8 @@ import numpy as np
 from biro_model.contract import STATE_SLICES
 from biro_model.data.io import STEP_FIELDS, DatasetError, DatasetReader, DatasetWriter, Episode
 from biro_model.data.schema import MUST_MATCH, RECORDING_FIELDS, get_field, same_value
+from biro_model.data.validate import validate
+from biro_model.robot_config import RobotConfig
 
 ACTION_TOLERANCE = 1e-5  # rad outside the joint range (float32 storage)
 GRAVITY_TOLERANCE = 1e-3
@@ -38,6 +40,7 @@ class MergeReport:
     steps: int
     dropped: list[DroppedEpisode] = field(default_factory=list)
     summary: dict = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
 
 
 def check_alignment(readers: list[DatasetReader]) -> None:
@@ -61,8 +64,9 @@ def episode_problems(reader: DatasetReader, episodes: list[Episode], data: dict[
     meta = reader.metadata
     if not episodes:
         return {}
-    lower = np.asarray(meta["robot"]["joint_lower"]) - ACTION_TOLERANCE
-    upper = np.asarray(meta["robot"]["joint_upper"]) + ACTION_TOLERANCE
+    robot = RobotConfig()  # the current code's ranges, not the file's own (which could be widened)
+    lower = np.asarray(robot.joint_lower) - ACTION_TOLERANCE
+    upper = np.asarray(robot.joint_upper) + ACTION_TOLERANCE
     dt = 1.0 / meta["control_hz"]
     finite = np.ones(len(data["states"]), dtype=bool)
     for name, (_, dtype) in STEP_FIELDS.items():
@@ -109,7 +113,7 @@ def _balance_lengths(keep: list[tuple[int, Episode]], key_of, target_of) -> dict
 
 
 def merge_datasets(
-    inputs: list[str | Path], output: str | Path, balance: str = "none", overwrite: bool = False
+    inputs: list[str | Path], output: str | Path, balance: str = "none", overwrite: bool = False, strict: bool = False
 ) -> MergeReport:
     if balance not in ("none", "source", "cell"):
         raise DatasetError(f"--balance: expected none, source or cell, found {balance!r}")
@@ -117,6 +121,11 @@ def merge_datasets(
         raise DatasetError("merge: expected at least one input dataset")
     output = Path(output)
     resolved = [Path(p).resolve() for p in inputs]
+    for k, path in enumerate(resolved):
+        if path in resolved[:k]:
+            raise DatasetError(
+                f"{inputs[k]}: given twice (as {inputs[resolved.index(path)]}); each input is merged once"
+            )
     if output.resolve() in resolved:
         raise DatasetError(f"{output}: the output path is also an input; choose another output")
     if output.exists() and not overwrite:
@@ -124,6 +133,7 @@ def merge_datasets(
     readers = [DatasetReader(p) for p in inputs]
     try:
         check_alignment(readers)
+        table_problems = [validate(r, strict=strict) for r in readers]
         keep: list[tuple[int, Episode]] = []
         dropped: list[DroppedEpisode] = []
         blocks = []
@@ -133,7 +143,7 @@ def merge_datasets(
             source = reader.metadata["source"].get("kind", "unknown")
             for ep in episodes:  # a teacher's episodes carry its source kind unless already labelled
                 ep.source = ep.source or source
-            problems = episode_problems(reader, episodes, data)
+            problems = {**episode_problems(reader, episodes, data), **table_problems[f]}
             for ep in episodes:
                 if ep.index in problems:
                     dropped.append(DroppedEpisode(str(reader.path), ep.index, problems[ep.index]))
@@ -142,6 +152,8 @@ def merge_datasets(
             blocks.append(data)
         if not keep:
             raise DatasetError("merge: no valid episodes in the inputs (empty dataset or every episode dropped)")
+        contributing = {f for f, _ in keep}
+        warnings = [f"{r.path}: contributes no episode" for f, r in enumerate(readers) if f not in contributing]
         if balance == "none":
             lengths = {(f, ep.index): ep.length for f, ep in keep}
         else:
@@ -187,7 +199,7 @@ def merge_datasets(
             r.close()
     with DatasetReader(path) as merged:
         summary = summarise(merged)
-    return MergeReport(str(path), summary["episodes"], summary["steps"], dropped, summary)
+    return MergeReport(str(path), summary["episodes"], summary["steps"], dropped, summary, warnings)
 
 
 FEET = ("left", "right")  # foot_contact columns, the robot config's foot order
@@ -224,9 +236,10 @@ def start_mode_warning(per_source: dict) -> str | None:
     return None
 
 
-def summarise(reader: DatasetReader) -> dict:
-    """Episodes, steps, sources and per-(source, speed, terrain) cells with state/action statistics."""
-    episodes = reader.episodes()
+def summarise(reader: DatasetReader, episodes: list[Episode] | None = None) -> dict:
+    """Episodes, steps, sources and per-(source, speed, terrain) cells with state/action statistics
+    (of ``episodes``, all the file's by default)."""
+    episodes = reader.episodes() if episodes is None else episodes
     states, actions = reader.read("states"), reader.read("actions")
     contact, time = reader.read("foot_contact"), reader.read("time")
     source_default = reader.metadata["source"].get("kind", "unknown")

@@ -6,13 +6,18 @@ import argparse
 import json
 import sys
 
+from biro_model.data.io import DatasetError
 from eval.cli.common import floats, specs
 
 
 def _merge(args) -> int:
     from biro_model.data.merge import format_summary, merge_datasets
 
-    report = merge_datasets(args.inputs, args.output, balance=args.balance, overwrite=args.overwrite)
+    report = merge_datasets(
+        args.inputs, args.output, balance=args.balance, overwrite=args.overwrite, strict=args.strict
+    )
+    for warning in report.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
     if args.json:
         print(
             json.dumps(
@@ -40,9 +45,15 @@ def _merge(args) -> int:
 def _data_info(args) -> int:
     from biro_model.data.io import DatasetReader
     from biro_model.data.merge import format_summary, summarise
+    from biro_model.data.validate import validate
 
     with DatasetReader(args.file, allow_incomplete=args.allow_incomplete) as reader:
-        summary = summarise(reader)
+        problems = validate(reader)
+        good = [ep for ep in reader.episodes() if ep.index not in problems]
+        if not good:
+            raise DatasetError(f"{args.file}: no valid episode")
+        summary = summarise(reader, good)
+        summary["bad_episodes"] = {str(k): v for k, v in sorted(problems.items())}
         summary["complete"] = reader.metadata["complete"]
         summary["source"] = reader.metadata["source"]
     if args.json:
@@ -162,7 +173,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("merge", help="merge demo datasets with alignment checks")
     p.add_argument("inputs", nargs="+", help="input datasets (.h5)")
     p.add_argument("-o", "--output", required=True)
-    p.add_argument("--balance", choices=["none", "source", "cell"], default="none")
+    p.add_argument("--balance", choices=["none", "source", "cell"], default="none", help="%(default)s")
+    p.add_argument("--strict", action="store_true", help="refuse an input with a bad episode instead of dropping it")
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_merge)

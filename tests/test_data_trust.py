@@ -1,0 +1,169 @@
+"""Bad datasets and faults, as a user meets them: every case is refused (or its bad episodes dropped)
+with one line naming the problem, leaves no output, and never touches an input."""
+
+import hashlib
+import json
+import shutil
+
+import h5py
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from biro_model.data.io import EPISODE_FIELDS, STEP_FIELDS
+from biro_model.data.synthetic import synthetic_dataset
+from eval.cli import main
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("trust")
+    return synthetic_dataset(folder / "a.h5", 3000, "rl", 0, episode_steps=300), synthetic_dataset(
+        folder / "b.h5", 3000, "mpc", 1, episode_steps=300
+    )
+
+
+def digest(path):
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def edit_metadata(**changes):
+    def edit(path):
+        with h5py.File(path, "a") as f:
+            meta = json.loads(f.attrs["metadata"])
+            for dotted, value in changes.items():
+                node = meta
+                *parents, last = dotted.split(".")
+                for part in parents:
+                    node = node[part]
+                node[last] = value
+            f.attrs["metadata"] = json.dumps(meta)
+
+    return edit
+
+
+def edit_array(group, name, index, value):
+    def edit(path):
+        with h5py.File(path, "a") as f:
+            f[group][name][index] = value
+
+    return edit
+
+
+def widen_and_exceed(path):
+    edit_metadata(**{"robot.joint_upper": [50.0] * 6})(path)
+    edit_array("steps", "actions", 10, np.full(6, 50.0, dtype=np.float32))(path)
+
+
+# case -> (edit of a copy of input a, text the one-line error or the drop reason must contain)
+REFUSED = {
+    "schema_version_99": (edit_metadata(schema_version=99), "schema_version"),
+    "other_robot_hash": (edit_metadata(**{"robot.hash": "0" * 64}), "robot.hash"),
+    "history_10": (edit_metadata(history=10), "history"),
+    "control_hz_zero": (edit_metadata(control_hz=0), "control_hz"),
+    "control_hz_string": (edit_metadata(control_hz="fifty"), "control_hz"),
+    "short_joint_lower": (edit_metadata(**{"robot.joint_lower": [0.0, 1.0]}), "joint_lower"),
+}
+DROPPED = {
+    "nan_state": (edit_array("steps", "states", 5, np.full(30, np.nan, dtype=np.float32)), "NaN"),
+    "widened_range_50_rad": (widen_and_exceed, "outside the joint range"),
+    "negative_length": (edit_array("episodes", "length", 2, -5), "episode length -5"),
+    "duplicate_episode": (edit_array("episodes", "start", 3, 600), "duplicate of episode 2"),
+    "overlapping_episode": (edit_array("episodes", "start", 4, 1150), "overlaps episode 3"),
+}
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def prepared(source, tmp_path, edit):
+    bad = tmp_path / "bad.h5"
+    shutil.copyfile(source[0], bad)
+    edit(bad)
+    return bad, {p: digest(p) for p in (bad, source[1])}
+
+
+@pytest.mark.parametrize("case", sorted(REFUSED))
+@pytest.mark.parametrize("command", ["merge", "train", "data-info"])
+def test_misaligned_metadata_is_refused_everywhere(case, command, source, tmp_path, capsys):
+    edit, text = REFUSED[case]
+    bad, before = prepared(source, tmp_path, edit)
+    out = tmp_path / "out"
+    argv = {
+        "merge": ["merge", bad, source[1], "-o", out],
+        "train": ["train", "--data", bad, "--epochs", "1", "--out", out],
+        "data-info": ["data-info", bad],
+    }[command]
+    code, _, err = run(capsys, *argv)
+    assert code == 2 and text in err and str(bad) in err, err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert not out.exists() and before == {p: digest(p) for p in before}
+
+
+@pytest.mark.parametrize("case", sorted(DROPPED))
+def test_bad_episodes_are_dropped_by_merge_and_refused_by_train(case, source, tmp_path, capsys):
+    edit, text = DROPPED[case]
+    bad, before = prepared(source, tmp_path, edit)
+    code, out, _ = run(capsys, "merge", bad, source[1], "-o", tmp_path / "merged.h5", "--json")
+    report = json.loads(out)
+    assert code == 0 and any(text in d["reason"] for d in report["dropped"]), report["dropped"]
+    code, _, err = run(capsys, "train", "--data", bad, "--epochs", "1", "--out", tmp_path / "run")
+    assert code == 2 and text in err and err.count("\n") == 1 and not (tmp_path / "run").exists()
+    code, _, err = run(capsys, "merge", bad, source[1], "-o", tmp_path / "strict.h5", "--strict")
+    if case in ("negative_length", "duplicate_episode", "overlapping_episode"):
+        assert code == 2 and "strict" in err and not (tmp_path / "strict.h5").exists()
+    assert before == {p: digest(p) for p in before}
+
+
+def test_the_same_input_twice_or_through_a_link_is_refused(source, tmp_path, capsys):
+    link = tmp_path / "link.h5"
+    link.symlink_to(source[0])
+    for inputs in ([source[0], source[0]], [source[0], link]):
+        code, _, err = run(capsys, "merge", *inputs, "-o", tmp_path / "out.h5")
+        assert code == 2 and "given twice" in err and not (tmp_path / "out.h5").exists()
+
+
+def test_train_refuses_a_dataset_too_small_to_validate(tmp_path, capsys):
+    tiny = synthetic_dataset(tmp_path / "tiny.h5", 600, "rl", 0, episode_steps=300)  # two episodes
+    code, _, err = run(capsys, "train", "--data", tiny, "--epochs", "1", "--out", tmp_path / "run")
+    assert code == 2 and "too few for a validation split" in err and "at least 3" in err
+    assert not (tmp_path / "run").exists()
+
+
+def test_unwritable_outputs_are_one_line(source, tmp_path, capsys):
+    folder = tmp_path / "a_folder.h5"
+    folder.mkdir()
+    code, _, err = run(capsys, "merge", *source, "-o", folder, "--overwrite")
+    assert code == 2 and "is a folder" in err
+    not_a_folder = tmp_path / "file.txt"
+    not_a_folder.write_text("x")  # (chmod cannot lock out root, which CI runs as)
+    code, _, err = run(capsys, "merge", *source, "-o", not_a_folder / "out.h5")
+    assert code == 2 and "cannot write" in err and "Traceback" not in err and err.count("\n") == 1
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    array=st.sampled_from([("steps", n) for n in STEP_FIELDS] + [("episodes", n) for n in ("start", "length")]),
+    at=st.integers(0, 200),
+)
+def test_a_flipped_byte_in_any_array_is_caught_naming_it(source, tmp_path, array, at):
+    group, name = array
+    bad = tmp_path / f"flip_{group}_{name}_{at}.h5"
+    shutil.copyfile(source[0], bad)
+    with h5py.File(bad, "r") as f:
+        info = f[group][name].id.get_chunk_info(0)
+    with bad.open("r+b") as f:
+        f.seek(info.byte_offset + at % max(info.size - 4, 1))
+        byte = f.read(1)
+        f.seek(-1, 1)
+        f.write(bytes([byte[0] ^ 0x5A]))
+    from biro_model.data.io import DatasetError, DatasetReader
+
+    with pytest.raises(DatasetError, match=f"{group}/{name} is corrupt"):
+        with DatasetReader(bad) as reader:  # the episode table is read on opening
+            reader.verify()
+    assert EPISODE_FIELDS  # the table columns are checksummed too (start, length above)
