@@ -24,9 +24,9 @@ TERRAINS := flat,slope:deg=10.2,rough,rough_slope,steps,discrete
 demo: $(STAMP)
 	$(BIN)/birodiff model-check
 	$(BIN)/birodiff eval --controller diffusion --controller rl --controller mpc --controller bc \
-	  --terrains $(TERRAINS) --speeds 0.3,1.0 --episodes 2 --duration 10 --out $(OUT)
+	  --terrains $(TERRAINS) --speeds 0.3,1.0 --episodes 2 --duration 10 --out $(OUT) --overwrite
 	$(BIN)/birodiff eval --controller diffusion --terrains $(TERRAINS) --speeds 1.0 --episodes 1 \
-	  --duration 10 --video gif --out $(OUT)/gifs
+	  --duration 10 --video gif --out $(OUT)/gifs --overwrite
 
 test: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .
@@ -45,7 +45,7 @@ TEACHER_RUN ?= runs/teacher
 TEACHER_SEED ?= 0
 teacher: $(STAMP)
 	$(BIN)/birodiff rl-train --seed $(TEACHER_SEED) --out $(TEACHER_RUN)
-	$(BIN)/birodiff ship --kind rl --run $(TEACHER_RUN)/latest.pt --out checkpoints/rl \
+	$(BIN)/birodiff ship --kind rl --run $(TEACHER_RUN)/latest.pt --out checkpoints/rl --overwrite \
 	  --command-line "make teacher (birodiff rl-train --seed $(TEACHER_SEED) --out $(TEACHER_RUN))"
 
 # The recipe of the shipped checkpoints (measured here on 2026-12-16: data 3.5 min; trainings merged
@@ -66,8 +66,8 @@ TRAIN := --epochs 150 --lr 1e-3 --seed 0
 # Train one model and ship it with the exact command in its manifest: $(1) name, $(2) data options,
 # $(3) ship options. `ship` first runs the start-up check (10 robots x 3 s on flat at 0.3 and 1 m/s)
 # and refuses a policy that falls; the BC baseline is shipped with its falls recorded, as a baseline.
-train_and_ship = $(BIN)/birodiff train $(2) $(TRAIN) --out $(RUNS)/$(1) && \
-  $(BIN)/birodiff ship --run $(RUNS)/$(1) --out checkpoints/$(1) $(3) \
+train_and_ship = $(BIN)/birodiff train $(2) $(TRAIN) --out $(RUNS)/$(1) --overwrite && \
+  $(BIN)/birodiff ship --run $(RUNS)/$(1) --out checkpoints/$(1) --overwrite $(3) \
     --command-line "make checkpoints (birodiff train $(2) $(TRAIN) --out $(RUNS)/$(1))"
 checkpoints: data
 	$(call train_and_ship,diffusion_merged,--data $(DATA)/merged.h5)
@@ -84,10 +84,10 @@ CONTROLLERS := --controller diffusion --controller diffusion_rl --controller dif
 TABLE_OUT ?= docs/results/table
 table: $(STAMP)
 	$(BIN)/birodiff eval $(CONTROLLERS) --terrains flat,slope:deg=5.7,slope:deg=10.2,$(TERRAINS_UNSEEN) \
-	  --speeds 0.3,1.0 --episodes $(EPISODES) --duration 60 --sweep slope:deg=12..24:2 --out $(TABLE_OUT)
+	  --speeds 0.3,1.0 --episodes $(EPISODES) --duration 60 --sweep slope:deg=12..24:2 --out $(TABLE_OUT) --overwrite
 gifs: $(STAMP)
 	$(BIN)/birodiff eval --controller diffusion --terrains $(TERRAINS) --speeds 1.0 --episodes 1 \
-	  --duration 6 --video gif --out docs/results/gifs
+	  --duration 6 --video gif --out docs/results/gifs --overwrite
 TERRAINS_UNSEEN := rough,rough_slope,steps,discrete
 
 .PHONY: install demo test test-fast teacher data checkpoints table gifs

@@ -141,7 +141,9 @@ def train(
 
     start_epoch, rows, best, wall_before = 0, [], float("inf"), 0.0
     if resume:
-        _, _, _, info, payload = checkpoint.load(resume, use_ema=False)
+        resume_kind, _, _, info, payload = checkpoint.load(resume, use_ema=False)
+        if resume_kind != kind:
+            raise ConfigError(f"{resume}: a {resume_kind} run, resumed as --kind {kind}")
         net.load_state_dict(payload["model"])
         if ema is not None and "ema" in payload:
             ema.load_state_dict(payload["ema"])

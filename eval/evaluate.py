@@ -17,7 +17,9 @@ from tqdm import tqdm
 
 from biro_model.controller import Controller
 from biro_model.episodes import walk_cell
+from biro_model.errors import ConfigError
 from biro_model.perturbations import Perturbations
+from biro_model.terrain_spec import parse_terrain
 from biro_model.walk_batch import WalkConfig
 
 # Named terrain sets of ``birodiff eval --terrains``. "paper": the evaluation set of the paper's
@@ -28,6 +30,7 @@ TERRAIN_SETS = {
     "paper": ("flat", "slope:deg=5.7", "slope:deg=10.2", "rough", "rough_slope", "steps", "discrete"),
 }
 PAPER_SWEEP = "slope:deg=12..24:2"  # the hardest slope survived, with the "paper" set
+MAX_SPEED = 1.5  # m/s: the command range evaluated (the teachers trained up to 1.2)
 
 
 @dataclass(frozen=True)
@@ -39,6 +42,19 @@ class EvalConfig:
     seed: int = 0
     perturb: Perturbations = Perturbations()
     warmup_s: float = 2.0  # speed statistics skip the start-up transient
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise ConfigError(f"eval --episodes: expected >= 1, found {self.episodes}")
+        if self.duration <= 0:
+            raise ConfigError(f"eval --duration: expected > 0 s, found {self.duration}")
+        if not self.terrains or not self.speeds:
+            raise ConfigError("eval: expected at least one terrain and one speed")
+        for speed in self.speeds:
+            if not -MAX_SPEED <= speed <= MAX_SPEED:
+                raise ConfigError(f"eval --speeds: {speed:g} m/s is outside the robot's command range +-{MAX_SPEED:g}")
+        for terrain in self.terrains:
+            parse_terrain(terrain)  # a typo fails here, before any work
 
 
 def run_cell(

@@ -78,12 +78,18 @@ class TuneConfig:
     def __post_init__(self) -> None:
         if not self.cells:
             raise ConfigError("TuneConfig.cells: expected at least one (terrain, speed) cell")
-        if self.population < self.restarts + 1 or self.trials < 1 or self.episodes < 1 or self.duration <= 0:
+        if self.population < self.restarts + 1:
             raise ConfigError(
-                f"TuneConfig: expected population > restarts, trials >= 1, episodes >= 1, duration > 0; found "
-                f"population {self.population}, restarts {self.restarts}, trials {self.trials}, "
-                f"episodes {self.episodes}, duration {self.duration}"
+                f"mpc-tune --population: expected >= {self.restarts + 1} (each generation keeps {self.restarts} "
+                f"uniform restarts besides its mutants), found {self.population}"
             )
+        for name, ok in (
+            ("trials", self.trials >= 1),
+            ("episodes", self.episodes >= 1),
+            ("duration", self.duration > 0),
+        ):
+            if not ok:
+                raise ConfigError(f"mpc-tune --{name}: expected > 0, found {getattr(self, name)}")
 
 
 def encode(config: MPCConfig) -> np.ndarray:

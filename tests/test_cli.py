@@ -1,10 +1,14 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import imageio.v2 as imageio
+import pytest
 
 from eval.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_terrain_render_writes_a_png(tmp_path):
@@ -152,3 +156,59 @@ def test_every_cli_default_is_its_config_dataclass_default():
     for argv, expected in checks.items():
         parsed = _defaults(*argv)
         assert {k: parsed[k] for k in expected} == expected, argv[0]
+
+
+RL = "checkpoints/rl/policy.pt"
+DIFFUSION = "checkpoints/diffusion_merged/policy.pt"
+# A user's mistakes, each to end in one line on stderr and exit code 2, with nothing written.
+MISTAKES = {
+    "eval_episodes_0": (["eval", "--controller", "stand", "--episodes", "0"], "--episodes"),
+    "eval_episodes_negative": (["eval", "--controller", "stand", "--episodes", "-1"], "--episodes"),
+    "eval_duration_negative": (["eval", "--controller", "stand", "--duration", "-3"], "--duration"),
+    "eval_speed_outside_range": (["eval", "--controller", "stand", "--speeds", "5"], "command range"),
+    "eval_bad_terrain": (["eval", "--controller", "stand", "--terrains", "lava"], "lava"),
+    "eval_bad_sweep": (["eval", "--controller", "stand", "--sweep", "slope"], "--sweep"),
+    "steps_not_a_number": (["eval", "--controller", "diffusion?steps=abc"], "steps"),
+    "unknown_option": (["eval", "--controller", "diffusion?temperature=2"], "unknown option"),
+    "rl_checkpoint_as_diffusion": (["eval", "--controller", f"diffusion:{RL}"], "a rl checkpoint, expected diffusion"),
+    "diffusion_checkpoint_as_rl": (["eval", "--controller", f"rl:{DIFFUSION}"], "a diffusion checkpoint, expected rl"),
+    "not_a_checkpoint": (["eval", "--controller", "diffusion:README.md"], "not a readable checkpoint"),
+    "missing_checkpoint": (["eval", "--controller", "bc:nowhere.pt"], "no such checkpoint"),
+    "train_epochs_negative": (["train", "--data", "D", "--epochs", "-2"], "epochs"),
+    "train_batch_0": (["train", "--data", "D", "--batch", "0"], "batch_size"),
+    "train_lr_negative": (["train", "--data", "D", "--lr", "-1"], "lr"),
+    "demos_noise_negative": (["rl-demos", "--action-noise", "-1"], "action_noise"),
+    "demos_envs_0": (["rl-demos", "--envs", "0"], "num_envs"),
+    "demos_steps_0": (["rl-demos", "--steps", "0"], "steps_per_cell"),
+    "tune_population_2": (["mpc-tune", "--population", "2"], "--population"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(MISTAKES))
+def test_a_users_mistake_is_one_line_and_writes_nothing(case, tmp_path, capsys, monkeypatch):
+    from biro_model.data.synthetic import synthetic_dataset
+
+    monkeypatch.chdir(ROOT)
+    data = synthetic_dataset(tmp_path / "d.h5", 3000, "rl", 0, episode_steps=300)
+    argv, text = MISTAKES[case]
+    out = tmp_path / "out"
+    argv = [str(data) if a == "D" else a for a in argv] + ["--out", str(out)]
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2 and text in err, err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_train_resume_as_another_kind_and_an_existing_out_are_refused(tmp_path, capsys):
+    from biro_model.data.synthetic import synthetic_dataset
+
+    data = synthetic_dataset(tmp_path / "d.h5", 3000, "rl", 0, episode_steps=300)
+    out = tmp_path / "run"
+    assert main(["train", "--data", str(data), "--epochs", "1", "--batch", "500", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["train", "--data", str(data), "--epochs", "1", "--out", str(out)]) == 2
+    assert "--resume" in capsys.readouterr().err
+    resume = ["train", "--data", str(data), "--epochs", "2", "--kind", "bc", "--resume", str(out / "latest.pt")]
+    assert main([*resume, "--out", str(out)]) == 2
+    assert "a diffusion run, resumed as --kind bc" in capsys.readouterr().err

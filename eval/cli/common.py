@@ -47,3 +47,15 @@ def spec_values(
         parse_terrain(spec)
         out.append((spec, value))
     return tuple(out)
+
+
+def fresh_output(path, overwrite: bool, allowed: str = "--overwrite") -> None:
+    """Refuse an existing non-empty output folder (or an existing file) unless ``overwrite``."""
+    from pathlib import Path
+
+    path = Path(path)
+    if overwrite or not path.exists():
+        return
+    if path.is_dir() and not any(path.iterdir()):
+        return
+    raise ConfigError(f"{path}: exists and is not empty (pass {allowed} to write into it)")

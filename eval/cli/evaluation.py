@@ -7,7 +7,7 @@ import json
 import os
 import sys
 
-from eval.cli.common import floats, specs
+from eval.cli.common import floats, fresh_output, specs
 
 
 def _eval(args) -> int:
@@ -17,6 +17,7 @@ def _eval(args) -> int:
     from eval.controllers import parse_controller
     from eval.evaluate import PAPER_SWEEP, TERRAIN_SETS, EvalConfig, evaluate
 
+    fresh_output(args.out, args.overwrite)
     controllers = dict(parse_controller(spec, args.seed) for spec in args.controller)
     terrains = TERRAIN_SETS.get(args.terrains) or specs(args.terrains)
     config = EvalConfig(
@@ -117,6 +118,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="a video of episode 0 of every cell under OUT/videos (mp4, or gif)",
     )
     p.add_argument("--workers", type=int, default=0, help="cells in parallel processes (0: one per core)")
+    p.add_argument("--overwrite", action="store_true", help="write into an existing non-empty --out")
     p.add_argument("--out", required=True)
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_eval)

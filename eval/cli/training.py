@@ -6,7 +6,7 @@ import argparse
 import json
 
 from biro_model.errors import ConfigError
-from eval.cli.common import floats, specs
+from eval.cli.common import floats, fresh_output, specs
 
 
 def _train(args) -> int:
@@ -22,6 +22,10 @@ def _train(args) -> int:
         ema_decay=args.ema,
         obs_noise=args.obs_noise,
     )
+    if not args.resume:
+        fresh_output(args.out, args.overwrite, "--resume OUT/latest.pt to continue, or --overwrite")
+    if args.resume and args.init:
+        raise ConfigError("train: --resume continues a run, --init starts a new one from weights; give one")
     summary = train(
         args.data, args.out, config, kind=args.kind, resume=args.resume, progress=not args.json, init=args.init
     )
@@ -79,6 +83,7 @@ def _ship(args) -> int:
             raise ConfigError("ship: expected --run, or --evaluation with --controller to update a manifest")
         print(f"wrote {add_evaluation(args.out, args.evaluation, args.controller)}")
         return 0
+    fresh_output(args.out, args.overwrite)
     if args.kind == "rl":
         out = ship_rl(args.run_path, args.out, args.command_line)
         if args.evaluation:
@@ -129,6 +134,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True)
     p.add_argument("--resume", help="continue this run's checkpoint (OUT/latest.pt)")
     p.add_argument("--init", metavar="CKPT", help="fine-tune from this checkpoint's weights and normaliser")
+    p.add_argument("--overwrite", action="store_true", help="train into an existing non-empty --out")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_train)
 
@@ -159,6 +165,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("ship", help="make a shipped checkpoint folder (policy + manifest) from a run")
     p.add_argument("--run", dest="run_path", help="training folder (its best.pt) or a .pt (rl: model_N.pt)")
     p.add_argument("--out", required=True, help="the shipped folder, e.g. checkpoints/diffusion_merged")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing shipped folder")
     p.add_argument("--kind", choices=["diffusion", "rl"], default="diffusion", help="diffusion covers bc too")
     p.add_argument("--command-line", default="", help="the command that trained the run, for the manifest")
     p.add_argument("--evaluation", help="an eval results.json whose cells go into the manifest")
