@@ -8,6 +8,7 @@ the writer finished without an exception; otherwise the temporary file is remove
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from collections.abc import Iterator
@@ -38,6 +39,22 @@ def write_text(path: str | Path, text: str) -> Path:
     return Path(path)
 
 
+def finite(value):
+    """``value`` with every NaN or infinite float replaced by None (JSON has no such numbers)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite(v) for v in value]
+    return value
+
+
+def json_text(payload, **options) -> str:
+    """Valid JSON (no NaN or Infinity tokens): non-finite numbers become null."""
+    return json.dumps(finite(payload), allow_nan=False, **{"indent": 2, **options})
+
+
 def write_json(path: str | Path, payload) -> Path:
-    """JSON with two-space indents and a final newline."""
-    return write_text(path, json.dumps(payload, indent=2) + "\n")
+    """JSON with two-space indents and a final newline; non-finite numbers become null."""
+    return write_text(path, json_text(payload) + "\n")

@@ -127,7 +127,7 @@ class EpisodeMetrics:
 
     def episodes(self) -> list[dict]:
         """Per robot: survival_s, survived, distance_m, speed_mean, speed_error_mean, fall_cause.
-        A robot with no live step after the warm-up has no speed: speed_mean 0 and error = the command."""
+        A robot with no live step after the warm-up has no speed: speed_mean and its error are None."""
         rows = []
         for i in range(len(self.survival)):
             counted = self.counted[i]
@@ -136,8 +136,8 @@ class EpisodeMetrics:
                     "survival_s": float(self.survival[i]),
                     "survived": bool(self.cause[i] == 0),
                     "distance_m": float(self.last_x[i] - self.start_x[i]),
-                    "speed_mean": float(self.speed_sum[i] / counted) if counted else 0.0,
-                    "speed_error_mean": float(self.error_sum[i] / counted) if counted else float(self.speed),
+                    "speed_mean": float(self.speed_sum[i] / counted) if counted else None,
+                    "speed_error_mean": float(self.error_sum[i] / counted) if counted else None,
                     "fall_cause": FALL_CAUSES[self.cause[i]] or "none",
                 }
             )

@@ -21,7 +21,7 @@ class DiffusionConfig:
     steps: int = 60  # DDPM steps T
     # Linear betas. The paper's 1e-4..0.02 over 60 steps leaves alpha_bar_T = 0.55 (training never
     # sees pure noise, sampling starts from it). DDPM's 1e-4..0.02 was tuned for T = 1000; scaling
-    # both ends by 1000 / T keeps the same total noise: alpha_bar_T = 4e-6 for T = 60.
+    # both ends by 1000 / T keeps the same total noise: alpha_bar_T = 1.1e-5 for T = 60 (tested).
     beta_start: float = 1e-4
     beta_end: float = 0.02
     beta_scale_to: int = 1000  # betas are scaled by beta_scale_to / steps (0 = unscaled, the paper's)

@@ -1,4 +1,5 @@
-"""The fast batch-1 path for control: the same network and numbers, one fused compiled loop.
+"""The fast sampling path for control, for one robot or a batch of up to 128: the same network and
+numbers as the PyTorch reference, one fused compiled loop.
 
 Per network (once):  E[t] = W1_e @ emb(t) + b1 for all T steps  (the time embedding's share of
                      the denoiser's first layer), the schedule's per-step coefficients.

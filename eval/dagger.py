@@ -227,6 +227,7 @@ def dagger(
             for c in cells:
                 log(
                     f"  {c['terrain']} @ {c['speed']:g} m/s: {c['success_rate']:.0%} walked, "
-                    f"mean {c['survival_mean_s']:.1f} s, speed {c['speed_mean']:.2f} m/s"
+                    f"mean {c['survival_mean_s']:.1f} s, speed "
+                    + ("n/a" if c["speed_mean"] is None else f"{c['speed_mean']:.2f} m/s")
                 )
     return {"out_dir": str(out), "student": current, "rounds": run.state["rounds"]}

@@ -75,6 +75,12 @@ def run_cell(
     return episodes
 
 
+def _mean_known(values: list[float | None]) -> float | None:
+    """The mean of the episodes that have the value (a speed needs a live step after the warm-up)."""
+    known = [v for v in values if v is not None]
+    return float(np.mean(known)) if known else None
+
+
 def cell_metrics(episodes: list[dict]) -> dict:
     survival = np.array([e["survival_s"] for e in episodes])
     return {
@@ -82,8 +88,8 @@ def cell_metrics(episodes: list[dict]) -> dict:
         "success_rate": float(np.mean([e["survived"] for e in episodes])),
         "survival_mean_s": float(survival.mean()),
         "survival_min_s": float(survival.min()),
-        "speed_mean": float(np.mean([e["speed_mean"] for e in episodes])),
-        "speed_error_mean": float(np.mean([e["speed_error_mean"] for e in episodes])),
+        "speed_mean": _mean_known([e["speed_mean"] for e in episodes]),
+        "speed_error_mean": _mean_known([e["speed_error_mean"] for e in episodes]),
         "fall_causes": sorted({e["fall_cause"] for e in episodes if e["fall_cause"] != "none"}),
     }
 

@@ -39,6 +39,7 @@ class Preset:
     eval_terrains: tuple[str, ...]
     eval_speeds: tuple[float, ...] = (0.3, 1.0)
     noise_backoff: float | None = None  # RecordConfig.noise_backoff_fall_rate of both teachers' demos
+    note: str = ""  # printed with the results
 
 
 PRESETS = {
@@ -52,6 +53,7 @@ PRESETS = {
         eval_duration=3.0,
         eval_terrains=("flat",),
         eval_speeds=(0.3,),
+        note="smoke checks that every stage runs (seconds of data, 2 epochs): its policy is not expected to walk",
     ),
     # The shipped checkpoints' scale (250,000 pairs, 150 epochs) with a short evaluation. Smaller
     # recipes measured worse: 30 epochs on 4,000 steps per cell fell at once everywhere, 100 epochs

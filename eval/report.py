@@ -33,6 +33,15 @@ PAPER_TABLE = {
 KINDS = ("flat", "slope", "rough", "rough_slope", "steps", "discrete")
 
 
+def _num(value: float | None) -> str:
+    """A table entry: three decimals, or n/a for a missing value (no speed before the warm-up)."""
+    return "n/a" if value is None else f"{value:.3f}"
+
+
+def _or_nan(value: float | None) -> float:
+    return np.nan if value is None else value
+
+
 def write_outputs(results: dict, out: str | Path) -> dict[str, Path]:
     """results.json, table.md and results.png in ``out`` (each written atomically)."""
     out = Path(out)
@@ -149,8 +158,8 @@ def table_markdown(results: dict) -> str:
     for c in cells:
         lines.append(
             f"| {c['controller']} | {c['terrain']} | {c['speed']:g} | {c['success_rate']:.0%} | "
-            f"{c['survival_mean_s']:.1f} / {c['survival_min_s']:.1f} | {c['speed_mean']:.3f} | "
-            f"{c['speed_error_mean']:.3f} |"
+            f"{c['survival_mean_s']:.1f} / {c['survival_min_s']:.1f} | {_num(c['speed_mean'])} | "
+            f"{_num(c['speed_error_mean'])} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -172,7 +181,7 @@ def plot_results(results: dict, path: Path) -> Path:
         for k, name in enumerate(controllers):
             pick = {c["terrain"]: c for c in cells if c["controller"] == name and c["speed"] == speed}
             surv = [pick[t]["survival_mean_s"] if t in pick else np.nan for t in terrains]
-            err = [pick[t]["speed_error_mean"] if t in pick else np.nan for t in terrains]
+            err = [_or_nan(pick[t]["speed_error_mean"]) if t in pick else np.nan for t in terrains]
             axes[row, 0].bar(x + k * width, surv, width, label=name)
             axes[row, 1].bar(x + k * width, err, width, label=name)
         for col, title in enumerate(["mean survival (s)", "speed-tracking error (m/s)"]):

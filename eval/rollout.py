@@ -1,9 +1,8 @@
 """A short closed-loop rollout of a simple controller, with an optional video.
 
-The only controller before the teachers exist is ``stand``: hold the default pose under the joint
-PD. Bolt has point feet, so the support is a line and it cannot stand without a controller that
-steps: this rollout shows that honestly (it falls within about a second) and is the baseline every
-walking controller must beat.
+``birodiff rollout`` runs ``stand``: hold the default pose under the joint PD. Bolt has point feet,
+so the support is a line and it cannot stand without a controller that steps: this rollout shows
+that (it falls within about a second), the baseline every walking controller must beat.
 """
 
 from __future__ import annotations

@@ -20,7 +20,7 @@ class MPCConfig:
     max_step_lateral: float = 0.22  # m
     min_step_lateral: float = 0.05  # m: the swing foot stays on its own side (no leg-leg collision model)
     # Cost weights of the step QP: weight_offset / weight_step sets how hard the DCM offset is
-    # corrected in one step (1000 was near dead-beat and alternated long and short steps uphill).
+    # corrected in one step. How each value here was found: docs/mpc_teacher_gains.md.
     weight_step: float = 1.0
     weight_time: float = 37.3
     weight_offset: float = 478.0
@@ -29,8 +29,7 @@ class MPCConfig:
     # m above the terrain under the base: straighter stance legs than the default pose, so the
     # knee (2.7 N m limit) carries the body uphill at 1 m/s without saturating for long.
     base_height: float = 0.366
-    # deg, desired base pitch (+ nose down). The search's value; the RL teacher leans back 2-4 deg
-    # too (measured), and with the other gains 0 and -2 deg walk the 1 m/s slopes as well (4 x 25 s).
+    # deg, desired base pitch (+ nose down)
     base_pitch_deg: float = -4.46
     # Whole-body QP tasks: PD gains (1/s^2, 1/s) and weights
     kp_base_height: float = 56.2
@@ -51,26 +50,20 @@ class MPCConfig:
     touchdown_fraction: float = 0.4  # contact after this share of the step ends the swing early
     ik_iterations: int = 3
     # Kd qd_ref feed-forward share on the swing leg: the PD then tracks the swing's rate instead of
-    # damping it to a lag (1.0 with the tuned gains; it measured worse with the earlier ones).
+    # damping it to a lag.
     damping_compensation: float = 1.0
     swing_lead: float = 1.0  # the swing reference lands at this share of the step
-    # m/s^2: the command is ramped (a step to 1 m/s from rest falls). The operator's own ramp
-    # (biro_model.operator.ACCELERATION), so demos do not lag their command; the search's 0.32 and
-    # 0.5, 0.7, 1.0 all walked every hard cell (4 x 25 s).
+    # m/s^2: the command is ramped (a step to 1 m/s from rest falls), as the operator ramps it
+    # (biro_model.operator.ACCELERATION), so demos do not lag their command.
     max_acceleration: float = 1.0
-    # 1/s, outer-loop integral gain on the forward-speed error (1.0 overshot to 1.5 m/s and fell at
-    # 1 m/s on flat ground once the contact was stiff: the ramp's lag winds the integral up).
+    # 1/s, outer-loop integral gain on the forward-speed error (a high gain winds up on the ramp's lag).
     speed_integral: float = 0.3
     speed_filter_s: float = 0.4  # s, time constant of the measured-speed filter (a stride)
     speed_bias_max: float = 0.6  # m/s
     dcm_from_base: bool = True  # DCM from the base's motion (True) or the whole-body CoM (False)
-    # The foot that swings first from rest. The shipped RL teacher lifts the right one first (every
-    # demo episode), so merged demos recorded with "left" hold two modes for one observation at
-    # rest: `merge` warns. Measured (start-up check, eval/startup.py): merged trainings on such data
-    # fell at start in 4 of 5 (the recipe's data, seeds 0 and 1: 1 of 2; three data variants: 3 of
-    # 3), on "right" data in 0 of 2 seeds. The shipped checkpoints were trained on "left" data (the
-    # best draw measured on unseen terrain), so the recipe keeps "left"; `mpc-demos --config` with
-    # {"first_swing": "right"} records the other.
+    # The foot that swings first from rest. Demos of two teachers that start with different feet hold
+    # two modes for one observation at rest (`merge` warns); `mpc-demos --config` with
+    # {"first_swing": "right"} records the other foot.
     first_swing: str = "left"
 
     def __post_init__(self) -> None:

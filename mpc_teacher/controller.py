@@ -63,9 +63,10 @@ def _rot_z(yaw: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def swing_reference(state: GaitState, ground: float, lead: float = 1.0):
-    """Swing foot (position, velocity, acceleration): smoothstep in the plane, a sine arc in height,
-    timed to arrive at ``lead`` of the step (the soft joint PD lags its reference)."""
+def swing_reference(state: GaitState, lead: float = 1.0):
+    """Swing foot (position, velocity, acceleration, phase): a smoothstep from lift-off to the target
+    in all three coordinates, timed to arrive at ``lead`` of the step (the soft joint PD lags its
+    reference); the caller adds the height arc over it."""
     T = max(state.duration * lead, 1e-3)
     phase = min(state.t / T, 1.0)
     s = 3 * phase**2 - 2 * phase**3
@@ -75,7 +76,7 @@ def swing_reference(state: GaitState, ground: float, lead: float = 1.0):
     pos = state.lift_off + delta * s
     vel = delta * ds
     acc = delta * dds
-    return pos, vel, acc, phase, ground
+    return pos, vel, acc, phase
 
 
 class MPCController:
@@ -193,7 +194,7 @@ class MPCController:
         ground_target = self._height(*target_xy)
         st.target = np.array([target_xy[0], target_xy[1], ground_target])
         st.duration = max(plan.duration, st.t + self.control_dt)
-        pos, vel, acc, phase, _ = swing_reference(st, ground_target, c.swing_lead)
+        pos, vel, acc, phase = swing_reference(st, c.swing_lead)
         lift_ground = st.lift_off[2]
         apex = c.swing_height + max(lift_ground, ground_target) - (lift_ground + (ground_target - lift_ground) * phase)
         pos = pos.copy()
@@ -214,10 +215,10 @@ class MPCController:
         plan_feet[st.swing] = pos
         base_des = np.array([qpos[0], qpos[1], base_z])
         q_plan = self.body.inverse_kinematics(q, base_des, rot_des, plan_feet)
-        # PD torque = Kp (target - q) - Kd qd: fold in the QP torque and cancel the damping at the
-        # joint velocity predicted for the middle of the control interval.
-        # The swing leg's joint-rate reference (from the foot's): the PD then tracks position AND rate,
-        # Kp (q_plan - q) + Kd (qd_ref - qd) + tau, instead of damping the swing to a lag.
+        # The joint PD applies Kp (target - q) - Kd qd. With target = q_plan + (tau + k Kd qd_ref) / Kp
+        # (k = damping_compensation) it applies Kp (q_plan - q) + tau + Kd (k qd_ref - qd): the QP
+        # torque rides on the plan, and the swing leg tracks its joint-rate reference qd_ref (from the
+        # foot's) instead of being damped into a lag.
         qd_ref = np.zeros(6)
         if result.foot_jacobians is not None:
             legs = slice(3 * st.swing, 3 * st.swing + 3)

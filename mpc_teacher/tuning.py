@@ -132,7 +132,7 @@ def score(config: MPCConfig, tune: TuneConfig) -> dict:
         metrics, _ = walk_cell(MPCController(tune.episodes, config), walk, tune.episodes, speed, tune.eval_seed)
         episodes = metrics.episodes()
         survival = np.array([e["survival_s"] for e in episodes])
-        speed_mean = np.array([e["speed_mean"] for e in episodes])
+        speed_mean = np.array([e["speed_mean"] or 0.0 for e in episodes])  # no speed: no tracking
         s = cell_score(survival, speed_mean, tune.duration, speed)
         total += s
         cells.append(

@@ -33,7 +33,7 @@ class RewardScales:
     feet_slip: float = -0.2
     # A foot that travels while low (under foot_clearance_target) costs |v_xy| x the deficit: the
     # swing lifts, then travels, then drops. With it the teacher climbs steps at 1 m/s, which it never
-    # trained on, at a cost on rough ground at 1 m/s (README, "The RL teacher's swing").
+    # trained on, at a cost on rough ground at 1 m/s (docs/2026-12-16-rl-teacher-swing.md).
     feet_clearance: float = -4.0
     feet_crossing: float = -50.0
     hip_abduction: float = -0.5

@@ -31,7 +31,7 @@ SMALL_CONTRACT = DiffusionConfig(
 
 
 def test_terminal_alpha_bar_is_near_zero_and_the_paper_schedule_is_not():
-    assert make_schedule(DiffusionConfig()).alpha_bar[-1] < 1e-3
+    assert make_schedule(DiffusionConfig()).alpha_bar[-1] == pytest.approx(1.1e-5, rel=0.01)
     paper = make_schedule(DiffusionConfig(beta_scale_to=0))
     assert paper.alpha_bar[-1] == pytest.approx(0.545, abs=0.01)  # the trap the field notes describe
 

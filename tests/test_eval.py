@@ -148,3 +148,28 @@ def test_robustness_compares_each_controller_with_the_first_cell_by_cell(tmp_pat
     assert "below in flat@0.3" in (tmp_path / "table.md").read_text()
     fake = [dict(rows[("none", "rl")], controller="x", survived=3)]
     assert summarise(fake + [rows[("none", "rl")]], "rl")[0]["cells_below_baseline"] == []
+
+
+class _ToyController:
+    """A new policy kind: the default pose plus a small sway (it falls like stand)."""
+
+    name = "toy"
+
+    def reset(self, ids):
+        pass
+
+    def act(self, observations, info=None):
+        return StandController().act(observations) + 0.01
+
+
+def test_a_registered_controller_kind_runs_through_the_cli(tmp_path, capsys):
+    from eval.controllers import REGISTRY, ControllerKind, register
+
+    register("toy", ControllerKind(lambda path, options, seed: _ToyController(), help="a test's toy"))
+    try:
+        argv = ["eval", "--controller", "toy", "--terrains", "flat", "--speeds", "0.3", "--episodes", "2"]
+        assert main([*argv, "--duration", "1", "--workers", "1", "--out", str(tmp_path), "--json"]) == 0
+        cells = json.loads(capsys.readouterr().out)["cells"]
+        assert [c["controller"] for c in cells] == ["toy"] and cells[0]["episodes"] == 2
+    finally:
+        REGISTRY.pop("toy")

@@ -9,6 +9,7 @@ Ctrl-C ends with exit code 130 and one line.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from biro_model.data.io import DatasetError
@@ -17,6 +18,13 @@ from biro_model.provenance import code_revision, package_version
 from eval.cli import bench, data, evaluation, model, teachers, training
 
 GROUPS = (model, data, teachers, training, evaluation, bench)
+# What an interrupted job kept, and how it goes on (every job writes its artefacts atomically).
+RESUME = {
+    "train": "checkpoints up to the last save are kept: continue with --resume OUT/latest.pt",
+    "rl-train": "checkpoints up to the last save are kept: continue with --resume OUT/latest.pt",
+    "dagger": "finished stages are kept: the same command continues after them",
+    "mpc-tune": "finished generations are in OUT/trials.jsonl and OUT/best.json",
+}
 
 
 class _Version(argparse.Action):
@@ -49,8 +57,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         if args.debug:
             raise
-        print(f"birodiff {args.command}: interrupted", file=sys.stderr)
+        hint = RESUME.get(args.command, "nothing half-written was left in place")
+        print(f"birodiff {args.command}: interrupted; {hint}", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the output was piped into a reader that stopped (head)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
+
+from biro_model.atomic import json_text
 
 
 def _bench(args) -> int:
@@ -33,7 +34,7 @@ def _bench(args) -> int:
 
         result = bench_rl(num_envs=args.envs or 1024, seed=args.seed)
     if args.json:
-        print(json.dumps(result, indent=2))
+        print(json_text(result, indent=2))
     else:
         for key, value in result.items():
             print(f"{key:32s} {value:,.3f}" if isinstance(value, float) else f"{key:32s} {value}")

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
+from biro_model.atomic import json_text
 from biro_model.data.io import DatasetError
 from eval.cli.common import floats, specs
 
@@ -20,7 +20,7 @@ def _merge(args) -> int:
         print(f"warning: {warning}", file=sys.stderr)
     if args.json:
         print(
-            json.dumps(
+            json_text(
                 {
                     "output": report.output,
                     "episodes": report.episodes,
@@ -57,7 +57,7 @@ def _data_info(args) -> int:
         summary["complete"] = reader.metadata["complete"]
         summary["source"] = reader.metadata["source"]
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(json_text(summary, indent=2))
     else:
         print(format_summary(summary))
     return 0
@@ -112,7 +112,7 @@ def _rl_demos(args) -> int:
 
 def _print_record_report(report: dict, as_json: bool) -> None:
     if as_json:
-        print(json.dumps(report, indent=2))
+        print(json_text(report, indent=2))
         return
     print(f"wrote {report['path']}: {report['steps']} steps")
     for cell in report["short_cells"]:

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 
+from biro_model.atomic import json_text
 from eval.cli.common import floats, fresh_output, specs
 
 
@@ -48,7 +48,7 @@ def _print_results(results: dict, out, as_json: bool) -> int:
 
     paths = write_outputs(results, out)
     if as_json:
-        print(json.dumps({"cells": results["cells"], "out": str(out)}, indent=2))
+        print(json_text({"cells": results["cells"], "out": str(out)}, indent=2))
     else:
         print(table_markdown(results))
         print("wrote " + ", ".join(str(p) for p in paths.values()))
@@ -83,7 +83,7 @@ def _robustness(args) -> int:
     out = Path(args.out)
     write_json(out / "results.json", result)
     write_text(out / "table.md", table_markdown(result))
-    print(json.dumps(result, indent=2) if args.json else table_markdown(result))
+    print(json_text(result, indent=2) if args.json else table_markdown(result))
     return 0
 
 

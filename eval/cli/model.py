@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
+
+from biro_model.atomic import json_text
 
 
 def _model_check(args) -> int:
@@ -12,7 +13,7 @@ def _model_check(args) -> int:
     rows = run_model_check(configurations=args.configs, seed=args.seed)
     ok = all(r.ok for r in rows)
     if args.json:
-        print(json.dumps({"ok": ok, "checks": [dict(vars(r), ok=r.ok) for r in rows]}, indent=2))
+        print(json_text({"ok": ok, "checks": [dict(vars(r), ok=r.ok) for r in rows]}, indent=2))
     else:
         print(format_rows(rows))
         print("\nPinocchio and MuJoCo agree." if ok else "\nMISMATCH between Pinocchio and MuJoCo.")
@@ -33,7 +34,7 @@ def _rollout(args) -> int:
 
     result = rollout_stand(args.terrain, args.seconds, args.seed, args.video)
     if args.json:
-        print(json.dumps(as_dict(result), indent=2))
+        print(json_text(as_dict(result), indent=2))
     else:
         print(
             f"stand on {args.terrain}: survived {result.survival_s:.2f} s of {args.seconds} s, "

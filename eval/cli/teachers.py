@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
 
+from biro_model.atomic import json_text
 from eval.cli.common import spec_values
 
 
@@ -32,7 +32,7 @@ def _rl_train(args) -> int:
     )
     summary = train(config, progress=not args.json)
     print(
-        json.dumps(summary, indent=2, default=str)
+        json_text(summary, default=str)
         if args.json
         else f"done: {summary['out_dir']}, {summary['iterations']} iterations, {summary['wall_s']:.0f} s"
     )
@@ -55,7 +55,7 @@ def _mpc_tune(args) -> int:
     )
     summary = tune(config, args.out, load_config(args.start) if args.start else None, progress=not args.json)
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(json_text(summary, indent=2))
     else:
         cells = ", ".join(
             f"{c['terrain']}@{c['speed']:g}: {c['survival_share']:.0%} alive, {c['speed_mean']:.2f} m/s"

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
 
+from biro_model.atomic import json_text
 from biro_model.errors import ConfigError
 from eval.cli.common import floats, fresh_output, specs
 
@@ -29,7 +29,7 @@ def _train(args) -> int:
     summary = train(
         args.data, args.out, config, kind=args.kind, resume=args.resume, progress=not args.json, init=args.init
     )
-    print(json.dumps(summary, indent=2) if args.json else f"done: {summary}")
+    print(json_text(summary, indent=2) if args.json else f"done: {summary}")
     return 0
 
 
@@ -69,7 +69,7 @@ def _dagger(args) -> int:
         log=(lambda *a, **k: None) if args.json else print,
     )
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(json_text(summary, indent=2))
     else:
         print(f"done: {summary['out_dir']}; final student {summary['student']}")
     return 0
@@ -104,11 +104,15 @@ def _pipeline(args) -> int:
 
     results = run_pipeline(args.preset, args.out, seed=args.seed, progress=not args.json)
     if args.json:
-        print(json.dumps({"cells": results["cells"], "pipeline": results["pipeline"]}, indent=2, default=str))
+        print(json_text({"cells": results["cells"], "pipeline": results["pipeline"]}, indent=2, default=str))
     else:
         print(table_markdown(results))
         print(describe(results["pipeline"]["startup_check"]))
         print(f"pipeline {args.preset}: {results['pipeline']['total_s']:.0f} s, outputs in {args.out}")
+        from eval.pipeline import PRESETS
+
+        if PRESETS[args.preset].note:
+            print(f"note: {PRESETS[args.preset].note}")
     return 0
 
 
