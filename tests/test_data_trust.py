@@ -167,3 +167,34 @@ def test_a_flipped_byte_in_any_array_is_caught_naming_it(source, tmp_path, array
         with DatasetReader(bad) as reader:  # the episode table is read on opening
             reader.verify()
     assert EPISODE_FIELDS  # the table columns are checksummed too (start, length above)
+
+
+def test_a_killed_recording_keeps_its_cells_and_resumes_to_the_same_arrays(tmp_path):
+    """kill -9 during the second of three cells, then --resume: the file equals an uninterrupted run's."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from biro_model.data.io import DatasetReader, partial_paths
+
+    argv = [sys.executable, "-m", "eval.cli", "rl-demos", "--terrains", "flat,slope:deg=5.7,slope:deg=10.2"]
+    argv += ["--speeds", "1.0", "--steps", "400", "--episode-s", "2", "--envs", "4", "--seed", "3"]
+    whole, resumed = tmp_path / "whole.h5", tmp_path / "resumed.h5"
+    subprocess.run([*argv, "--out", str(whole), "--json"], check=True, capture_output=True)
+    proc = subprocess.Popen([*argv, "--out", str(resumed)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    seen, deadline = b"", time.time() + 300
+    while b"1/3" not in seen and time.time() < deadline:  # the progress bar: the first cell is written
+        seen += os.read(proc.stderr.fileno(), 4096)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    (partial,) = partial_paths(resumed)
+    with DatasetReader(partial, allow_incomplete=True) as reader:
+        assert not reader.metadata["complete"] and 1 <= len(reader.metadata["record_cells"]) < 3
+    subprocess.run([*argv, "--out", str(resumed), "--resume", "--json"], check=True, capture_output=True)
+    assert not partial_paths(resumed)
+    with DatasetReader(whole) as a, DatasetReader(resumed) as b:
+        for name in STEP_FIELDS:
+            np.testing.assert_array_equal(a.read(name), b.read(name))
+        assert [vars(e) for e in a.episodes()] == [vars(e) for e in b.episodes()]

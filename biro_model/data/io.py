@@ -101,6 +101,41 @@ class DatasetWriter:
         self.steps = 0
         self.episodes = 0
 
+    @classmethod
+    def reopen(cls, partial: Path, path: str | Path, metadata: dict, overwrite: bool = False) -> DatasetWriter:
+        """Continue a killed writer's partial file of ``path``: its metadata must equal ``metadata``
+        (its creation time and progress aside), so the resumed job is the same job."""
+        self = cls.__new__(cls)
+        self.path, self.overwrite, self.tmp = Path(path), overwrite, Path(partial)
+        if self.path.exists() and not overwrite:
+            raise DatasetError(f"{self.path}: output already exists (pass --overwrite to replace it)")
+        try:
+            self.file = h5py.File(self.tmp, "a")
+            stored = json.loads(self.file.attrs["metadata"])
+        except (OSError, KeyError, json.JSONDecodeError) as error:
+            raise DatasetError(f"{self.tmp}: not a resumable partial dataset ({error})") from None
+        skip = {"created", "complete", "record_cells"}
+        changed = sorted(k for k in set(stored) | set(metadata) if k not in skip and stored.get(k) != metadata.get(k))
+        if changed:
+            self.file.close()
+            raise DatasetError(f"{self.tmp}: recorded with other settings ({', '.join(changed)}); cannot resume")
+        self.metadata = stored
+        self.steps = len(self.file["steps"]["states"])
+        self.episodes = len(self.file["episodes"]["start"])
+        return self
+
+    def set_metadata(self, **fields) -> None:
+        """Update the metadata in the file now (progress a resumed job reads back)."""
+        self.metadata.update(fields)
+        self.file.attrs["metadata"] = json.dumps(self.metadata)
+        self.file.flush()
+
+    def keep(self) -> Path:
+        """Close without completing: the partial file stays (complete = false), for --resume."""
+        if self.file.id.valid:
+            self.file.close()
+        return self.tmp
+
     def append_episode(self, steps: dict[str, np.ndarray], source: str, terrain: str, speed: float, seed: int) -> None:
         length = len(steps["states"])
         if length == 0:

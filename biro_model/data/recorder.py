@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from biro_model.contract import ControlRate
 from biro_model.controller import Controller
-from biro_model.data.io import DatasetWriter
+from biro_model.data.io import DatasetWriter, partial_paths
 from biro_model.data.schema import build_metadata
 from biro_model.episodes import Transition, bind_controller, controller_statistics, run_episodes
 from biro_model.errors import ConfigError
@@ -84,9 +84,14 @@ def record_demos(
     walk: WalkConfig | None = None,
     workers: int = 1,
     mixing: Mixing | None = None,
+    resume: bool = False,
 ) -> dict:
     """Record every cell (in parallel processes with ``workers`` > 1) and write them in cell order,
-    so the same seed gives the same file whatever the number of workers."""
+    so the same seed gives the same file whatever the number of workers.
+
+    Each cell is written as it finishes: a killed or interrupted recording keeps its finished cells
+    in its partial file (complete = false), and ``resume`` continues it after them, ending with the
+    same arrays as an uninterrupted run (every cell is seeded on its own)."""
     rate = ControlRate(control_hz=config.control_hz)
     walk = replace(walk or WalkConfig(), rate=rate, episode_s=config.episode_s)
     meta = build_metadata(
@@ -104,37 +109,48 @@ def record_demos(
             "perturb": asdict(walk.perturb),  # the recording env's perturbations (none by default)
         },
     )
-    writer = DatasetWriter(out, meta, overwrite=overwrite)
+    if resume:
+        partials = partial_paths(Path(out))
+        if not partials:
+            raise ConfigError(f"{out}: no interrupted recording to resume (no partial file beside it)")
+        writer = DatasetWriter.reopen(partials[-1], out, meta, overwrite=overwrite)
+    else:
+        writer = DatasetWriter(out, meta, overwrite=overwrite)
     cells = [
         (terrain, speed, config.seed + 100_000 * k)
         for k, (terrain, speed) in enumerate((t, v) for t in config.terrains for v in config.speeds)
     ]
     jobs = [(make_controller, walk, terrain, speed, seed, config, rate, mixing) for terrain, speed, seed in cells]
-    report = {"cells": [], "workers": workers}
-    bar = tqdm(total=len(cells), desc=f"{source.get('kind', 'demos')} demo cells", unit="cell", disable=not progress)
+    done = list(writer.metadata.get("record_cells", []))  # cells a resumed job already has
+    report = {"cells": done, "workers": workers}
+    bar = tqdm(
+        total=len(cells),
+        initial=len(done),
+        desc=f"{source.get('kind', 'demos')} demo cells",
+        unit="cell",
+        disable=not progress,
+    )
+
+    def write_cell(k: int, result) -> None:
+        (terrain, speed, _), (episodes, falls, stats) = cells[k], result
+        for steps, seed in episodes:
+            writer.append_episode(steps, source=source.get("kind", "unknown"), terrain=terrain, speed=speed, seed=seed)
+        kept = sum(len(steps["states"]) for steps, _ in episodes)
+        report["cells"].append({"terrain": terrain, "speed": speed, "steps": kept, "fallen_episodes": falls, **stats})
+        writer.set_metadata(record_cells=report["cells"])  # flushed: a kill keeps this cell
+        bar.update(1)
+
+    todo = list(range(len(done), len(jobs)))
     try:
         if workers > 1:
             import multiprocessing
 
             with multiprocessing.get_context("fork").Pool(workers) as pool:
-                results = []
-                for result in pool.imap(_record_cell_job, jobs):
-                    results.append(result)
-                    bar.update(1)
+                for k, result in zip(todo, pool.imap(_record_cell_job, [jobs[k] for k in todo]), strict=True):
+                    write_cell(k, result)
         else:
-            results = []
-            for job in jobs:
-                results.append(_record_cell_job(job))
-                bar.update(1)
-        for (terrain, speed, _), (episodes, falls, stats) in zip(cells, results, strict=True):
-            for steps, seed in episodes:
-                writer.append_episode(
-                    steps, source=source.get("kind", "unknown"), terrain=terrain, speed=speed, seed=seed
-                )
-            kept = sum(len(steps["states"]) for steps, _ in episodes)
-            report["cells"].append(
-                {"terrain": terrain, "speed": speed, "steps": kept, "fallen_episodes": falls, **stats}
-            )
+            for k in todo:
+                write_cell(k, _record_cell_job(jobs[k]))
         report["short_cells"] = [
             f"{c['terrain']}@{c['speed']:g}: {c['steps']} of {config.steps_per_cell} steps "
             f"({c['fallen_episodes']} fallen episodes)"
@@ -143,6 +159,10 @@ def record_demos(
         ]
         bar.close()
         path = writer.close({"record_report": report})
+    except KeyboardInterrupt:
+        bar.close()
+        writer.keep()  # the finished cells stay in the partial file: --resume continues
+        raise
     except BaseException:
         bar.close()
         writer.abort()

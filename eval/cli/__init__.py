@@ -23,6 +23,8 @@ RESUME = {
     "train": "checkpoints up to the last save are kept: continue with --resume OUT/latest.pt",
     "rl-train": "checkpoints up to the last save are kept: continue with --resume OUT/latest.pt",
     "dagger": "finished stages are kept: the same command continues after them",
+    "rl-demos": "finished cells are kept in OUT's partial file: the same command with --resume continues",
+    "mpc-demos": "finished cells are kept in OUT's partial file: the same command with --resume continues",
     "mpc-tune": "finished generations are in OUT/trials.jsonl and OUT/best.json",
 }
 

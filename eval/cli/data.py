@@ -105,6 +105,7 @@ def _rl_demos(args) -> int:
         overwrite=args.overwrite,
         progress=not args.json,
         walk=_demo_walk(args),
+        resume=args.resume,
     )
     _print_record_report(report, args.json)
     return 0
@@ -135,6 +136,7 @@ def _mpc_demos(args) -> int:
         overwrite=args.overwrite,
         progress=not args.json,
         walk=_demo_walk(args),
+        resume=args.resume,
         workers=args.workers,
     )
     _print_record_report(report, args.json)
@@ -166,6 +168,7 @@ def demo_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--perturb", default="", help="env perturbations while recording, e.g. push=0.3,push_every=2")
     p.add_argument("--out", required=True)
     p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted recording of --out (same options)")
     p.add_argument("--json", action="store_true")
 
 
