@@ -137,8 +137,8 @@ class ObservationHistory:
         self.buffer[ids] = states[:, None, :]
 
     def push(self, states: np.ndarray, ids: np.ndarray | None = None) -> None:
-        ids = slice(None) if ids is None else ids
-        self.buffer[ids] = np.concatenate([self.buffer[ids, 1:], states[:, None, :]], axis=1)
+        rows = slice(None) if ids is None else ids
+        self.buffer[rows] = np.concatenate([self.buffer[rows, 1:], states[:, None, :]], axis=1)
 
     def observations(self) -> np.ndarray:
         """(N, HISTORY * 30), oldest state first."""

@@ -22,7 +22,7 @@ def heading(quat_wxyz: np.ndarray) -> np.ndarray:
 
 
 def steer_command(
-    speed: np.ndarray,
+    speed: np.ndarray | float,
     quat_wxyz: np.ndarray,
     lateral: np.ndarray | float = 0.0,
     time: np.ndarray | float | None = None,

@@ -7,6 +7,7 @@ Spec string for commands: ``friction=0.5:1.25,mass=-0.1:0.2,push=1.0,push_every=
 from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
+from typing import Any
 
 import numpy as np
 
@@ -69,7 +70,7 @@ def parse_perturbations(text: str | None) -> Perturbations:
     if not text:
         return Perturbations()
     names = {f.name for f in fields(Perturbations)}
-    values: dict[str, object] = {}
+    values: dict[str, Any] = {}
     for item in filter(None, (p.strip() for p in text.split(","))):
         key, eq, raw = item.partition("=")
         if not eq or key not in names:

@@ -25,8 +25,8 @@ class BatchPhysics:
         self.ctrl = self.batch.bind("ctrl")
         self._sensordata = self.batch.bind("sensordata")
         self._actuator_force = self.batch.bind("actuator_force")
-        self._friction = None
-        self._mass = None
+        self._friction: np.ndarray | None = None
+        self._mass: np.ndarray | None = None
 
     @property
     def sensordata(self) -> np.ndarray:
@@ -48,7 +48,7 @@ class BatchPhysics:
         """Sliding friction (len(ids),) of the given geoms, per robot."""
         if self._friction is None:
             self._friction = self.batch.expand("geom_friction")
-        self._friction[np.ix_(ids, geoms, [0])] = friction[:, None, None]
+        self._friction[np.ix_(ids, geoms, np.array([0]))] = friction[:, None, None]
 
     def set_mass(self, ids: np.ndarray, body: int, mass: np.ndarray) -> None:
         if self._mass is None:

@@ -55,9 +55,9 @@ def _write_frames(frames: list[np.ndarray], tmp: Path, fps: float) -> None:
         small = [f[: f.shape[0] // 2 * 2, : f.shape[1] // 2 * 2] for f in frames]
         small = [f.reshape(f.shape[0] // 2, 2, f.shape[1] // 2, 2, -1).mean(axis=(1, 3)) for f in small]
         small = [f.astype(np.uint8) for f in small]
-        imageio.mimsave(tmp, small, duration=1000.0 / fps, loop=0)
+        imageio.mimsave(tmp, small, duration=1000.0 / fps, loop=0)  # type: ignore[arg-type]  # imageio stubs
     elif tmp.suffix == ".mp4":
-        imageio.mimsave(tmp, frames, fps=fps, codec="libx264", quality=7, macro_block_size=8)
+        imageio.mimsave(tmp, frames, fps=fps, codec="libx264", quality=7, macro_block_size=8)  # type: ignore[arg-type]
 
 
 def write_image(image: np.ndarray, path: str | Path) -> Path:

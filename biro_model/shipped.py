@@ -8,10 +8,7 @@ Looked up in this order: ``$BIRODIFF_CHECKPOINTS`` when set; ``checkpoints/`` of
 from __future__ import annotations
 
 import os
-from importlib.resources import files
 from pathlib import Path
-
-PACKAGE = "biro_model.shipped_checkpoints"
 
 
 def shipped_dir() -> Path:
@@ -22,7 +19,7 @@ def shipped_dir() -> Path:
     source = Path(__file__).resolve().parent.parent / "checkpoints"
     if source.is_dir():
         return source
-    return Path(str(files(PACKAGE)))
+    return Path(__file__).resolve().parent / "shipped_checkpoints"  # where the wheel installs them
 
 
 def shipped_checkpoint(name: str) -> Path:

@@ -95,10 +95,13 @@ class Terrain:
             run = np.clip(x - s.start, 0.0, s.length * math.cos(math.radians(s.deg)))
             return s.sign * math.tan(math.radians(s.deg)) * run
         if s.kind == "steps":
+            assert self.step_edges is not None and self.step_heights is not None  # built with the steps
             k = np.searchsorted(self.step_edges, x, side="right") - 1
             return np.where(k >= 0, self.step_heights[np.clip(k, 0, None)], 0.0)
         if s.kind == "discrete":
+            assert self.blocks is not None  # built with the discrete terrain
             return self.blocks.height_at(x, y)
+        assert self.grid is not None  # every other kind has a height grid
         return self.grid.height_at(x, y)
 
 

@@ -19,6 +19,7 @@ Every terrain is ``length`` m long (default 80 m: 60 s at 1.2 m/s with margin) a
 from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
+from typing import Any
 
 from biro_model.errors import ConfigError
 
@@ -99,8 +100,8 @@ def parse_terrain(text: str | TerrainSpec) -> TerrainSpec:
     kind, _, rest = text.strip().partition(":")
     if kind not in KINDS:
         raise ConfigError(f"terrain spec {text!r}: kind expected one of {', '.join(KINDS)}, found {kind!r}")
-    values: dict[str, object] = dict(KIND_DEFAULTS.get(kind, {}))
-    types = {f.name: f.type for f in fields(TerrainSpec)}
+    values: dict[str, Any] = dict(KIND_DEFAULTS.get(kind, {}))
+    types = {f.name: str(f.type) for f in fields(TerrainSpec)}
     for item in filter(None, (part.strip() for part in rest.split(","))):
         key, eq, raw = item.partition("=")
         key = key.strip()

@@ -71,6 +71,7 @@ class BatchWalkEnv:
         self.config = config = config or WalkConfig()
         self.num_envs = num_envs
         self.scene = scene or build_scene(config.robot, config.terrain, config.rate)
+        self.physics: BatchPhysics | SerialPhysics
         if backend == "batch":
             self.physics = BatchPhysics(self.scene.model, num_envs, nthread)
         elif backend == "serial":
@@ -229,8 +230,7 @@ class BatchWalkEnv:
 
     def set_command(self, command: np.ndarray, ids: np.ndarray | None = None) -> None:
         """Command (vx, vy, yaw rate) per robot, (len(ids), 3) or (3,)."""
-        ids = slice(None) if ids is None else ids
-        self.command[ids] = command
+        self.command[slice(None) if ids is None else ids] = command
 
     def info(self) -> dict:
         qpos, qvel, sensors = self.physics.qpos, self.physics.qvel, self.physics.sensordata

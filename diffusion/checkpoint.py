@@ -48,7 +48,7 @@ def config_of(payload: dict) -> DiffusionConfig:
     return DiffusionConfig(**{k: v for k, v in json.loads(payload["config_json"]).items() if k in names})
 
 
-def load(path: str | Path, use_ema: bool = True) -> tuple[str, torch.nn.Module, Normalizer, dict, dict]:
+def load(path: str | Path, use_ema: bool = True) -> tuple[str, DiffusionNet | BCNet, Normalizer, dict, dict]:
     """-> (kind, model in eval mode, normalizer, info, raw payload)."""
     path = Path(path)
     if not path.exists():

@@ -9,6 +9,7 @@ Both networks are trained jointly (the paper's Algorithm 1).
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import torch
 from torch import nn
@@ -35,6 +36,10 @@ def sinusoidal_embedding(t: torch.Tensor, size: int) -> torch.Tensor:
 
 
 class DiffusionNet(nn.Module):
+    config: DiffusionConfig
+    latent: nn.Sequential
+    denoiser: nn.Sequential
+
     def __init__(self, config: DiffusionConfig):
         super().__init__()
         self.config = config
@@ -55,7 +60,7 @@ class DiffusionNet(nn.Module):
         block costs one (steps, 128) x (128, 256) product instead of (B, 128) x (128, 256): 7% of the
         network's FLOPs; a small sampling batch gathers its rows of E first, the cheaper order there.
         """
-        first = self.denoiser[0]
+        first = cast(nn.Linear, self.denoiser[0])
         a, z = self.config.action_dim, self.config.latent_dim
         weight = first.weight  # (hidden, a + z + time_embedding)
         w_time = weight[:, a + z :]
@@ -78,6 +83,8 @@ class DiffusionNet(nn.Module):
 
 class BCNet(nn.Module):
     """The deterministic baseline: the same latent network + an MLP of the denoiser's size, MSE."""
+
+    config: DiffusionConfig
 
     def __init__(self, config: DiffusionConfig):
         super().__init__()

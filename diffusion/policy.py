@@ -12,6 +12,7 @@ import torch
 
 from diffusion import checkpoint
 from diffusion.fast_sampler import FastSampler
+from diffusion.model import DiffusionNet
 from diffusion.samplers import ddim_sample, ddpm_sample
 from diffusion.schedule import make_schedule
 
@@ -40,9 +41,9 @@ class DiffusionController:
         self.generator = torch.Generator().manual_seed(seed)
         self.lower, self.upper = joint_lower, joint_upper
         self.fixed_noise = fixed_noise  # one noise draw per robot and episode: a consistent mode choice
-        self._noise = None
-        self.fast = None
-        if fast and self.kind == "diffusion":
+        self._noise: torch.Tensor | None = None
+        self.fast: FastSampler | None = None
+        if fast and isinstance(self.net, DiffusionNet) and self.schedule is not None:
             self.fast = FastSampler(self.net, self.schedule, ddim_steps=steps if sampler == "ddim" else None)
 
     def reset(self, ids: np.ndarray) -> None:
@@ -55,7 +56,7 @@ class DiffusionController:
 
     def act(self, observations: np.ndarray, info: dict | None = None) -> np.ndarray:
         obs = self.normalizer.obs(torch.as_tensor(observations, dtype=torch.float32))
-        if self.kind == "bc":
+        if not isinstance(self.net, DiffusionNet) or self.schedule is None:  # the BC baseline
             with torch.no_grad():
                 action = self.net(obs)
         else:

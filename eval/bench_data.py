@@ -18,8 +18,8 @@ from biro_model.data.synthetic import synthetic_dataset
 
 
 def bench_data(steps: int = 500_000, seed: int = 0, folder: str | None = None) -> dict:
-    with tempfile.TemporaryDirectory(dir=folder) as tmp:
-        tmp = Path(tmp)
+    with tempfile.TemporaryDirectory(dir=folder) as name:
+        tmp = Path(name)
         a = synthetic_dataset(tmp / "a.h5", steps // 2, "rl", seed)
         b = synthetic_dataset(tmp / "b.h5", steps - steps // 2, "mpc", seed + 1)
         disk = a.stat().st_size + b.stat().st_size

@@ -15,7 +15,8 @@ import torch
 def _timeit(fn, seconds: float = 1.0, min_runs: int = 5) -> float:
     """Median seconds per call over repeated runs."""
     fn()
-    times, start = [], time.perf_counter()
+    times: list[float] = []
+    start = time.perf_counter()
     while time.perf_counter() - start < seconds or len(times) < min_runs:
         t0 = time.perf_counter()
         fn()
@@ -92,7 +93,9 @@ def bench_train(seconds: float = 5.0, seed: int = 0) -> dict:
     # Interleaved: a training step, then the matmul baseline, again and again, so that a slower
     # stretch of a shared machine slows both sides of the ratio alike.
     step(), a @ b
-    step_times, matmul_times, start = [], [], time.perf_counter()
+    step_times: list[float] = []
+    matmul_times: list[float] = []
+    start = time.perf_counter()
     while time.perf_counter() - start < seconds or len(step_times) < 5:
         t0 = time.perf_counter()
         step()

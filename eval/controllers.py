@@ -99,7 +99,7 @@ def resolve(spec: str) -> tuple[str, ControllerKind, str | None, dict[str, str]]
     if kind.check is not None:
         kind.check(options)
     if kind.checkpoint_kind is not None:
-        path = path or str(shipped_checkpoint(kind.default))
+        path = path or str(shipped_checkpoint(kind.default or name))
         found = checkpoint_kind(path)
         if found != kind.checkpoint_kind:
             raise ConfigError(f"{path}: a {found} checkpoint, expected {kind.checkpoint_kind} (controller {spec!r})")
@@ -136,7 +136,7 @@ def _build_diffusion(path: str | None, options: dict[str, str], seed: int) -> Co
 
     robot = RobotConfig()
     return DiffusionController(
-        path,
+        str(path),
         sampler=options.get("sampler", "ddpm"),
         steps=int(options.get("steps", 10)),
         deterministic=_flag(options, "deterministic"),
@@ -176,4 +176,4 @@ for _name, _default, _text in (
     register(_name, ControllerKind(_build_diffusion, "diffusion", _default, DIFFUSION_OPTIONS, _text, _check_diffusion))
 register("bc", ControllerKind(_build_diffusion, "bc", "bc_merged", help="the BC baseline (MSE MLP) on merged demos"))
 
-DEFAULTS = {name: shipped_checkpoint(REGISTRY[name].default) for name in ("rl", "diffusion", "bc")}
+DEFAULTS = {name: shipped_checkpoint(REGISTRY[name].default or name) for name in ("rl", "diffusion", "bc")}

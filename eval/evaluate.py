@@ -10,7 +10,7 @@ survival, mean speed and tracking error.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from tqdm import tqdm
@@ -20,7 +20,7 @@ from biro_model.episodes import walk_cell
 from biro_model.errors import ConfigError
 from biro_model.perturbations import Perturbations
 from biro_model.terrain_spec import parse_terrain
-from biro_model.walk_batch import WalkConfig
+from biro_model.walk_batch import BatchWalkEnv, WalkConfig
 
 # Named terrain sets of ``birodiff eval --terrains``. "paper": the evaluation set of the paper's
 # Table III (flat ground, the training slopes and a slope sweep, rough ground, rough slopes, steps,
@@ -57,11 +57,15 @@ class EvalConfig:
             parse_terrain(terrain)  # a typo fails here, before any work
 
 
-def run_cell(
-    controller: Controller, terrain: str, speed: float, config: EvalConfig, record: bool = False
-) -> list[dict]:
-    """Episodes of one cell, robot i with episode seed config.seed + i; with ``record``, also the
-    trajectory (T, N, nq) and the env (for rendering)."""
+def run_cell(controller: Controller, terrain: str, speed: float, config: EvalConfig) -> list[dict]:
+    """Episodes of one cell, robot i with episode seed config.seed + i."""
+    return record_cell(controller, terrain, speed, config, record=False)[0]
+
+
+def record_cell(
+    controller: Controller, terrain: str, speed: float, config: EvalConfig, record: bool = True
+) -> tuple[list[dict], np.ndarray, BatchWalkEnv]:
+    """A cell's episodes, its trajectory (T, N, nq; empty unless ``record``) and the env (for rendering)."""
     walk = WalkConfig(terrain=terrain, episode_s=config.duration, perturb=config.perturb)
     metrics, env = walk_cell(
         controller, walk, config.episodes, speed, config.seed, config.warmup_s, _env_threads, record
@@ -70,9 +74,7 @@ def run_cell(
         {"terrain": terrain, "speed": speed, "episode": i, "seed": config.seed + i, **row}
         for i, row in enumerate(metrics.episodes())
     ]
-    if record:
-        return episodes, np.array(metrics.trajectory), env
-    return episodes
+    return episodes, np.array(metrics.trajectory or []), env
 
 
 def _mean_known(values: list[float | None]) -> float | None:
@@ -141,7 +143,7 @@ def _cell_task(name, make, terrain, speed, config, video_dir, video_format) -> l
     """One (controller, terrain, speed) cell: its episodes, and its video when asked for."""
     controller = make()
     if video_dir is not None:
-        result, trajectory, env = run_cell(controller, terrain, speed, config, record=True)
+        result, trajectory, env = record_cell(controller, terrain, speed, config)
         _write_video(video_dir, name, terrain, speed, trajectory, env, video_format)
     else:
         result = run_cell(controller, terrain, speed, config)
@@ -171,7 +173,7 @@ def evaluate(
     """Every cell (and sweep) of every controller. ``workers`` > 1 runs cells in that many processes
     (the factories must then be picklable: classes or functools.partial, as parse_controller's are);
     the results are identical to a serial run's, in the same order."""
-    tasks = []
+    tasks: list[tuple[str, tuple]] = []
     for name, make in controllers.items():
         for terrain in config.terrains:
             for speed in config.speeds:
@@ -180,7 +182,7 @@ def evaluate(
             for speed in config.speeds:
                 tasks.append(("sweep", (name, make, text, speed, config)))
     bar = tqdm(total=len(tasks), desc="eval cells", unit="cell", disable=not progress)
-    outputs = [None] * len(tasks)
+    outputs: list = [None] * len(tasks)
 
     def done(k: int, output) -> None:
         outputs[k] = output
@@ -202,7 +204,9 @@ def evaluate(
         for k, task in enumerate(tasks):
             done(k, _run(task))
     bar.close()
-    cells, episodes, sweep_results = [], [], []
+    cells: list[dict] = []
+    episodes: list[dict] = []
+    sweep_results: list[dict] = []
     for (kind, args), output in zip(tasks, outputs, strict=True):
         if kind == "cell":
             episodes += output
@@ -210,7 +214,7 @@ def evaluate(
         else:
             sweep_results.append(output)
     return {
-        "config": {**vars(replace(config, perturb=None)), "perturb": vars(config.perturb)},
+        "config": {**{k: v for k, v in vars(config).items() if k != "perturb"}, "perturb": vars(config.perturb)},
         "cells": cells,
         "episodes": episodes,
         "sweeps": sweep_results,

@@ -68,7 +68,11 @@ def combine_results(paths: list[str | Path]) -> dict:
     if not paths:
         raise ConfigError("report: expected at least one results.json")
     protocol_keys = ("episodes", "duration", "seed", "perturb", "warmup_s")
-    combined, reference, cells, sweeps, episodes = None, None, {}, {}, {}
+    combined: dict = {"config": {}, "commands": []}
+    reference: tuple[Path, dict] | None = None
+    cells: dict = {}
+    sweeps: dict = {}
+    episodes: dict = {}
     for path in map(Path, paths):
         if not path.exists():
             raise ConfigError(f"{path}: no such results file")
@@ -80,7 +84,7 @@ def combine_results(paths: list[str | Path]) -> dict:
             raise ConfigError(f"{path}: not an eval results.json ({error})") from error
         protocol = {k: config.get(k) for k in protocol_keys}
         if reference is None:
-            reference, combined = (path, protocol), {"config": dict(config), "commands": []}
+            reference, combined["config"] = (path, protocol), dict(config)
         else:
             for key in protocol_keys:
                 if protocol[key] != reference[1][key]:

@@ -84,7 +84,7 @@ def summarise(rows: list[dict], baseline: str) -> list[dict]:
     """Per (perturbation, controller): episodes survived over all cells, and the number of cells in
     which it survived fewer episodes than the baseline (0 = at least as often everywhere)."""
     by_cell = {(r["perturbation"], r["controller"], r["terrain"], r["speed"]): r for r in rows}
-    summary = {}
+    summary: dict[tuple[str, str], dict] = {}
     for r in rows:
         key = (r["perturbation"], r["controller"])
         s = summary.setdefault(key, {"perturbation": key[0], "controller": key[1], "survived": 0, "episodes": 0})

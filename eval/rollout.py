@@ -45,7 +45,7 @@ def rollout_stand(terrain: str, seconds: float, seed: int, video: str | Path | N
             survival = float(info["time"][0]) if terminated[0] else seconds
             distance = float(x_before - start_x)
             break
-    if renderer:
+    if renderer and video:
         from biro_model.render import write_video
 
         frames += [frames[-1]] * int(config.rate.control_hz // 2)  # hold the last frame half a second

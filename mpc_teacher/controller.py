@@ -106,7 +106,7 @@ class MPCController:
         self.lower = np.asarray(self.robot_config.joint_lower)
         self.upper = np.asarray(self.robot_config.joint_upper)
         self.states = [GaitState() for _ in range(num)]
-        self.stats = {
+        self.stats: dict = {
             "step_solves": 0,
             "step_failures": 0,
             "wbc_solves": 0,

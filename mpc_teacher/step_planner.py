@@ -88,4 +88,6 @@ class StepPlanner:
             u = np.concatenate([np.clip(p_nom, lbx[:2], ubx[:2]), [max(tau_nom, tau_low)], b_nom])
         self.x0 = u
         duration = math.log(u[2]) / self.omega
-        return StepPlan(u[0:2].copy(), duration, u[3:5].copy(), ok, solve_ms, int(stats.get("iter_count", 0) or 0))
+        return StepPlan(
+            u[0:2].copy(), duration, u[3:5].copy(), bool(ok), solve_ms, int(stats.get("iter_count", 0) or 0)
+        )

@@ -27,6 +27,7 @@ import math
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -106,7 +107,7 @@ def encode(config: MPCConfig) -> np.ndarray:
 
 def decode(u: np.ndarray, base: MPCConfig) -> MPCConfig:
     """u in [0, 1] -> ``base`` with the SPACE fields replaced."""
-    values = {}
+    values: dict[str, Any] = {}
     for (name, (low, high, log)), x in zip(SPACE.items(), np.clip(u, 0.0, 1.0), strict=True):
         values[name] = math.exp(math.log(low) + x * (math.log(high) - math.log(low))) if log else low + x * (high - low)
     values["step_time_min"] = min(values["step_time_min"], values["step_time"])

@@ -44,7 +44,7 @@ class RLController:
         self.actor.eval()
         self.action_scale = env["action_scale"]
         self.action_clip = env["action_clip"]
-        self.default_joint_pos = None
+        self.default_joint_pos: np.ndarray | None = None
         self.name = f"rl:{path}"
         self.path = path
         self.iteration = int(state["iteration"])

@@ -104,7 +104,8 @@ class DemoLoader:
             yield self.states, self.actions, steps, ep_start
             return
         limit = self.num_samples if not self.streaming else self.block_steps
-        group, size = [], 0
+        group: list = []
+        size = 0
         for ep in episodes:
             if group and size + ep.length > limit:
                 yield self._load(group)

@@ -184,12 +184,12 @@ def merge_datasets(
                 if not rows:
                     continue
                 index = np.concatenate([np.arange(ep.start, ep.start + lengths[(f, ep.index)]) for _, ep in rows])
-                start, episodes = writer.steps, []
+                start, table = writer.steps, []
                 for _, ep in rows:
                     n = lengths[(f, ep.index)]
-                    episodes.append((start, n, ep.source, ep.terrain, ep.speed, ep.seed))
+                    table.append((start, n, ep.source, ep.terrain, ep.speed, ep.seed))
                     start += n
-                writer.append_block({name: data[name][index] for name in STEP_FIELDS}, episodes)
+                writer.append_block({name: data[name][index] for name in STEP_FIELDS}, table)
             path = writer.close()
         except BaseException:
             writer.abort()

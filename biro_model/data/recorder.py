@@ -122,7 +122,7 @@ def record_demos(
     ]
     jobs = [(make_controller, walk, terrain, speed, seed, config, rate, mixing) for terrain, speed, seed in cells]
     done = list(writer.metadata.get("record_cells", []))  # cells a resumed job already has
-    report = {"cells": done, "workers": workers}
+    report: dict = {"cells": done, "workers": workers}
     bar = tqdm(
         total=len(cells),
         initial=len(done),
@@ -214,7 +214,7 @@ def _record_cell(make_controller, walk, terrain, speed, seed, config, rate, mixi
     for _ in range(config.max_rounds):
         if kept >= config.steps_per_cell:
             break
-        buffers = [{k: [] for k in STEP_KEYS} for _ in range(n)]
+        buffers: list[dict[str, list]] = [{k: [] for k in STEP_KEYS} for _ in range(n)]
 
         def on_step(t: Transition, buffers=buffers) -> None:
             nonlocal falls

@@ -37,7 +37,7 @@ def synthetic_dataset(
         gravity = rng.normal([0, 0, -1], 0.05, (n, 3))
         states[:, STATE_SLICES["projected_grav"]] = gravity / np.linalg.norm(gravity, axis=1, keepdims=True)
         t = (np.arange(n) % episode_steps) / control_hz
-        data = {
+        data: dict[str, np.ndarray] = {
             "states": states,
             "actions": rng.uniform(lower, upper, (n, ACTION_DIM)).astype(np.float32),
             "time": t,

@@ -37,7 +37,7 @@ def _eval(args) -> int:
         sweeps=sweeps,
         video_dir=out / "videos" if args.video else None,
         video_format=args.video or "mp4",
-        workers=args.workers or os.cpu_count(),
+        workers=args.workers or os.cpu_count() or 1,
     )
     results["command"] = "birodiff " + " ".join(sys.argv[1:])
     return _print_results(results, out, args.json)
