@@ -4,7 +4,7 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering on the CPU; set before mujoco loads
 
-import gymnasium  # noqa: E402
+import gymnasium
 
 if "BiRoWalk-v0" not in gymnasium.registry:
     gymnasium.register(id="BiRoWalk-v0", entry_point="biro_model.walk_env:BiRoWalkEnv")

@@ -82,7 +82,7 @@ class BatchWalkEnv:
         self.index = index
         self.decimation = config.rate.decimation
         self.control_dt = config.rate.control_dt
-        self.max_episode_steps = int(round(config.episode_s / self.control_dt))
+        self.max_episode_steps = round(config.episode_s / self.control_dt)
         self.default_joint_pos = np.asarray(config.robot.default_joint_pos)
         self.joint_lower = np.asarray(config.robot.joint_lower)
         self.joint_upper = np.asarray(config.robot.joint_upper)

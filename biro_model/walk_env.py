@@ -21,7 +21,7 @@ from biro_model.walk_batch import FALL_CAUSES, BatchWalkEnv, WalkConfig
 
 
 class BiRoWalkEnv(gym.Env):
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}  # noqa: RUF012 - gymnasium.Env declares it so
 
     def __init__(self, config: WalkConfig | None = None, seed: int = 0, render_mode: str | None = None, **overrides):
         config = replace(config or WalkConfig(), **overrides)

@@ -55,7 +55,7 @@ def load(path: str | Path, use_ema: bool = True) -> tuple[str, DiffusionNet | BC
         raise ConfigError(f"{path}: no such checkpoint")
     try:
         payload = torch.load(path, weights_only=True, map_location="cpu")
-    except Exception as error:  # noqa: BLE001 - any unreadable file is the same user error
+    except Exception as error:
         raise ConfigError(f"{path}: not a readable checkpoint ({error.__class__.__name__}: {error})") from error
     config = config_of(payload)
     kind = payload["kind"]

@@ -85,7 +85,7 @@ def make_optimizer(net: torch.nn.Module, lr: float) -> torch.optim.Adam:
     return torch.optim.Adam(net.parameters(), lr=lr, foreach=True)
 
 
-def train(
+def train(  # noqa: C901 - one loop: resume or fine-tune, EMA, validation, checkpoints (see the docstring)
     data: str | Path,
     out_dir: str | Path,
     train_cfg: TrainConfig | None = None,

@@ -69,7 +69,7 @@ def checkpoint_kind(path: str | Path) -> str:
         raise ConfigError(f"{path}: no such checkpoint")
     try:
         payload = torch.load(path, weights_only=True, map_location="cpu")
-    except Exception as error:  # noqa: BLE001 - any unreadable file is the same user error
+    except Exception as error:
         raise ConfigError(f"{path}: not a readable checkpoint ({error.__class__.__name__})") from error
     if isinstance(payload, dict) and payload.get("kind") in ("diffusion", "bc"):
         return payload["kind"]

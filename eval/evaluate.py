@@ -10,7 +10,7 @@ survival, mean speed and tracking error.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from tqdm import tqdm
@@ -40,7 +40,7 @@ class EvalConfig:
     episodes: int = 5
     duration: float = 60.0
     seed: int = 0
-    perturb: Perturbations = Perturbations()
+    perturb: Perturbations = field(default_factory=Perturbations)
     warmup_s: float = 2.0  # speed statistics skip the start-up transient
 
     def __post_init__(self) -> None:
@@ -233,7 +233,7 @@ def _write_video(folder, name: str, terrain: str, speed: float, trajectory: np.n
     from biro_model.render import Renderer, write_video
 
     renderer = Renderer(env.scene)
-    stride = max(int(round(1.0 / ((25.0 if fmt == "mp4" else 12.5) * env.control_dt))), 1)
+    stride = max(round(1.0 / ((25.0 if fmt == "mp4" else 12.5) * env.control_dt)), 1)
     frames = [renderer.frame(q[0]) for q in trajectory[::stride] if np.all(np.isfinite(q[0]))]  # until a fall
     renderer.close()
     safe = f"{name}_{terrain}_{speed:g}".replace(":", "-").replace("=", "").replace(",", "_").replace("/", "_")

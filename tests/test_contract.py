@@ -1,3 +1,5 @@
+import itertools
+
 import numpy as np
 
 from biro_model.contract import (
@@ -18,7 +20,7 @@ def test_layout_is_contiguous_and_complete():
     assert STATE_DIM == 30 and OBS_DIM == 150 and HISTORY == 5
     layout = state_layout()
     assert layout[0]["start"] == 0 and layout[-1]["stop"] == 30
-    assert all(a["stop"] == b["start"] for a, b in zip(layout, layout[1:], strict=False))
+    assert all(a["stop"] == b["start"] for a, b in itertools.pairwise(layout))
     assert [f["name"] for f in layout][:3] == ["base_lin_vel", "base_ang_vel", "projected_grav"]
 
 

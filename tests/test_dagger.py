@@ -94,7 +94,7 @@ def test_dagger_round_labels_aggregates_fine_tunes_and_resumes(tmp_path):
     lines = []
     summary = dagger(str(student / "latest.pt"), TEACHER, [str(demos)], out, config, progress=False, log=lines.append)
     round_dir = out / "rounds" / "1"
-    states, actions, episodes, meta = _read(round_dir / "labels.h5")
+    _states, _actions, episodes, meta = _read(round_dir / "labels.h5")
     assert meta["source"]["actor"]["beta"] == 0.5 and meta["source"]["labeller"]["kind"] == "rl"
     assert {ep.source for ep in episodes} == {"rl_dagger"}
     _, _, merged_episodes, _ = _read(round_dir / "aggregate.h5")

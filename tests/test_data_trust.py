@@ -163,9 +163,9 @@ def test_a_flipped_byte_in_any_array_is_caught_naming_it(source, tmp_path, array
         f.write(bytes([byte[0] ^ 0x5A]))
     from biro_model.data.io import DatasetError, DatasetReader
 
-    with pytest.raises(DatasetError, match=f"{group}/{name} is corrupt"):
-        with DatasetReader(bad) as reader:  # the episode table is read on opening
-            reader.verify()
+    # the episode table is read on opening, the steps by verify
+    with pytest.raises(DatasetError, match=f"{group}/{name} is corrupt"), DatasetReader(bad) as reader:
+        reader.verify()
     assert EPISODE_FIELDS  # the table columns are checksummed too (start, length above)
 
 

@@ -180,7 +180,7 @@ def test_training_lowers_the_loss_is_seeded_and_round_trips(tmp_path):
     cfg = TrainConfig(epochs=3, batch_size=500, lr=1e-3, save_every=1, lr_warmup_steps=1)
     first = train(data, tmp_path / "a", cfg, progress=False)
     again = train(data, tmp_path / "b", cfg, progress=False)
-    kind, net, normalizer, info, payload = checkpoint.load(tmp_path / "a" / "latest.pt")
+    kind, net, normalizer, info, _payload = checkpoint.load(tmp_path / "a" / "latest.pt")
     assert kind == "diffusion" and info["epoch"] == 3 and (tmp_path / "a" / "curve.png").exists()
     curve = info["curve"]
     assert curve[-1]["train_mse"] < curve[0]["train_mse"]

@@ -99,7 +99,7 @@ def test_pipeline_smoke(tmp_path):
 def test_report_combines_results_of_one_protocol_and_refuses_mixed_ones(tmp_path, capsys):
     def run(name, terrains, duration):
         args = ["eval", "--controller", "stand", "--terrains", terrains, "--speeds", "0.3", "--episodes", "1"]
-        assert main(args + ["--duration", duration, "--out", str(tmp_path / name), "--json"]) == 0
+        assert main([*args, "--duration", duration, "--out", str(tmp_path / name), "--json"]) == 0
         return str(tmp_path / name / "results.json")
 
     a, b, c = run("a", "flat", "1"), run("b", "rough", "1"), run("c", "flat", "2")
@@ -147,7 +147,7 @@ def test_robustness_compares_each_controller_with_the_first_cell_by_cell(tmp_pat
     assert summary[("none", "rl")]["cells_below_baseline"] == []
     assert "below in flat@0.3" in (tmp_path / "table.md").read_text()
     fake = [dict(rows[("none", "rl")], controller="x", survived=3)]
-    assert summarise(fake + [rows[("none", "rl")]], "rl")[0]["cells_below_baseline"] == []
+    assert summarise([*fake, rows["none", "rl"]], "rl")[0]["cells_below_baseline"] == []
 
 
 class _ToyController:

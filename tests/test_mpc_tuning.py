@@ -68,7 +68,7 @@ def test_mpc_tune_end_to_end_writes_trials_and_a_loadable_best(tmp_path, capsys)
     assert summary["best_score"] == max(t["score"] for t in trials)
     assert 0.0 < summary["best_score"] <= 1.0
     # the best config drives the controller and the demos
-    label, make = parse_controller(f"mpc:{out / 'best.json'}")
+    _label, make = parse_controller(f"mpc:{out / 'best.json'}")
     assert make().config == load_config(out / "best.json")
     assert main(args) == 2  # a second search does not append to the old trials (ConfigError)
     assert "exists" in capsys.readouterr().err

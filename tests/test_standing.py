@@ -30,7 +30,7 @@ def test_default_pose_under_pd_carries_the_weight_for_5_s():
         heights.append(data.qpos[0])
     feet = [model.sensor(f"{f}_contact").adr[0] for f in robot.foot_frames]
     assert all(data.sensordata[i] > 0 for i in feet)  # both feet on the ground
-    assert 0.25 < min(heights[-200:]) and max(heights[-200:]) < 0.36  # standing, settled
+    assert min(heights[-200:]) > 0.25 and max(heights[-200:]) < 0.36  # standing, settled
     assert np.ptp(heights[-200:]) < 1e-3  # at rest
     torque = data.actuator_force
     assert np.all(np.abs(torque) < robot.torque_limit[0])  # within the actuators' limits

@@ -103,7 +103,7 @@ def _hfield_heights(scene):
 def test_rough_amplitude_and_seed_from_the_compiled_model():
     scene = build_scene(terrain="rough:amp=0.02")
     heights = _hfield_heights(scene)
-    start_col = int(round((scene.terrain.spec.start + 3.0) / 0.05)) + 5
+    start_col = round((scene.terrain.spec.start + 3.0) / 0.05) + 5
     feature = heights[:, start_col:]
     assert feature.max() <= 0.02 + 1e-6 and feature.min() >= -0.02 - 1e-6
     assert feature.max() - feature.min() > 1.8 * 0.02  # uniform noise fills its range

@@ -32,7 +32,7 @@ def test_batch_equals_single_envs(terrain):
     resets = 0
     for _ in range(120):
         actions = batch.default_joint_pos + rng.normal(0, 0.3, (3, 6))
-        obs, terminated, truncated, info = batch.step(actions)
+        obs, terminated, _truncated, _info = batch.step(actions)
         results = [s.step(actions[i : i + 1]) for i, s in enumerate(singles)]
         np.testing.assert_array_equal(obs, np.concatenate([r[0] for r in results]))
         np.testing.assert_array_equal(terminated, np.concatenate([r[1] for r in results]))
@@ -45,7 +45,7 @@ def test_fall_is_terminated_with_its_cause_and_reset_in_the_same_step():
     env.reset()
     fell_at = {}
     for step in range(100):
-        obs, terminated, truncated, info = env.step(np.tile(env.default_joint_pos, (2, 1)))
+        obs, terminated, _truncated, info = env.step(np.tile(env.default_joint_pos, (2, 1)))
         for k, i in enumerate(info["done_ids"]):
             if i in fell_at:
                 continue

@@ -43,7 +43,7 @@ class DemoLoader:
         if not episodes:
             raise DatasetError(f"{path}: dataset has no episodes")
         order = np.random.default_rng(seed).permutation(len(episodes))
-        n_val = int(round(val_fraction * len(episodes))) if len(episodes) > 1 else 0
+        n_val = round(val_fraction * len(episodes)) if len(episodes) > 1 else 0
         val = set(order[:n_val].tolist())
         chosen = {
             "train": [i for i in range(len(episodes)) if i not in val],

@@ -112,7 +112,7 @@ def _balance_lengths(keep: list[tuple[int, Episode]], key_of, target_of) -> dict
     return lengths
 
 
-def merge_datasets(
+def merge_datasets(  # noqa: C901 - checks, drops, balance and the write in order, each a few lines
     inputs: list[str | Path], output: str | Path, balance: str = "none", overwrite: bool = False, strict: bool = False
 ) -> MergeReport:
     if balance not in ("none", "source", "cell"):
@@ -255,7 +255,7 @@ def summarise(reader: DatasetReader, episodes: list[Episode] | None = None) -> d
         s, a = states[index], actions[index]
         return {
             "episodes": len(group),
-            "steps": int(len(index)),
+            "steps": len(index),
             "mean_speed": float(s[:, STATE_SLICES["base_lin_vel"]][:, 0].mean()),  # base-frame forward velocity
             "state_mean": s.mean(axis=0).round(4).tolist(),
             "state_std": s.std(axis=0).round(4).tolist(),

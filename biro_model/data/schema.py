@@ -30,7 +30,7 @@ MUST_MATCH = (
     "robot.name",
     "robot.hash",
 )
-REQUIRED = MUST_MATCH + ("robot.joint_lower", "robot.joint_upper", "source", "complete")
+REQUIRED = (*MUST_MATCH, "robot.joint_lower", "robot.joint_upper", "source", "complete")
 # How one recording was made: a merge keeps these per input (source.inputs), not at the top level.
 RECORDING_FIELDS = ("created", "seeds", "action_noise", "cells", "perturb", "record_report")
 

@@ -15,6 +15,8 @@ time) are checked by ``biro_model.data.merge.episode_problems`` with the same ro
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from biro_model.contract import ACTION_MEANING, HISTORY, state_layout
@@ -83,7 +85,7 @@ def episode_table_problems(reader: DatasetReader, episodes: list[Episode]) -> di
             seen[(ep.start, ep.length)] = ep.index
             spans.append((ep.start, ep.start + ep.length, ep.index))
     spans.sort()
-    for (_, end, first), (start, _, second) in zip(spans, spans[1:], strict=False):
+    for (_, end, first), (start, _, second) in itertools.pairwise(spans):
         if start < end:
             problems[second] = f"overlaps episode {first} (steps from {start})"
     return problems
