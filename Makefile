@@ -76,6 +76,19 @@ checkpoints: data
 	$(call train_and_ship,diffusion_mpc,--data $(DATA)/mpc.h5)
 	$(call train_and_ship,bc_merged,--kind bc --data $(DATA)/merged.h5,--startup-max-falls 10)
 
+# The robustness recipe (docs/2026-12-16-teacher-and-dagger.md): the merged-data student trained on
+# noisy observations with clean labels, then three DAgger rounds under every perturbation of the env
+# (the shipped RL teacher labels what the student visits), and the robustness table beside the
+# teacher and the shipped student.
+PERTURB_ALL := obs_noise=1,push=0.5,push_every=5,delay=0:2,mass=-0.123:0.123,friction=0.4:1.5
+dagger: data
+	$(BIN)/birodiff train --data $(DATA)/merged.h5 $(TRAIN) --obs-noise 1 --out $(RUNS)/noisy --overwrite
+	$(BIN)/birodiff dagger --student $(RUNS)/noisy/best.pt --teacher rl --demos $(DATA)/merged.h5 --rounds 3 \
+	  --perturb "$(PERTURB_ALL)" --obs-noise 1 --out runs/dagger
+	$(BIN)/birodiff robustness --controller rl --controller diffusion --controller diffusion:$(RUNS)/noisy/best.pt \
+	  --controller diffusion:runs/dagger/rounds/3/train/latest.pt --episodes 10 --duration 30 --out runs/robustness \
+	  --overwrite
+
 # The results table of the README (docs/results/): the six controllers on the paper's evaluation set,
 # and the GIFs (make gifs).
 # EPISODES=10 is the issue's full default set; the shipped table used 5.
@@ -91,4 +104,4 @@ gifs: $(STAMP)
 	  --duration 6 --video gif --out docs/results/gifs --overwrite
 TERRAINS_UNSEEN := rough,rough_slope,steps,discrete
 
-.PHONY: install demo test test-fast teacher data checkpoints table gifs
+.PHONY: install demo test test-fast teacher dagger data checkpoints table gifs

@@ -70,6 +70,7 @@ def _robustness(args) -> int:
     from eval.controllers import parse_controller
     from eval.robustness import PERTURBATIONS, RobustnessConfig, robustness, table_markdown
 
+    fresh_output(args.out, args.overwrite)
     controllers = dict(parse_controller(spec, args.seed) for spec in args.controller)
     config = RobustnessConfig(
         terrains=specs(args.terrains),
@@ -145,6 +146,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--seed", type=int, default=rc.seed)
     p.add_argument("--workers", type=int, default=1, help="parallel processes")
+    p.add_argument("--overwrite", action="store_true", help="write into an existing non-empty --out")
     p.add_argument("--out", required=True)
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_robustness)
