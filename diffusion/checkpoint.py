@@ -48,15 +48,23 @@ def config_of(payload: dict) -> DiffusionConfig:
     return DiffusionConfig(**{k: v for k, v in json.loads(payload["config_json"]).items() if k in names})
 
 
-def load(path: str | Path, use_ema: bool = True) -> tuple[str, DiffusionNet | BCNet, Normalizer, dict, dict]:
-    """-> (kind, model in eval mode, normalizer, info, raw payload)."""
+def read_payload(path: str | Path):
+    """A checkpoint file's contents, read with ``weights_only=True`` (no code executes); a missing
+    or unreadable file is one clear error."""
     path = Path(path)
-    if not path.exists():
+    if not path.is_file():
         raise ConfigError(f"{path}: no such checkpoint")
     try:
-        payload = torch.load(path, weights_only=True, map_location="cpu")
+        return torch.load(path, weights_only=True, map_location="cpu")
     except Exception as error:
-        raise ConfigError(f"{path}: not a readable checkpoint ({error.__class__.__name__}: {error})") from error
+        raise ConfigError(f"{path}: not a readable checkpoint ({error.__class__.__name__})") from error
+
+
+def load(path: str | Path, use_ema: bool = True) -> tuple[str, DiffusionNet | BCNet, Normalizer, dict, dict]:
+    """-> (kind, model in eval mode, normalizer, info, raw payload)."""
+    payload = read_payload(path)
+    if not isinstance(payload, dict) or payload.get("kind") not in ("diffusion", "bc"):
+        raise ConfigError(f"{path}: not a diffusion or BC checkpoint")
     config = config_of(payload)
     kind = payload["kind"]
     model = DiffusionNet(config) if kind == "diffusion" else BCNet(config)

@@ -62,15 +62,9 @@ def register(name: str, kind: ControllerKind) -> None:
 def checkpoint_kind(path: str | Path) -> str:
     """What a checkpoint file holds: "rl", "diffusion", "bc"; a clear error for anything else.
     Reads with ``weights_only=True`` (no code executes)."""
-    import torch
+    from diffusion.checkpoint import read_payload
 
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such checkpoint")
-    try:
-        payload = torch.load(path, weights_only=True, map_location="cpu")
-    except Exception as error:
-        raise ConfigError(f"{path}: not a readable checkpoint ({error.__class__.__name__})") from error
+    payload = read_payload(path)
     if isinstance(payload, dict) and payload.get("kind") in ("diffusion", "bc"):
         return payload["kind"]
     if isinstance(payload, dict) and "actor" in payload and "config_json" in payload:
