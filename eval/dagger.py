@@ -21,7 +21,7 @@ a state visited by another controller does not carry.
 
 Every artefact is written atomically; ``dagger.json`` lists the finished stages, and a run
 started again with the same ``--out`` and options continues after the last finished one (a
-killed training resumes from its ``latest.pt``).
+killed training resumes from its ``latest.pt``); with a larger ``--rounds`` it adds rounds.
 """
 
 from __future__ import annotations
@@ -104,11 +104,13 @@ class DaggerRun:
         self.out, self.path = out, out / "dagger.json"
         if self.path.exists():
             state = json.loads(self.path.read_text())
-            if state["settings"] != settings:
-                changed = sorted(k for k in settings if state["settings"].get(k) != settings[k])
+            # More rounds continue the same run; any other setting makes it another run.
+            changed = sorted(k for k in settings if k != "rounds" and state["settings"].get(k) != settings[k])
+            if changed:
                 raise ConfigError(
                     f"{self.path}: a DAgger run with other settings ({', '.join(changed)}); choose another --out"
                 )
+            state["settings"]["rounds"] = settings["rounds"]
             self.state = state
         else:
             self.state = {"settings": settings, "done": {}, "rounds": []}
