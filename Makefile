@@ -40,13 +40,17 @@ test-fast: $(STAMP)
 
 # The RL teacher from random weights under the current code: rl-train's defaults (flat ground and
 # 5.7/10.2/14 deg slopes, Bolt's field randomisation, 1100 PPO iterations of 1024 robots; about
-# 40 min on 2 cores), shipped with the command that rebuilds it. The final checkpoint is shipped: no
-# checkpoint is chosen, so nothing unseen (rough, steps, discrete) enters the choice.
+# 40 min on 2 cores), packed as a shipped folder with the command that rebuilds it. The final
+# checkpoint is the result: none is chosen, so nothing unseen (rough, steps, discrete) enters a choice.
+# It is packed into TEACHER_OUT (runs/teacher_shipped), not over checkpoints/rl: measured on
+# 2026-12-16 it is weaker on rough ground than the shipped teacher (docs/2026-12-16-teacher-and-dagger.md);
+# `make teacher TEACHER_OUT=checkpoints/rl` replaces the shipped one.
 TEACHER_RUN ?= runs/teacher
+TEACHER_OUT ?= runs/teacher_shipped
 TEACHER_SEED ?= 0
 teacher: $(STAMP)
 	$(BIN)/birodiff rl-train --seed $(TEACHER_SEED) --out $(TEACHER_RUN)
-	$(BIN)/birodiff ship --kind rl --run $(TEACHER_RUN)/latest.pt --out checkpoints/rl --overwrite \
+	$(BIN)/birodiff ship --kind rl --run $(TEACHER_RUN)/latest.pt --out $(TEACHER_OUT) --overwrite \
 	  --command-line "make teacher (birodiff rl-train --seed $(TEACHER_SEED) --out $(TEACHER_RUN))"
 
 # The recipe of the shipped checkpoints (measured here on 2026-12-16: data 3.5 min; trainings merged

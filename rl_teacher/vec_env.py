@@ -18,16 +18,12 @@ from tensordict import TensorDict
 
 from biro_model.contract import ACTION_DIM, STATE_SLICES, ControlRate
 from biro_model.kinematics import BatchKinematics
+from biro_model.operator import heading
 from biro_model.walk_batch import BatchWalkEnv, WalkConfig
 from rl_teacher.config import RLEnvConfig
 from rl_teacher.rewards import RewardInputs, total_reward
 
 PRIVILEGED_DIM = 1 + 2 + 2 + 2 + 3
-
-
-def heading(quat_wxyz: np.ndarray) -> np.ndarray:
-    w, x, y, z = quat_wxyz.T
-    return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
 class BoltVecEnv(VecEnv):

@@ -8,12 +8,12 @@ birodiff eval --controller rl:runs/rl_clear/model_1200.pt \
   --episodes 5 --duration 60 --out runs/eval_rl_clear
 for m in 900 1000 1100 1150; do
   birodiff eval --controller rl:runs/rl_clear/model_$m.pt --terrains rough,steps,discrete --speeds 1.0 \
-    --episodes 5 --duration 60 --out /tmp/evm$m
+    --episodes 5 --duration 60 --out runs/evm$m
 done
 birodiff eval --controller rl:runs/rl_clear/model_950.pt --terrains steps,discrete --speeds 0.3,1.0 \
-  --episodes 5 --duration 60 --out /tmp/ev950b
-birodiff report runs/eval_rl_clear/results.json /tmp/evm{900,1000,1100,1150}/results.json \
-  /tmp/ev950b/results.json --out docs/results/rl_teacher_swing
+  --episodes 5 --duration 60 --out runs/ev950b
+birodiff report runs/eval_rl_clear/results.json runs/evm{900,1000,1100,1150}/results.json \
+  runs/ev950b/results.json --out docs/results/rl_teacher_swing
 
 # The 6 cm target (not shipped): the teacher, then a merged student by the recipe on its demos
 birodiff rl-train --resume <the previous teacher, iteration 800> --iterations 1200 --envs 1024 --seed 0 \

@@ -1,7 +1,6 @@
 #!/bin/bash
 # Session 6 experiment: the paper preset's recipe with MPC demos that start with the right foot (as the RL teacher).
 set -e
-cd /work/main
 B=.venv/bin/birodiff
 $B mpc-demos --config runs/paper_right/right.json --terrains flat,slope:deg=5.7,slope:deg=10.2 --speeds 0.3,1.0 \
   --steps 41709 --episode-s 20 --action-noise 0.03 --envs 16 --seed 0 --noise-backoff 0.5 --workers 2 --out runs/paper_right/mpc.h5 --overwrite
