@@ -109,7 +109,7 @@ def ship_run(
     manifest = {
         "artefact": portable_path(out / "policy.pt"),
         "kind": kind,
-        "weights": "EMA at the best validation epoch" if "ema" in payload else "the best validation epoch",
+        "weights": f"the EMA weights of {best.name}" if "ema" in payload else f"the weights of {best.name}",
         "command": command,
         "data": portable_path(info["data"]) if info.get("data") else None,
         "data_digest": info.get("data_digest"),  # the file's (its metadata records the code revision)
