@@ -161,14 +161,13 @@ class BatchWalkEnv:
         actions = np.clip(actions, self.joint_lower, self.joint_upper)
         # Action delay: execute the action of `delay` control steps ago.
         self.pending = np.concatenate([self.pending[:, 1:], actions[:, None]], axis=1)
-        executed = self.pending[np.arange(self.num_envs), self.delay_bounds[1] - self.delay]
-        self.physics.ctrl[:, self.index.actuators] = executed
+        all_ids = np.arange(self.num_envs)
+        self.physics.ctrl[:, self.index.actuators] = self.pending[all_ids, self.delay_bounds[1] - self.delay]
         self._push()
         self.physics.step(self.decimation)
         self.prev_action[:] = actions
         self.episode_step += 1
 
-        all_ids = np.arange(self.num_envs)
         self.states = self._states(all_ids)
         self.history.push(self._observe(all_ids, self.states))
         if self.clean_history is not None:

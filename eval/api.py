@@ -17,6 +17,7 @@ import numpy as np
 
 from biro_model.contract import OBS_DIM
 from biro_model.controller import Controller
+from biro_model.episodes import bind_controller
 from biro_model.errors import ConfigError
 from biro_model.robot_config import RobotConfig
 from eval.controllers import REGISTRY, checkpoint_kind, parse_controller
@@ -33,9 +34,7 @@ class Policy:
 
     def bind(self, env) -> None:
         """For a teacher that reads the env (the MPC reads the terrain): call once per env."""
-        bind = getattr(self.controller, "bind", None)
-        if bind is not None:
-            bind(env)
+        bind_controller(self.controller, env)
 
     def reset(self, ids=None) -> None:
         self.controller.reset(np.atleast_1d(np.arange(1) if ids is None else ids))

@@ -27,22 +27,22 @@ killed training resumes from its ``latest.pt``); with a larger ``--rounds`` it a
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from functools import partial
 from pathlib import Path
 
-import numpy as np
-
 from biro_model.atomic import write_json
+from biro_model.controller import Controller
 from biro_model.data.io import DatasetReader
 from biro_model.data.recorder import Mixing, RecordConfig, record_demos
 from biro_model.errors import ConfigError
 from biro_model.perturbations import parse_perturbations
 from biro_model.provenance import code_revision
-from biro_model.robot_config import RobotConfig
 from biro_model.walk_batch import WalkConfig
 from diffusion import checkpoint
 from diffusion.config import TrainConfig
+from eval.controllers import parse_controller
 
 
 @dataclass(frozen=True)
@@ -74,27 +74,9 @@ class DaggerConfig:
         return self.beta0 * self.beta_decay ** (round_ - 1)
 
 
-def _student_factory(path: str, seed: int):
-    from diffusion.policy import DiffusionController
-
-    robot = RobotConfig()
-    return partial(
-        DiffusionController,
-        path,
-        seed=seed,
-        joint_lower=np.asarray(robot.joint_lower),
-        joint_upper=np.asarray(robot.joint_upper),
-    )
-
-
-def _actor(path: str, seed: int, n: int, rate):
-    return _student_factory(path, seed)()
-
-
-def _teacher(path: str, n: int, rate):
-    from rl_teacher.policy import RLController
-
-    return RLController(path)
+def _sized(make: Callable[[], Controller], n: int, rate) -> Controller:
+    """The recorder's factory signature (robots, rate) over a registry factory, which needs neither."""
+    return make()
 
 
 class DaggerRun:
@@ -173,14 +155,14 @@ def dagger(
                 "code": code_revision(),
             }
             report = record_demos(
-                partial(_teacher, str(teacher)),
+                partial(_sized, parse_controller(f"rl:{teacher}")[1]),
                 record,
                 label_path,
                 source,
                 overwrite=True,
                 progress=progress,
                 walk=walk,
-                mixing=Mixing(partial(_actor, current, config.seed + r), beta),
+                mixing=Mixing(partial(_sized, parse_controller(f"{student_kind}:{current}", config.seed + r)[1]), beta),
             )
             falls = sum(c["fallen_episodes"] for c in report["cells"])
             run.finish(f"{r}/labels", {"steps": report["steps"], "fallen_episodes": falls})
@@ -207,7 +189,7 @@ def dagger(
             run.finish(f"{r}/train", summary)
         current = str(train_dir / "latest.pt")
         if not run.done(f"{r}/report"):
-            make = _student_factory(current, config.seed)
+            make = parse_controller(f"{student_kind}:{current}", config.seed)[1]
             startup = startup_check(make)
             protocol = replace(
                 EvalConfig(),

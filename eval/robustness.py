@@ -12,6 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 from biro_model.controller import Controller
+from biro_model.errors import ConfigError
 from biro_model.perturbations import parse_perturbations
 from eval.evaluate import EvalConfig, evaluate
 
@@ -38,6 +39,11 @@ class RobustnessConfig:
     seed: int = 0
     perturbations: tuple[str, ...] = tuple(PERTURBATIONS)
 
+    def __post_init__(self) -> None:
+        unknown = [p for p in self.perturbations if p not in PERTURBATIONS]
+        if unknown:
+            raise ConfigError(f"perturbations {unknown}: expected names from {', '.join(PERTURBATIONS)}")
+
 
 def robustness(
     controllers: dict[str, Callable[[], Controller]],
@@ -48,11 +54,6 @@ def robustness(
     """-> {"config", "rows": [{perturbation, spec, controller, terrain, speed, survived, episodes,
     survival_mean_s}], "summary": [{perturbation, controller, survived, episodes, vs_baseline}]}."""
     config = config or RobustnessConfig()
-    unknown = [p for p in config.perturbations if p not in PERTURBATIONS]
-    if unknown:
-        from biro_model.errors import ConfigError
-
-        raise ConfigError(f"perturbations {unknown}: expected names from {', '.join(PERTURBATIONS)}")
     base = EvalConfig(
         terrains=config.terrains,
         speeds=config.speeds,
@@ -87,11 +88,13 @@ def summarise(rows: list[dict], baseline: str) -> list[dict]:
     summary: dict[tuple[str, str], dict] = {}
     for r in rows:
         key = (r["perturbation"], r["controller"])
-        s = summary.setdefault(key, {"perturbation": key[0], "controller": key[1], "survived": 0, "episodes": 0})
+        s = summary.setdefault(
+            key,
+            {"perturbation": key[0], "controller": key[1], "survived": 0, "episodes": 0, "cells_below_baseline": []},
+        )
         s["survived"] += r["survived"]
         s["episodes"] += r["episodes"]
         ref = by_cell[(r["perturbation"], baseline, r["terrain"], r["speed"])]
-        s.setdefault("cells_below_baseline", [])
         if r["survived"] < ref["survived"]:
             s["cells_below_baseline"].append(f"{r['terrain']}@{r['speed']:g}")
     return list(summary.values())

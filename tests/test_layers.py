@@ -39,4 +39,4 @@ def test_no_import_runs_against_the_data_flow(package):
 
 def test_the_rule_sees_lazy_imports():
     imports = project_imports("eval")
-    assert "rl_teacher" in imports["eval/dagger.py"]  # imported inside a function
+    assert "rl_teacher" in imports["eval/controllers.py"]  # imported inside a function (_build_rl)

@@ -115,7 +115,8 @@ class DatasetWriter:
         except (OSError, KeyError, json.JSONDecodeError) as error:
             raise DatasetError(f"{self.tmp}: not a resumable partial dataset ({error})") from None
         skip = {"created", "complete", "record_cells"}
-        changed = sorted(k for k in set(stored) | set(metadata) if k not in skip and stored.get(k) != metadata.get(k))
+        fresh = json.loads(json.dumps(metadata))  # as stored: tuples read back as lists
+        changed = sorted(k for k in set(stored) | set(fresh) if k not in skip and stored.get(k) != fresh.get(k))
         if changed:
             self.file.close()
             raise DatasetError(f"{self.tmp}: recorded with other settings ({', '.join(changed)}); cannot resume")

@@ -198,17 +198,17 @@ def _record_cell(make_controller, walk, terrain, speed, seed, config, rate, mixi
     kept, falls, episodes = 0, 0, []
     noise = config.action_noise
     label = np.zeros((n, 6))
-    teacher_steps, actor_steps = 0, 0
+    teacher_steps, mixed_steps = 0, 0  # robot-steps the teacher executed, of those mixed
 
     def policy(obs: np.ndarray, info: dict) -> np.ndarray:
-        nonlocal teacher_steps, actor_steps
+        nonlocal teacher_steps, mixed_steps
         label[:] = controller.act(env.clean_observations(), info)
         executed = label
         if actor is not None:
             teacher_acts = mix_rng.random(n) < mixing.beta
             executed = np.where(teacher_acts[:, None], label, actor.act(obs, info))
             teacher_steps += int(teacher_acts.sum())
-            actor_steps += int(n - teacher_acts.sum())
+            mixed_steps += n
         return executed + (noise_rng.normal(0, noise, label.shape) if noise else 0)
 
     for _ in range(config.max_rounds):
@@ -243,5 +243,5 @@ def _record_cell(make_controller, walk, terrain, speed, seed, config, rate, mixi
     if config.noise_backoff_fall_rate is not None:
         stats["action_noise_final"] = noise
     if actor is not None:
-        stats["teacher_acted_share"] = teacher_steps / max(teacher_steps + actor_steps, 1)
+        stats["teacher_acted_share"] = teacher_steps / max(mixed_steps, 1)
     return episodes, falls, stats
