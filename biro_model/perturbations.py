@@ -13,6 +13,7 @@ import numpy as np
 
 from biro_model.contract import STATE_DIM, STATE_SLICES
 from biro_model.errors import ConfigError
+from biro_model.key_values import parse_key_values
 
 # Observation noise per state field at obs_noise = 1 (legged_gym's noise_scales, physical units).
 NOISE_STD = {
@@ -65,25 +66,25 @@ class Perturbations:
         return std
 
 
+def _perturbation_value(key: str, raw: str) -> Any:
+    """friction, mass: LO:HI (or one value); delay: N or LO:HI control steps; the rest: a number."""
+    lo, colon, hi = raw.partition(":")
+    if key in ("friction", "mass"):
+        return float(lo), float(hi or lo)
+    if key == "delay":
+        return (int(lo), int(hi)) if colon else int(raw)
+    return float(raw)
+
+
+def _expected_value(key: str) -> str:
+    return {"friction": "LO:HI numbers", "mass": "LO:HI kg", "delay": "N or LO:HI whole steps"}.get(key, "a number")
+
+
 def parse_perturbations(text: str | None) -> Perturbations:
     """``"friction=0.5:1.25,push=1"`` -> Perturbations; an empty string is no perturbation."""
     if not text:
         return Perturbations()
     names = {f.name for f in fields(Perturbations)}
-    values: dict[str, Any] = {}
-    for item in filter(None, (p.strip() for p in text.split(","))):
-        key, eq, raw = item.partition("=")
-        if not eq or key not in names:
-            raise ConfigError(f"perturbation {item!r}: expected KEY=VALUE with KEY one of {', '.join(sorted(names))}")
-        try:
-            if key in ("friction", "mass"):
-                lo, _, hi = raw.partition(":")
-                values[key] = (float(lo), float(hi or lo))
-            elif key == "delay":
-                lo, colon, hi = raw.partition(":")
-                values[key] = (int(lo), int(hi)) if colon else int(raw)
-            else:
-                values[key] = float(raw)
-        except ValueError as error:
-            raise ConfigError(f"perturbation {key!r}: cannot read value {raw!r}") from error
-    return replace(Perturbations(), **values)
+    return replace(
+        Perturbations(), **parse_key_values(text, f"perturbation {text!r}", names, _perturbation_value, _expected_value)
+    )

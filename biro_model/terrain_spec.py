@@ -22,6 +22,7 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 from biro_model.errors import ConfigError
+from biro_model.key_values import parse_key_values
 
 KINDS = ("flat", "slope", "rough", "rough_slope", "steps", "discrete")
 
@@ -102,16 +103,14 @@ def parse_terrain(text: str | TerrainSpec) -> TerrainSpec:
         raise ConfigError(f"terrain spec {text!r}: kind expected one of {', '.join(KINDS)}, found {kind!r}")
     values: dict[str, Any] = dict(KIND_DEFAULTS.get(kind, {}))
     types = {f.name: str(f.type) for f in fields(TerrainSpec)}
-    for item in filter(None, (part.strip() for part in rest.split(","))):
-        key, eq, raw = item.partition("=")
-        key = key.strip()
-        if not eq:
-            raise ConfigError(f"terrain spec {text!r}: expected key=value, found {item!r}")
-        if key not in KIND_KEYS[kind] | COMMON_KEYS:
-            allowed = ", ".join(sorted(KIND_KEYS[kind] | COMMON_KEYS))
-            raise ConfigError(f"terrain spec {text!r}: key {key!r} is not a key of {kind} (keys: {allowed})")
-        try:
-            values[key] = {"float": float, "int": int, "str": str}[types[key]](raw.strip())
-        except ValueError as error:
-            raise ConfigError(f"terrain spec {text!r}: key {key!r} expected a {types[key]}, found {raw!r}") from error
+    readers = {"float": float, "int": int, "str": str}
+    values.update(
+        parse_key_values(
+            rest,
+            f"terrain spec {text!r}",
+            KIND_KEYS[kind] | COMMON_KEYS,
+            lambda key, raw: readers[types[key]](raw),
+            lambda key: f"a {types[key]}",
+        )
+    )
     return replace(TerrainSpec(kind=kind), **values)

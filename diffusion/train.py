@@ -9,19 +9,18 @@ EMA weights; the same seed gives the same model.
 from __future__ import annotations
 
 import copy
-import csv
 import ctypes
 import hashlib
 import math
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
-from biro_model.atomic import atomic_path
+from biro_model import curves
 from biro_model.contract import HISTORY
 from biro_model.data.io import DatasetError, DatasetReader
 from biro_model.data.loader import DemoLoader
@@ -85,29 +84,65 @@ def make_optimizer(net: torch.nn.Module, lr: float) -> torch.optim.Adam:
     return torch.optim.Adam(net.parameters(), lr=lr, foreach=True)
 
 
-def train(  # noqa: C901 - one loop: resume or fine-tune, EMA, validation, checkpoints (see the docstring)
-    data: str | Path,
-    out_dir: str | Path,
-    train_cfg: TrainConfig | None = None,
-    kind: str = "diffusion",
-    model_cfg: DiffusionConfig | None = None,
-    resume: str | None = None,
-    progress: bool = True,
-    init: str | None = None,
-) -> dict:
-    """Train on ``data`` into ``out_dir``. ``resume``: continue a run from its checkpoint (same data,
-    optimizer state, epoch). ``init``: fine-tune, starting from another run's weights, EMA and
-    normaliser with a fresh optimizer and epoch count (a DAgger round on its aggregated data)."""
-    cfg, model_cfg = train_cfg or TrainConfig(), model_cfg or DiffusionConfig()
-    init_payload = None
-    if init:
-        init_kind, _, _, _, init_payload = checkpoint.load(init, use_ema=False)
-        if init_kind != kind:
-            raise ConfigError(f"{init}: a {init_kind} checkpoint, expected {kind} to fine-tune")
-        model_cfg = checkpoint.config_of(init_payload)
-    data, out = Path(data), Path(out_dir)
-    torch.manual_seed(cfg.seed)
-    keep_freed_memory()
+@dataclass
+class _Run:
+    """What one training run holds between epochs: the model, its EMA copy, the optimiser, the
+    normaliser fitted on the training split, and the curve so far."""
+
+    net: torch.nn.Module
+    ema: torch.nn.Module | None
+    optimizer: torch.optim.Adam
+    normalizer: Normalizer
+    start_epoch: int = 0
+    rows: list[dict] = field(default_factory=list)
+    best: float = float("inf")
+    wall_before: float = 0.0
+
+
+def learning_rate(cfg: TrainConfig, step: int, total_steps: int) -> float:
+    """Linear warm-up over ``lr_warmup_steps``, then cosine decay to 0 at ``total_steps`` (or flat)."""
+    warm = min(1.0, (step + 1) / max(cfg.lr_warmup_steps, 1))
+    if cfg.lr_schedule == "cosine":
+        return cfg.lr * warm * 0.5 * (1 + math.cos(math.pi * min(step / max(total_steps, 1), 1.0)))
+    return cfg.lr * warm
+
+
+class Objective:
+    """The loss of one batch: normalise, optionally add the training observation noise, then the
+    noise-prediction MSE (diffusion) or the action MSE (BC)."""
+
+    def __init__(self, kind: str, model_cfg: DiffusionConfig, normalizer: Normalizer, obs_noise: float):
+        self.kind, self.normalizer = kind, normalizer
+        self.noise_loss = NoiseLoss(model_cfg) if kind == "diffusion" else None
+        # (150,) uniform noise half-width per observation entry, the same for each of the 5 states
+        self.noise_width = torch.tensor(
+            np.tile(Perturbations(obs_noise=obs_noise).noise_std(), HISTORY), dtype=torch.float32
+        )
+        self.augment = obs_noise > 0
+
+    def __call__(self, model, obs, act, generator=None, augment: bool = False) -> torch.Tensor:
+        obs_t = torch.as_tensor(obs, dtype=torch.float32)
+        if augment and self.augment:
+            obs_t = obs_t + (2 * torch.rand(obs_t.shape, generator=generator) - 1) * self.noise_width
+        obs_t = self.normalizer.obs(obs_t)
+        act_t = self.normalizer.action(torch.as_tensor(act, dtype=torch.float32))
+        if self.noise_loss is not None:
+            return self.noise_loss(model, obs_t, act_t, generator)
+        return torch.mean((model(obs_t) - act_t) ** 2)
+
+    def validate(self, model, val_set: DemoLoader) -> float:
+        """Mean loss over the validation split, with the same noise draws every epoch."""
+        generator = torch.Generator().manual_seed(12345)
+        total, count = 0.0, 0
+        with torch.no_grad():
+            for obs, act in val_set.batches(8192, shuffle=False):
+                total += float(self(model, obs, act, generator)) * len(obs)
+                count += len(obs)
+        return total / max(count, 1)
+
+
+def _split(data: Path, cfg: TrainConfig) -> tuple[DemoLoader, DemoLoader]:
+    """The train and validation loaders (whole episodes), refused when either would be empty."""
     train_set = DemoLoader(data, "train", cfg.val_fraction, cfg.seed)
     val_set = DemoLoader(data, "val", cfg.val_fraction, cfg.seed)
     if len(val_set) == 0 or len(train_set) == 0:
@@ -117,7 +152,12 @@ def train(  # noqa: C901 - one loop: resume or fine-tune, EMA, validation, check
             f"{data}: {episodes} episodes are too few for a validation split of {cfg.val_fraction:g}; "
             f"at least {needed} needed"
         )
-    out.mkdir(parents=True, exist_ok=True)  # only once the data passed every check
+    return train_set, val_set
+
+
+def _build(kind: str, model_cfg: DiffusionConfig, cfg: TrainConfig, train_set: DemoLoader, init_payload) -> _Run:
+    """A new model, with the normaliser fitted on the training split, or another run's weights,
+    EMA and normaliser (``init_payload``) under a fresh optimiser."""
     obs_all, act_all = train_set.arrays() if len(train_set) <= 2_000_000 else next(train_set.batches(200_000))
     normalizer = Normalizer.fit(obs_all.astype(np.float64), act_all.astype(np.float64))
     del obs_all, act_all
@@ -128,53 +168,95 @@ def train(  # noqa: C901 - one loop: resume or fine-tune, EMA, validation, check
     ema = copy.deepcopy(net) if cfg.ema_decay > 0 else None
     if ema is not None and init_payload is not None and "ema" in init_payload:
         ema.load_state_dict(init_payload["ema"])
-    optimizer = make_optimizer(net, cfg.lr)
-    loss_fn = NoiseLoss(model_cfg) if kind == "diffusion" else None
-    steps_per_epoch = math.ceil(len(train_set) / cfg.batch_size)
-    total_steps = steps_per_epoch * cfg.epochs
+    return _Run(net, ema, make_optimizer(net, cfg.lr), normalizer)
 
-    def lr_at(step: int) -> float:
-        warm = min(1.0, (step + 1) / max(cfg.lr_warmup_steps, 1))
-        if cfg.lr_schedule == "cosine":
-            return cfg.lr * warm * 0.5 * (1 + math.cos(math.pi * min(step / max(total_steps, 1), 1.0)))
-        return cfg.lr * warm
 
-    start_epoch, rows, best, wall_before = 0, [], float("inf"), 0.0
-    if resume:
-        resume_kind, _, _, info, payload = checkpoint.load(resume, use_ema=False)
-        if resume_kind != kind:
-            raise ConfigError(f"{resume}: a {resume_kind} run, resumed as --kind {kind}")
-        net.load_state_dict(payload["model"])
-        if ema is not None and "ema" in payload:
-            ema.load_state_dict(payload["ema"])
-        optimizer.load_state_dict(payload["optimizer"])
-        normalizer = Normalizer.from_state_dict(payload["normalizer"])
-        start_epoch, rows, best, wall_before = info["epoch"], info["curve"], info["best_val"], info["wall_s"]
-
-    # (150,) uniform noise half-width per observation entry, the same for each of the 5 states
-    noise_width = torch.tensor(
-        np.tile(Perturbations(obs_noise=cfg.obs_noise).noise_std(), HISTORY), dtype=torch.float32
+def _restore(run: _Run, resume: str, kind: str, data: Path, other_data: bool) -> None:
+    """Continue ``resume``'s run in place: weights, EMA, optimiser, normaliser, epoch and curve.
+    Refused for another kind, and for another dataset (its arrays' digest) unless ``other_data``."""
+    resume_kind, _, _, info, payload = checkpoint.load(resume, use_ema=False)
+    if resume_kind != kind:
+        raise ConfigError(f"{resume}: a {resume_kind} run, resumed as --kind {kind}")
+    recorded = info.get("data_arrays_digest")
+    if not other_data and recorded is not None and recorded != _arrays_digest(data):
+        raise ConfigError(
+            f"{resume}: trained on other data (arrays digest {recorded}, {data} has {_arrays_digest(data)}); "
+            "give the run's dataset, or --other-data to continue on this one"
+        )
+    run.net.load_state_dict(payload["model"])
+    if run.ema is not None and "ema" in payload:
+        run.ema.load_state_dict(payload["ema"])
+    run.optimizer.load_state_dict(payload["optimizer"])
+    run.normalizer = Normalizer.from_state_dict(payload["normalizer"])
+    run.start_epoch, run.rows, run.best, run.wall_before = (
+        info["epoch"],
+        info["curve"],
+        info["best_val"],
+        info["wall_s"],
     )
 
-    def batch_loss(model, obs, act, generator=None, augment=False):
-        obs_t = torch.as_tensor(obs, dtype=torch.float32)
-        if augment and cfg.obs_noise > 0:
-            obs_t = obs_t + (2 * torch.rand(obs_t.shape, generator=generator) - 1) * noise_width
-        obs_t = normalizer.obs(obs_t)
-        act_t = normalizer.action(torch.as_tensor(act, dtype=torch.float32))
-        if kind == "diffusion":
-            return loss_fn(model, obs_t, act_t, generator)
-        return torch.mean((model(obs_t) - act_t) ** 2)
 
-    def validate(model) -> float:
-        generator = torch.Generator().manual_seed(12345)  # the same draws every epoch
-        total, count = 0.0, 0
-        with torch.no_grad():
-            for obs, act in val_set.batches(8192, shuffle=False):
-                total += float(batch_loss(model, obs, act, generator)) * len(obs)
-                count += len(obs)
-        return total / max(count, 1)
+def _train_epoch(run: _Run, objective: Objective, train_set: DemoLoader, cfg: TrainConfig, epoch: int, data) -> float:
+    """One pass over the training split (seeded per epoch, so a resumed run draws the same batches
+    and noise) -> the mean training loss. A non-finite loss stops the run before any checkpoint."""
+    steps_per_epoch = math.ceil(len(train_set) / cfg.batch_size)
+    total_steps = steps_per_epoch * cfg.epochs
+    generator = torch.Generator().manual_seed(cfg.seed * 100_003 + epoch)
+    run.net.train()
+    total, count = 0.0, 0
+    for k, (obs, act) in enumerate(train_set.batches(cfg.batch_size, shuffle=True, seed=cfg.seed * 7919 + epoch)):
+        for group in run.optimizer.param_groups:
+            group["lr"] = learning_rate(cfg, epoch * steps_per_epoch + k, total_steps)
+        loss = objective(run.net, obs, act, generator, augment=True)
+        if not torch.isfinite(loss):
+            raise DatasetError(
+                f"{data}: training loss is {float(loss)} at epoch {epoch + 1}, step {k + 1}; stopped "
+                "(no checkpoint written from it)"
+            )
+        run.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        run.optimizer.step()
+        if run.ema is not None:
+            with torch.no_grad():  # ema <- decay * ema + (1 - decay) * net
+                for p_ema, p in zip(run.ema.parameters(), run.net.parameters(), strict=True):
+                    p_ema.lerp_(p, 1.0 - cfg.ema_decay)
+        total += float(loss.detach()) * len(obs)
+        count += len(obs)
+    run.net.eval()
+    return total / count
 
+
+def train(
+    data: str | Path,
+    out_dir: str | Path,
+    train_cfg: TrainConfig | None = None,
+    kind: str = "diffusion",
+    model_cfg: DiffusionConfig | None = None,
+    resume: str | None = None,
+    progress: bool = True,
+    init: str | None = None,
+    other_data: bool = False,
+) -> dict:
+    """Train on ``data`` into ``out_dir``. ``resume``: continue a run from its checkpoint (same data
+    unless ``other_data``, optimiser state, epoch). ``init``: fine-tune, starting from another run's
+    weights, EMA and normaliser with a fresh optimiser and epoch count (a DAgger round on its
+    aggregated data)."""
+    cfg, model_cfg = train_cfg or TrainConfig(), model_cfg or DiffusionConfig()
+    init_payload = None
+    if init:
+        init_kind, _, _, _, init_payload = checkpoint.load(init, use_ema=False)
+        if init_kind != kind:
+            raise ConfigError(f"{init}: a {init_kind} checkpoint, expected {kind} to fine-tune")
+        model_cfg = checkpoint.config_of(init_payload)
+    data, out = Path(data), Path(out_dir)
+    torch.manual_seed(cfg.seed)
+    keep_freed_memory()
+    train_set, val_set = _split(data, cfg)
+    run = _build(kind, model_cfg, cfg, train_set, init_payload)
+    if resume:
+        _restore(run, resume, kind, data, other_data)
+    out.mkdir(parents=True, exist_ok=True)  # only once the data and the run passed every check
+    objective = Objective(kind, model_cfg, run.normalizer, cfg.obs_noise)
     info = {
         "data": str(data),
         "data_digest": file_digest(data),
@@ -189,97 +271,48 @@ def train(  # noqa: C901 - one loop: resume or fine-tune, EMA, validation, check
         "init": str(init) if init else None,
     }
     start = time.time()
+    steps_per_epoch = math.ceil(len(train_set) / cfg.batch_size)
+    epochs = range(run.start_epoch, cfg.epochs)
     bar = tqdm(
-        range(start_epoch, cfg.epochs),
-        desc=f"train {kind}",
-        unit="epoch",
-        disable=not progress,
-        initial=start_epoch,
-        total=cfg.epochs,
+        epochs, desc=f"train {kind}", unit="epoch", disable=not progress, initial=run.start_epoch, total=cfg.epochs
     )
-    generator = torch.Generator()
     for epoch in bar:
-        generator.manual_seed(cfg.seed * 100_003 + epoch)  # resume-exact per epoch
-        net.train()
-        total, count = 0.0, 0
-        for k, (obs, act) in enumerate(train_set.batches(cfg.batch_size, shuffle=True, seed=cfg.seed * 7919 + epoch)):
-            for group in optimizer.param_groups:
-                group["lr"] = lr_at(epoch * steps_per_epoch + k)
-            loss = batch_loss(net, obs, act, generator, augment=True)
-            if not torch.isfinite(loss):
-                raise DatasetError(
-                    f"{data}: training loss is {float(loss)} at epoch {epoch + 1}, step {k + 1}; stopped "
-                    "(no checkpoint written from it)"
-                )
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            if ema is not None:
-                with torch.no_grad():
-                    for p_ema, p in zip(ema.parameters(), net.parameters(), strict=True):
-                        p_ema.lerp_(p, 1.0 - cfg.ema_decay)
-            total += float(loss.detach()) * len(obs)
-            count += len(obs)
-        net.eval()
-        val = validate(ema if ema is not None else net)
+        train_mse = _train_epoch(run, objective, train_set, cfg, epoch, data)
+        val = objective.validate(run.ema if run.ema is not None else run.net, val_set)
         row = {
             "epoch": epoch + 1,
-            "train_mse": total / count,
+            "train_mse": train_mse,
             "val_mse": val,
-            "lr": lr_at((epoch + 1) * steps_per_epoch - 1),
-            "wall_s": round(wall_before + time.time() - start, 2),
+            "lr": learning_rate(cfg, (epoch + 1) * steps_per_epoch - 1, steps_per_epoch * cfg.epochs),
+            "wall_s": round(run.wall_before + time.time() - start, 2),
         }
-        rows.append(row)
-        bar.set_postfix(train=f"{row['train_mse']:.4f}", val=f"{val:.4f}")
-        improved = val < best
-        best = min(best, val)
-        info.update(
-            epoch=epoch + 1,
-            curve=rows,
-            best_val=best,
-            wall_s=row["wall_s"],
-            final_train_mse=row["train_mse"],
-            final_val_mse=val,
-        )
-        save_now = (epoch + 1) % cfg.save_every == 0 or epoch + 1 == cfg.epochs
+        run.rows.append(row)
+        bar.set_postfix(train=f"{train_mse:.4f}", val=f"{val:.4f}")
+        improved, run.best = val < run.best, min(run.best, val)
+        info.update(epoch=epoch + 1, curve=run.rows, best_val=run.best, wall_s=row["wall_s"])
+        info.update(final_train_mse=train_mse, final_val_mse=val)
+        saved = (run.net, run.normalizer, info, run.ema, run.optimizer)
         if improved:
-            checkpoint.save(out / "best.pt", kind, model_cfg, net, normalizer, info, ema, optimizer)
-        if save_now:
-            checkpoint.save(out / "latest.pt", kind, model_cfg, net, normalizer, info, ema, optimizer)
-            _write_curve(out, rows)
-    _write_curve(out, rows)
+            checkpoint.save(out / "best.pt", kind, model_cfg, *saved)
+        if (epoch + 1) % cfg.save_every == 0 or epoch + 1 == cfg.epochs:
+            checkpoint.save(out / "latest.pt", kind, model_cfg, *saved)
+            _write_curve(out, run.rows)
+    _write_curve(out, run.rows)
     train_set.close()
     val_set.close()
+    rows = run.rows
     return {
         "out_dir": str(out),
         "epochs": cfg.epochs,
         "wall_s": rows[-1]["wall_s"] if rows else 0.0,
         "final_train_mse": rows[-1]["train_mse"] if rows else None,
-        "best_val_mse": best,
+        "best_val_mse": run.best,
     }
 
 
 def _write_curve(out: Path, rows: list[dict]) -> None:
     if not rows:
         return
-    with atomic_path(out / "curve.csv") as tmp, tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.6))
-    ax.plot([r["epoch"] for r in rows], [r["train_mse"] for r in rows], label="train")
-    ax.plot([r["epoch"] for r in rows], [r["val_mse"] for r in rows], label="validation")
-    ax.set_xlabel("epoch")
-    ax.set_ylabel("MSE")
-    ax.set_yscale("log")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    with atomic_path(out / "curve.png") as tmp:
-        fig.savefig(tmp, dpi=90)
-    plt.close(fig)
+    curves.write_csv(out / "curve.csv", rows, list(rows[0]))
+    mse = curves.Panel("noise-prediction MSE", (("train_mse", "train"), ("val_mse", "validation")), "MSE", log_y=True)
+    curves.plot(out / "curve.png", rows, "epoch", [mse])

@@ -105,6 +105,99 @@ class DaggerRun:
         write_json(self.path, self.state)
 
 
+@dataclass(frozen=True)
+class _Round:
+    """One round's inputs: its number, teacher share, folder, and the student it starts from."""
+
+    number: int
+    beta: float
+    folder: Path
+    student: str
+    student_kind: str
+
+
+def _label(rnd: _Round, teacher: str, config: DaggerConfig, walk: WalkConfig, progress: bool) -> dict:
+    """Stage 1: the (mixed) student walks the training cells, the teacher labels every step."""
+    record = RecordConfig(
+        speeds=config.speeds,
+        terrains=config.terrains,
+        steps_per_cell=config.steps_per_cell,
+        episode_s=config.episode_s,
+        num_envs=config.num_envs,
+        seed=config.seed + 1000 * rnd.number,
+        keep_fallen=True,
+    )
+    source = {
+        "kind": "rl_dagger",
+        "labeller": {"kind": "rl", "checkpoint": str(teacher)},
+        "actor": {"kind": rnd.student_kind, "checkpoint": rnd.student, "beta": rnd.beta, "round": rnd.number},
+        "code": code_revision(),
+    }
+    acting = parse_controller(f"{rnd.student_kind}:{rnd.student}", config.seed + rnd.number)[1]
+    report = record_demos(
+        partial(_sized, parse_controller(f"rl:{teacher}")[1]),
+        record,
+        rnd.folder / "labels.h5",
+        source,
+        overwrite=True,
+        progress=progress,
+        walk=walk,
+        mixing=Mixing(partial(_sized, acting), rnd.beta),
+    )
+    return {"steps": report["steps"], "fallen_episodes": sum(c["fallen_episodes"] for c in report["cells"])}
+
+
+def _fine_tune(rnd: _Round, config: DaggerConfig, progress: bool) -> dict:
+    """Stage 3: the round's student trained on the aggregate (a killed training resumes)."""
+    from diffusion.train import train
+
+    train_dir = rnd.folder / "train"
+    resume = train_dir / "latest.pt"
+    return train(
+        rnd.folder / "aggregate.h5",
+        train_dir,
+        replace(config.train, seed=config.seed + rnd.number),
+        kind=rnd.student_kind,
+        resume=str(resume) if resume.exists() else None,
+        init=None if resume.exists() else rnd.student,
+        progress=progress,
+    )
+
+
+def _report(rnd: _Round, student: str, config: DaggerConfig, walk: WalkConfig) -> dict:
+    """Stage 4: the start-up check and a short table on the training cells, under the perturbations."""
+    from eval.evaluate import EvalConfig, cell_metrics, run_cell
+    from eval.startup import startup_check
+
+    make = parse_controller(f"{rnd.student_kind}:{student}", config.seed)[1]
+    startup = startup_check(make)
+    protocol = replace(
+        EvalConfig(),
+        episodes=config.report_episodes,
+        duration=config.report_duration,
+        seed=config.seed,
+        perturb=walk.perturb,
+    )
+    cells = [
+        {"terrain": t, "speed": v, **cell_metrics(run_cell(make(), t, v, protocol))}
+        for t in config.terrains
+        for v in config.speeds
+    ]
+    return {"round": rnd.number, "beta": rnd.beta, "student": student, "startup_check": startup, "cells": cells}
+
+
+def _log_report(report: dict, log) -> None:
+    from eval.startup import describe
+
+    log(f"round {report['round']}: {describe(report['startup_check'])}")
+    for c in report["cells"]:
+        speed = "n/a" if c["speed_mean"] is None else f"{c['speed_mean']:.2f} m/s"
+        log(
+            f"  {c['terrain']} @ {c['speed']:g} m/s: {c['success_rate']:.0%} walked, "
+            f"mean {c['survival_mean_s']:.1f} s, speed {speed}"
+        )
+
+
 def dagger(
     student: str,
     teacher: str,
@@ -116,9 +209,6 @@ def dagger(
 ) -> dict:
     """Run (or continue) the rounds; -> the summary (also in ``out``/dagger.json)."""
     from biro_model.data.merge import merge_datasets
-    from diffusion.train import train
-    from eval.evaluate import EvalConfig, cell_metrics, run_cell
-    from eval.startup import describe, startup_check
 
     config = config or DaggerConfig()
     for path in [student, teacher, *demos]:
@@ -129,89 +219,31 @@ def dagger(
     student_kind = checkpoint.load(student)[0]  # diffusion, or the BC baseline
     out = Path(out)
     settings = {"student": str(student), "teacher": str(teacher), "demos": [str(d) for d in demos], **asdict(config)}
-    settings = json.loads(json.dumps(settings))  # tuples as lists, as read back
-    run = DaggerRun(out, settings)
+    run = DaggerRun(out, json.loads(json.dumps(settings)))  # tuples as lists, as read back
     walk = WalkConfig(perturb=parse_perturbations(config.perturb))
     current = str(student)
     labels: list[str] = []
     for r in range(1, config.rounds + 1):
-        folder = out / "rounds" / str(r)
-        beta = config.beta(r)
-        label_path = folder / "labels.h5"
+        rnd = _Round(r, config.beta(r), out / "rounds" / str(r), current, student_kind)
         if not run.done(f"{r}/labels"):
-            record = RecordConfig(
-                speeds=config.speeds,
-                terrains=config.terrains,
-                steps_per_cell=config.steps_per_cell,
-                episode_s=config.episode_s,
-                num_envs=config.num_envs,
-                seed=config.seed + 1000 * r,
-                keep_fallen=True,
+            labelled = _label(rnd, teacher, config, walk, progress)
+            run.finish(f"{r}/labels", labelled)
+            log(
+                f"round {r}: labelled {labelled['steps']} steps (beta {rnd.beta:.3g}, "
+                f"{labelled['fallen_episodes']} fallen episodes kept)"
             )
-            source = {
-                "kind": "rl_dagger",
-                "labeller": {"kind": "rl", "checkpoint": str(teacher)},
-                "actor": {"kind": student_kind, "checkpoint": current, "beta": beta, "round": r},
-                "code": code_revision(),
-            }
-            report = record_demos(
-                partial(_sized, parse_controller(f"rl:{teacher}")[1]),
-                record,
-                label_path,
-                source,
-                overwrite=True,
-                progress=progress,
-                walk=walk,
-                mixing=Mixing(partial(_sized, parse_controller(f"{student_kind}:{current}", config.seed + r)[1]), beta),
-            )
-            falls = sum(c["fallen_episodes"] for c in report["cells"])
-            run.finish(f"{r}/labels", {"steps": report["steps"], "fallen_episodes": falls})
-            log(f"round {r}: labelled {report['steps']} steps (beta {beta:.3g}, {falls} fallen episodes kept)")
-        labels.append(str(label_path))
-        aggregate = folder / "aggregate.h5"
+        labels.append(str(rnd.folder / "labels.h5"))
         if not run.done(f"{r}/aggregate"):
-            merged = merge_datasets([*demos, *labels], aggregate, overwrite=True)
+            merged = merge_datasets([*demos, *labels], rnd.folder / "aggregate.h5", overwrite=True)
             run.finish(f"{r}/aggregate", {"episodes": merged.episodes, "steps": merged.steps})
             log(f"round {r}: aggregate of {merged.steps} steps")
-        train_dir = folder / "train"
         if not run.done(f"{r}/train"):
-            resume = train_dir / "latest.pt"
-            cfg = replace(config.train, seed=config.seed + r)
-            summary = train(
-                aggregate,
-                train_dir,
-                cfg,
-                kind=student_kind,
-                resume=str(resume) if resume.exists() else None,
-                init=None if resume.exists() else current,
-                progress=progress,
-            )
-            run.finish(f"{r}/train", summary)
-        current = str(train_dir / "latest.pt")
+            run.finish(f"{r}/train", _fine_tune(rnd, config, progress))
+        current = str(rnd.folder / "train" / "latest.pt")
         if not run.done(f"{r}/report"):
-            make = parse_controller(f"{student_kind}:{current}", config.seed)[1]
-            startup = startup_check(make)
-            protocol = replace(
-                EvalConfig(),
-                episodes=config.report_episodes,
-                duration=config.report_duration,
-                seed=config.seed,
-                perturb=walk.perturb,
-            )
-            cells = [
-                {"terrain": t, "speed": v, **cell_metrics(run_cell(make(), t, v, protocol))}
-                for t in config.terrains
-                for v in config.speeds
-            ]
-            report = {"round": r, "beta": beta, "student": current, "startup_check": startup, "cells": cells}
-            write_json(folder / "report.json", report)
+            report = _report(rnd, current, config, walk)
+            write_json(rnd.folder / "report.json", report)
             run.state["rounds"].append(report)
             run.finish(f"{r}/report", True)
-            log(f"round {r}: {describe(startup)}")
-            for c in cells:
-                log(
-                    f"  {c['terrain']} @ {c['speed']:g} m/s: {c['success_rate']:.0%} walked, "
-                    f"mean {c['survival_mean_s']:.1f} s, speed "
-                    + ("n/a" if c["speed_mean"] is None else f"{c['speed_mean']:.2f} m/s")
-                )
+            _log_report(report, log)
     return {"out_dir": str(out), "student": current, "rounds": run.state["rounds"]}

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields, replace
 
 from biro_model.errors import ConfigError
+from biro_model.key_values import parse_key_values
 from biro_model.perturbations import Perturbations
 
 
@@ -57,16 +58,7 @@ def with_floats(config, text: str, flag: str):
     """``"feet_clearance=-2,feet_slip=-0.1"`` -> a copy of the float-field dataclass ``config`` with
     those fields set; an unknown name or a non-number fails naming ``flag``, the name and the choices."""
     names = {f.name for f in fields(config)}
-    values: dict[str, float] = {}
-    for item in filter(None, (p.strip() for p in text.split(","))):
-        key, eq, raw = item.partition("=")
-        if not eq or key not in names:
-            raise ConfigError(f"{flag} {item!r}: expected NAME=NUMBER with NAME one of {', '.join(sorted(names))}")
-        try:
-            values[key] = float(raw)
-        except ValueError as error:
-            raise ConfigError(f"{flag} {key!r}: expected a number, found {raw!r}") from error
-    return replace(config, **values)
+    return replace(config, **parse_key_values(text, flag, names, lambda _key, raw: float(raw)))
 
 
 @dataclass(frozen=True)

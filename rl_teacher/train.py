@@ -21,6 +21,7 @@ import torch
 from rsl_rl.algorithms import PPO
 from tqdm import tqdm
 
+from biro_model import curves
 from biro_model.atomic import atomic_path
 from biro_model.provenance import code_revision
 from rl_teacher.config import PPOConfig, RLEnvConfig
@@ -61,54 +62,60 @@ def build_algorithm(env: BoltVecEnv, ppo: PPOConfig) -> PPO:
         return PPO.construct_algorithm(env.get_observations(), env, cfg, "cpu")
 
 
+def _restore(alg: PPO, config: TrainConfig, curve_path: Path) -> tuple[int, float, list[dict]]:
+    """Continue ``config.resume``: weights, optimiser, learning rate -> (first iteration, wall
+    seconds so far, the curve rows before it: out_dir's curve, else the resumed run's)."""
+    if not config.resume:
+        return 0, 0.0, []
+    state = torch.load(config.resume, weights_only=True)
+    alg.actor.load_state_dict(state["actor"])
+    alg.critic.load_state_dict(state["critic"])
+    alg.optimizer.load_state_dict(state["optimizer"])
+    alg.learning_rate = state["learning_rate"]
+    start_it, wall_before = int(state["iteration"]) + 1, float(state["wall_s"])
+    earlier = curve_path if curve_path.exists() else Path(config.resume).parent / "curve.csv"
+    rows: list[dict] = []
+    if earlier.exists():
+        with earlier.open() as f:
+            rows = [r for r in csv.DictReader(f) if int(r["iteration"]) < start_it]
+    return start_it, wall_before, rows
+
+
+def _collect(alg: PPO, env: BoltVecEnv, obs, steps: int):
+    """One rollout of ``steps`` per robot into PPO's storage, and its returns -> (last observation,
+    mean reward per step, the env's logged terms, each a list over steps)."""
+    logs: dict[str, list[float]] = {}
+    rewards = []
+    with torch.inference_mode():
+        for _ in range(steps):
+            actions = alg.act(obs)
+            obs, reward, dones, extras = env.step(actions)
+            alg.process_env_step(obs, reward, dones, extras)
+            rewards.append(float(reward.mean()))
+            for key, value in extras["log"].items():
+                logs.setdefault(key, []).append(value)
+        alg.compute_returns(obs)
+    return obs, float(np.mean(rewards)), logs
+
+
 def train(config: TrainConfig, progress: bool = True) -> dict:
     torch.manual_seed(config.seed)
     out = Path(config.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     env = BoltVecEnv(config.env, seed=config.seed)
     alg = build_algorithm(env, config.ppo)
-    start_it, wall_before = 0, 0.0
-    if config.resume:
-        state = torch.load(config.resume, weights_only=True)
-        alg.actor.load_state_dict(state["actor"])
-        alg.critic.load_state_dict(state["critic"])
-        alg.optimizer.load_state_dict(state["optimizer"])
-        alg.learning_rate = state["learning_rate"]
-        start_it, wall_before = int(state["iteration"]) + 1, float(state["wall_s"])
     curve_path = out / "curve.csv"
-    rows: list[dict] = []
-    if config.resume:
-        # The curve goes on from the resumed run's (its folder's curve.csv) when out_dir has none yet.
-        earlier = curve_path if curve_path.exists() else Path(config.resume).parent / "curve.csv"
-        if earlier.exists():
-            with earlier.open() as f:
-                rows = [r for r in csv.DictReader(f) if int(r["iteration"]) < start_it]
+    start_it, wall_before, rows = _restore(alg, config, curve_path)
     code = code_revision()  # the code this run started with (a later commit does not change it)
     alg.train_mode()
     obs = env.get_observations()
     t_start = time.time()
-    bar = tqdm(
-        range(start_it, config.iterations),
-        disable=not progress,
-        desc="rl-train",
-        unit="it",
-        initial=start_it,
-        total=config.iterations,
-    )
+    iterations = range(start_it, config.iterations)
+    bar = tqdm(iterations, disable=not progress, desc="rl-train", unit="it", initial=start_it, total=config.iterations)
     steps = config.ppo.num_steps_per_env
     for it in bar:
         t0 = time.time()
-        logs: dict[str, list[float]] = {}
-        rewards = []
-        with torch.inference_mode():
-            for _ in range(steps):
-                actions = alg.act(obs)
-                obs, reward, dones, extras = env.step(actions)
-                alg.process_env_step(obs, reward, dones, extras)
-                rewards.append(float(reward.mean()))
-                for key, value in extras["log"].items():
-                    logs.setdefault(key, []).append(value)
-            alg.compute_returns(obs)
+        obs, reward, logs = _collect(alg, env, obs, steps)
         t1 = time.time()
         losses = alg.update()
         t2 = time.time()
@@ -118,23 +125,19 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
             "wall_s": round(wall_before + time.time() - t_start, 2),
             "collect_s": round(t1 - t0, 3),
             "update_s": round(t2 - t1, 3),
-            "reward_per_step": float(np.mean(rewards)),
+            "reward_per_step": reward,
             "learning_rate": float(alg.learning_rate),
             "action_std": float(alg.actor.output_std.detach().mean()),
             **{f"loss_{k}": float(v) for k, v in losses.items()},
             **{k.strip("/").replace("/", "_"): float(np.mean(v)) for k, v in logs.items()},
         }
         rows.append(row)
-        bar.set_postfix(
-            rew=f"{row['reward_per_step']:.4f}",
-            ep_s=f"{row.get('metrics_episode_s', 0):.1f}",
-            err=f"{row.get('metrics_tracking_error', 0):.2f}",
-        )
-        last = it == config.iterations - 1
-        if (it + 1) % config.save_every == 0 or last:
+        shown = {k: f"{row.get(f'metrics_{k}', 0):.2f}" for k in ("episode_s", "tracking_error")}
+        bar.set_postfix(rew=f"{reward:.4f}", **shown)
+        if (it + 1) % config.save_every == 0 or it == config.iterations - 1:
             _write_curve(curve_path, rows)
-            save_checkpoint(out / f"model_{it + 1}.pt", alg, it, config, row["wall_s"], {"code": code})
-            save_checkpoint(out / "latest.pt", alg, it, config, row["wall_s"], {"code": code})
+            for name in (f"model_{it + 1}.pt", "latest.pt"):
+                save_checkpoint(out / name, alg, it, config, row["wall_s"], {"code": code})
             plot_curve(rows, out / "curve.png")
     return {
         "iterations": config.iterations,
@@ -145,29 +148,16 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
 
 
 def _write_curve(path: Path, rows: list[dict]) -> None:
+    """Columns: iteration first, then every logged key in name order."""
     keys = sorted({k for r in rows for k in r}, key=lambda k: (k != "iteration", k))
-    with atomic_path(path) as tmp, tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=keys)
-        writer.writeheader()
-        writer.writerows(rows)
+    curves.write_csv(path, rows, keys)
 
 
 def plot_curve(rows: list[dict], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    it = [int(r["iteration"]) for r in rows]
-    fig, axes = plt.subplots(1, 3, figsize=(14, 3.6))
-    keys = ["reward_per_step", "metrics_episode_s", "metrics_tracking_error"]
-    labels = ["reward per step", "episode length (s)", "speed tracking error (m/s)"]
-    for ax, key, label in zip(axes, keys, labels, strict=True):
-        ax.plot(it, [float(r.get(key) or np.nan) for r in rows])
-        ax.set_xlabel("iteration")
-        ax.set_title(label)
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=90)
-    plt.close(fig)
+    """Reward per step, episode length and speed-tracking error against the iteration."""
+    panels = [
+        curves.Panel("reward per step", (("reward_per_step", ""),)),
+        curves.Panel("episode length (s)", (("metrics_episode_s", ""),)),
+        curves.Panel("speed tracking error (m/s)", (("metrics_tracking_error", ""),)),
+    ]
+    curves.plot(path, rows, "iteration", panels)

@@ -212,3 +212,13 @@ def test_train_resume_as_another_kind_and_an_existing_out_are_refused(tmp_path, 
     resume = ["train", "--data", str(data), "--epochs", "2", "--kind", "bc", "--resume", str(out / "latest.pt")]
     assert main([*resume, "--out", str(out)]) == 2
     assert "a diffusion run, resumed as --kind bc" in capsys.readouterr().err
+    # Another dataset (other arrays): refused, one line naming both; --other-data continues on it.
+    other = synthetic_dataset(tmp_path / "other.h5", 3000, "rl", 1, episode_steps=300)
+    before = (out / "latest.pt").read_bytes()
+    resume = ["train", "--data", str(other), "--epochs", "2", "--batch", "500", "--resume", str(out / "latest.pt")]
+    assert main([*resume, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "trained on other data" in err and str(other) in err and err.count("\n") == 1, err
+    assert (out / "latest.pt").read_bytes() == before  # nothing written
+    assert main([*resume, "--out", str(out), "--other-data", "--json"]) == 0
+    assert '"epochs": 2' in capsys.readouterr().out

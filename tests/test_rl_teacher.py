@@ -117,7 +117,7 @@ def test_reward_overrides_name_the_bad_entry():
 
     scales = with_floats(RewardScales(), "feet_clearance=-4, feet_slip=-0.1", "--reward")
     assert scales.feet_clearance == -4.0 and scales.feet_slip == -0.1 and scales.termination == -20.0
-    with pytest.raises(ConfigError, match=r"--reward 'feet_clerance=-4'.*feet_clearance"):
+    with pytest.raises(ConfigError, match=r"--reward: unknown key 'feet_clerance'.*feet_clearance"):
         with_floats(RewardScales(), "feet_clerance=-4", "--reward")
     with pytest.raises(ConfigError, match="expected a number, found 'x'"):
         with_floats(RewardScales(), "feet_slip=x", "--reward")

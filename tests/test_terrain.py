@@ -21,7 +21,7 @@ ALL = ["flat", "slope", "slope:dir=down,deg=5.7", "rough", "rough_slope", "steps
         ("rough:amp=-1", "'amp'"),
         ("slope:deg=50", "'deg'"),
         ("discrete:block_min=0.8,block_max=0.5", "block_min"),
-        ("rough:amp", "key=value"),
+        ("rough:amp", "KEY=VALUE"),
     ],
 )
 def test_bad_spec_names_the_problem(text, needle):
@@ -151,3 +151,28 @@ def test_contact_softer_than_the_physics_step_allows_is_refused():
         build_scene(RobotConfig(contact=ContactConfig(solref_timeconst=0.005)))
     with pytest.raises(ConfigError, match="solimp"):
         RobotConfig(contact=ContactConfig(solimp=(0.99, 0.9, 0.001, 0.5, 2.0)))
+
+
+def test_every_key_value_text_reads_alike():
+    """Terrain specs, perturbations and reward overrides share one KEY=VALUE reader: same syntax,
+    the same three errors (no '=', an unknown key naming the keys, a value that does not read)."""
+    from biro_model.errors import ConfigError
+    from biro_model.perturbations import parse_perturbations
+    from biro_model.terrain_spec import parse_terrain
+    from rl_teacher.config import RewardScales, with_floats
+
+    readers = {
+        "terrain": lambda text: parse_terrain(f"slope:{text}"),
+        "perturbation": parse_perturbations,
+        "reward": lambda text: with_floats(RewardScales(), text, "--reward"),
+    }
+    good = {"terrain": "deg=3, seed=2", "perturbation": "push=0.5, delay=1", "reward": "feet_slip=-0.1, torques=0"}
+    key = {"terrain": "deg", "perturbation": "push", "reward": "feet_slip"}
+    for name, read in readers.items():
+        read(good[name])  # spaces around items are fine
+        with pytest.raises(ConfigError, match="expected KEY=VALUE"):
+            read(key[name])
+        with pytest.raises(ConfigError, match=r"unknown key 'nope' \(keys: .*" + key[name]):
+            read("nope=1")
+        with pytest.raises(ConfigError, match=rf"key '{key[name]}' expected .*found 'x'"):
+            read(f"{key[name]}=x")

@@ -112,14 +112,13 @@ def _balance_lengths(keep: list[tuple[int, Episode]], key_of, target_of) -> dict
     return lengths
 
 
-def merge_datasets(  # noqa: C901 - checks, drops, balance and the write in order, each a few lines
-    inputs: list[str | Path], output: str | Path, balance: str = "none", overwrite: bool = False, strict: bool = False
-) -> MergeReport:
+def _check_inputs(inputs: list[str | Path], output: Path, balance: str, overwrite: bool) -> None:
+    """Refuse, before any file is opened: an unknown balance, no input, an input given twice (also
+    through a link), the output among the inputs, an existing output without ``overwrite``."""
     if balance not in ("none", "source", "cell"):
         raise DatasetError(f"--balance: expected none, source or cell, found {balance!r}")
     if not inputs:
         raise DatasetError("merge: expected at least one input dataset")
-    output = Path(output)
     resolved = [Path(p).resolve() for p in inputs]
     for k, path in enumerate(resolved):
         if path in resolved[:k]:
@@ -130,26 +129,84 @@ def merge_datasets(  # noqa: C901 - checks, drops, balance and the write in orde
         raise DatasetError(f"{output}: the output path is also an input; choose another output")
     if output.exists() and not overwrite:
         raise DatasetError(f"{output}: output already exists (pass --overwrite to replace it)")
+
+
+def _sort_episodes(readers: list[DatasetReader], strict: bool):
+    """Every input's step arrays, and its episodes split into kept (file index, episode) and
+    dropped (with the reason: the episode table's defects, then the value checks)."""
+    table_problems = [validate(r, strict=strict) for r in readers]
+    keep: list[tuple[int, Episode]] = []
+    dropped: list[DroppedEpisode] = []
+    blocks = []
+    for f, reader in enumerate(readers):
+        data = {name: reader.read(name) for name in STEP_FIELDS}
+        episodes = reader.episodes()
+        source = reader.metadata["source"].get("kind", "unknown")
+        for ep in episodes:  # a teacher's episodes carry its source kind unless already labelled
+            ep.source = ep.source or source
+        problems = {**episode_problems(reader, episodes, data), **table_problems[f]}
+        for ep in episodes:
+            if ep.index in problems:
+                dropped.append(DroppedEpisode(str(reader.path), ep.index, problems[ep.index]))
+            else:
+                keep.append((f, ep))
+        blocks.append(data)
+    return blocks, keep, dropped
+
+
+def _merged_metadata(readers: list[DatasetReader], balance: str, dropped: list[DroppedEpisode]) -> dict:
+    """The shared fields (robot, rate, layout) are the first input's, equal in all; how each input
+    was recorded (seeds, DART noise, cells, perturbations, report) stays with that input."""
+    meta = {k: v for k, v in readers[0].metadata.items() if k not in RECORDING_FIELDS}
+    meta["created"] = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+    meta["source"] = {
+        "kind": "merged",
+        "inputs": [
+            {
+                "path": str(r.path),
+                "source": r.metadata["source"],
+                "episodes": r.num_episodes,
+                **{k: r.metadata[k] for k in RECORDING_FIELDS if k in r.metadata},
+            }
+            for r in readers
+        ],
+        "balance": balance,
+    }
+    meta["dropped"] = [vars(d) for d in dropped]
+    return meta
+
+
+def _write(output: Path, meta: dict, blocks: list[dict], keep, lengths: dict, overwrite: bool) -> Path:
+    """The kept steps of each input, in input order (``lengths``: steps taken per episode)."""
+    writer = DatasetWriter(output, meta, overwrite=overwrite)
+    try:
+        for f, data in enumerate(blocks):
+            rows = [(f, ep) for fi, ep in keep if fi == f and lengths[(f, ep.index)] > 0]
+            if not rows:
+                continue
+            index = np.concatenate([np.arange(ep.start, ep.start + lengths[(f, ep.index)]) for _, ep in rows])
+            start, table = writer.steps, []
+            for _, ep in rows:
+                n = lengths[(f, ep.index)]
+                table.append((start, n, ep.source, ep.terrain, ep.speed, ep.seed))
+                start += n
+            writer.append_block({name: data[name][index] for name in STEP_FIELDS}, table)
+        return writer.close()
+    except BaseException:
+        writer.abort()
+        raise
+
+
+def merge_datasets(
+    inputs: list[str | Path], output: str | Path, balance: str = "none", overwrite: bool = False, strict: bool = False
+) -> MergeReport:
+    """Check, drop, balance, write; -> the report (kept, dropped with reasons, warnings, summary)."""
+    output = Path(output)
+    _check_inputs(inputs, output, balance, overwrite)
     readers = [DatasetReader(p) for p in inputs]
     try:
         check_alignment(readers)
-        table_problems = [validate(r, strict=strict) for r in readers]
-        keep: list[tuple[int, Episode]] = []
-        dropped: list[DroppedEpisode] = []
-        blocks = []
-        for f, reader in enumerate(readers):
-            data = {name: reader.read(name) for name in STEP_FIELDS}
-            episodes = reader.episodes()
-            source = reader.metadata["source"].get("kind", "unknown")
-            for ep in episodes:  # a teacher's episodes carry its source kind unless already labelled
-                ep.source = ep.source or source
-            problems = {**episode_problems(reader, episodes, data), **table_problems[f]}
-            for ep in episodes:
-                if ep.index in problems:
-                    dropped.append(DroppedEpisode(str(reader.path), ep.index, problems[ep.index]))
-                else:
-                    keep.append((f, ep))
-            blocks.append(data)
+        blocks, keep, dropped = _sort_episodes(readers, strict)
         if not keep:
             raise DatasetError("merge: no valid episodes in the inputs (empty dataset or every episode dropped)")
         contributing = {f for f, _ in keep}
@@ -159,41 +216,7 @@ def merge_datasets(  # noqa: C901 - checks, drops, balance and the write in orde
         else:
             key_of = (lambda ep: ep.source) if balance == "source" else (lambda ep: (ep.source, ep.speed, ep.terrain))
             lengths = _balance_lengths(keep, key_of, lambda totals: min(totals.values()))
-        # The shared fields (robot, rate, layout) are the first input's, equal in all; how each input
-        # was recorded (seeds, DART noise, cells, perturbations, report) stays with that input.
-        meta = {k: v for k, v in readers[0].metadata.items() if k not in RECORDING_FIELDS}
-        meta["created"] = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
-        meta["source"] = {
-            "kind": "merged",
-            "inputs": [
-                {
-                    "path": str(r.path),
-                    "source": r.metadata["source"],
-                    "episodes": r.num_episodes,
-                    **{k: r.metadata[k] for k in RECORDING_FIELDS if k in r.metadata},
-                }
-                for r in readers
-            ],
-            "balance": balance,
-        }
-        meta["dropped"] = [vars(d) for d in dropped]
-        writer = DatasetWriter(output, meta, overwrite=overwrite)
-        try:
-            for f, data in enumerate(blocks):
-                rows = [(f, ep) for fi, ep in keep if fi == f and lengths[(f, ep.index)] > 0]
-                if not rows:
-                    continue
-                index = np.concatenate([np.arange(ep.start, ep.start + lengths[(f, ep.index)]) for _, ep in rows])
-                start, table = writer.steps, []
-                for _, ep in rows:
-                    n = lengths[(f, ep.index)]
-                    table.append((start, n, ep.source, ep.terrain, ep.speed, ep.seed))
-                    start += n
-                writer.append_block({name: data[name][index] for name in STEP_FIELDS}, table)
-            path = writer.close()
-        except BaseException:
-            writer.abort()
-            raise
+        path = _write(output, _merged_metadata(readers, balance, dropped), blocks, keep, lengths, overwrite)
     finally:
         for r in readers:
             r.close()

@@ -94,28 +94,7 @@ def record_demos(
     same arrays as an uninterrupted run (every cell is seeded on its own)."""
     rate = ControlRate(control_hz=config.control_hz)
     walk = replace(walk or WalkConfig(), rate=rate, episode_s=config.episode_s)
-    meta = build_metadata(
-        walk.robot,
-        rate,
-        source,
-        {"seed": config.seed},
-        config.action_noise,
-        extra={
-            "cells": {
-                "speeds": list(config.speeds),
-                "terrains": list(config.terrains),
-                "steps_per_cell": config.steps_per_cell,
-            },
-            "perturb": asdict(walk.perturb),  # the recording env's perturbations (none by default)
-        },
-    )
-    if resume:
-        partials = partial_paths(Path(out))
-        if not partials:
-            raise ConfigError(f"{out}: no interrupted recording to resume (no partial file beside it)")
-        writer = DatasetWriter.reopen(partials[-1], out, meta, overwrite=overwrite)
-    else:
-        writer = DatasetWriter(out, meta, overwrite=overwrite)
+    writer = _open_writer(Path(out), _metadata(config, walk, rate, source), overwrite, resume)
     cells = [
         (terrain, speed, config.seed + 100_000 * k)
         for k, (terrain, speed) in enumerate((t, v) for t in config.terrains for v in config.speeds)
@@ -151,12 +130,7 @@ def record_demos(
         else:
             for k in todo:
                 write_cell(k, _record_cell_job(jobs[k]))
-        report["short_cells"] = [
-            f"{c['terrain']}@{c['speed']:g}: {c['steps']} of {config.steps_per_cell} steps "
-            f"({c['fallen_episodes']} fallen episodes)"
-            for c in report["cells"]
-            if c["steps"] < config.steps_per_cell
-        ]
+        report["short_cells"] = _short_cells(report["cells"], config.steps_per_cell)
         bar.close()
         path = writer.close({"record_report": report})
     except KeyboardInterrupt:
@@ -170,6 +144,45 @@ def record_demos(
     report["path"] = str(path)
     report["steps"] = sum(c["steps"] for c in report["cells"])
     return report
+
+
+def _metadata(config: RecordConfig, walk: WalkConfig, rate: ControlRate, source: dict) -> dict:
+    """The file's metadata: the contract's fields, the recording's seed, noise, cells and perturbations."""
+    return build_metadata(
+        walk.robot,
+        rate,
+        source,
+        {"seed": config.seed},
+        config.action_noise,
+        extra={
+            "cells": {
+                "speeds": list(config.speeds),
+                "terrains": list(config.terrains),
+                "steps_per_cell": config.steps_per_cell,
+            },
+            "perturb": asdict(walk.perturb),  # the recording env's perturbations (none by default)
+        },
+    )
+
+
+def _open_writer(out: Path, meta: dict, overwrite: bool, resume: bool) -> DatasetWriter:
+    """A new writer, or (``resume``) the interrupted recording's partial file, reopened."""
+    if not resume:
+        return DatasetWriter(out, meta, overwrite=overwrite)
+    partials = partial_paths(out)
+    if not partials:
+        raise ConfigError(f"{out}: no interrupted recording to resume (no partial file beside it)")
+    return DatasetWriter.reopen(partials[-1], out, meta, overwrite=overwrite)
+
+
+def _short_cells(cells: list[dict], steps_per_cell: int) -> list[str]:
+    """One line per cell written with fewer than ``steps_per_cell`` steps."""
+    return [
+        f"{c['terrain']}@{c['speed']:g}: {c['steps']} of {steps_per_cell} steps "
+        f"({c['fallen_episodes']} fallen episodes)"
+        for c in cells
+        if c["steps"] < steps_per_cell
+    ]
 
 
 def _record_cell_job(job) -> tuple[list, int, dict]:

@@ -26,8 +26,17 @@ def _train(args) -> int:
         fresh_output(args.out, args.overwrite, "--resume OUT/latest.pt to continue, or --overwrite")
     if args.resume and args.init:
         raise ConfigError("train: --resume continues a run, --init starts a new one from weights; give one")
+    if args.other_data and not args.resume:
+        raise ConfigError("train: --other-data only applies with --resume")
     summary = train(
-        args.data, args.out, config, kind=args.kind, resume=args.resume, progress=not args.json, init=args.init
+        args.data,
+        args.out,
+        config,
+        kind=args.kind,
+        resume=args.resume,
+        progress=not args.json,
+        init=args.init,
+        other_data=args.other_data,
     )
     print(json_text(summary, indent=2) if args.json else f"done: {summary}")
     return 0
@@ -137,6 +146,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", required=True)
     p.add_argument("--resume", help="continue this run's checkpoint (OUT/latest.pt)")
+    p.add_argument(
+        "--other-data",
+        action="store_true",
+        help="with --resume: continue on a dataset other than the run's (refused by default: arrays digest)",
+    )
     p.add_argument("--init", metavar="CKPT", help="fine-tune from this checkpoint's weights and normaliser")
     p.add_argument("--overwrite", action="store_true", help="train into an existing non-empty --out")
     p.add_argument("--json", action="store_true")
