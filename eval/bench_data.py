@@ -1,7 +1,13 @@
-"""``birodiff bench data``: merge and load throughput on a generated dataset pair, and peak memory.
+"""``birodiff bench data``: merge and load throughput on a generated dataset pair, peak memory, and
+what the data's trust costs.
 
 The pair is synthetic but valid (finite, in-range targets, unit gravity, regular time), 250,000
-steps each (500,000 together), written through the project's writer.
+steps each (500,000 together), written through the project's writer. The merge runs with every
+check on; its report times each stage. The cost of trust, as shares of the merge's time:
+- validation: the episode-table and value checks (measured in the merge);
+- checksums: the output's read-back check before the rename (measured in the merge), plus the
+  fletcher32 filter's own cost on the merge's one write and two reads (the inputs, then the output
+  check), from the same arrays written and read with and without the filter here (best of 3).
 """
 
 from __future__ import annotations
@@ -12,6 +18,9 @@ import time
 import tracemalloc
 from pathlib import Path
 
+import h5py
+
+from biro_model.data.io import CHUNK, STEP_FIELDS
 from biro_model.data.loader import DemoLoader
 from biro_model.data.merge import merge_datasets
 from biro_model.data.synthetic import synthetic_dataset
@@ -27,6 +36,7 @@ def bench_data(steps: int = 500_000, seed: int = 0, folder: str | None = None) -
         report = merge_datasets([a, b], tmp / "merged.h5")
         merge_s = time.perf_counter() - start
         merged_disk = (tmp / "merged.h5").stat().st_size
+        filter_s = _fletcher32_seconds(tmp / "merged.h5", tmp)
 
         tracemalloc.start()
         start = time.perf_counter()
@@ -38,9 +48,15 @@ def bench_data(steps: int = 500_000, seed: int = 0, folder: str | None = None) -
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
         loader.close()
+    timings = report.timings
+    checksum_s = timings["check"] + filter_s["write"] + 2 * filter_s["read"]
     return {
         "steps": report.steps,
         "merge_s": merge_s,
+        "merge_stages_s": timings,
+        "validation_share_of_merge": timings["validate"] / merge_s,
+        "checksum_share_of_merge": checksum_s / merge_s,
+        "fletcher32_filter_s": filter_s,
         "merge_steps_per_s": report.steps / merge_s,
         "load_steps_per_s": samples / load_s,
         "dataset_bytes_on_disk": merged_disk,
@@ -52,3 +68,29 @@ def bench_data(steps: int = 500_000, seed: int = 0, folder: str | None = None) -
         "target_peak_over_disk": 2.0,
         "target_met": bool(merge_s <= 10.0 and peak / merged_disk <= 2.0),
     }
+
+
+def _fletcher32_seconds(path: Path, folder: Path, repeats: int = 3) -> dict[str, float]:
+    """Extra seconds the fletcher32 filter adds to one write and one read of ``path``'s step arrays
+    (the same chunks and compression as the writer's, best of ``repeats`` each way)."""
+    with h5py.File(path, "r") as f:
+        arrays = {name: f["steps"][name][:] for name in STEP_FIELDS}
+    best: dict[tuple[str, bool], float] = {}
+    for _ in range(repeats):
+        for checksum in (True, False):
+            copy = folder / f"copy_{int(checksum)}.h5"
+            start = time.perf_counter()
+            with h5py.File(copy, "w") as f:
+                for name, array in arrays.items():
+                    chunks = (CHUNK, *array.shape[1:])
+                    f.create_dataset(name, data=array, chunks=chunks, compression="lzf", fletcher32=checksum)
+            write = time.perf_counter() - start
+            start = time.perf_counter()
+            with h5py.File(copy, "r") as f:
+                for name in arrays:
+                    f[name][:]
+            read = time.perf_counter() - start
+            for key, value in ((("write", checksum), write), (("read", checksum), read)):
+                best[key] = min(best.get(key, float("inf")), value)
+            copy.unlink()
+    return {op: max(best[(op, True)] - best[(op, False)], 0.0) for op in ("write", "read")}

@@ -51,6 +51,20 @@ def edit_array(group, name, index, value):
     return edit
 
 
+def remove_metadata(dotted):
+    def edit(path):
+        with h5py.File(path, "a") as f:
+            meta = json.loads(f.attrs["metadata"])
+            node = meta
+            *parents, last = dotted.split(".")
+            for part in parents:
+                node = node[part]
+            del node[last]
+            f.attrs["metadata"] = json.dumps(meta)
+
+    return edit
+
+
 def widen_and_exceed(path):
     edit_metadata(**{"robot.joint_upper": [50.0] * 6})(path)
     edit_array("steps", "actions", 10, np.full(6, 50.0, dtype=np.float32))(path)
@@ -64,9 +78,13 @@ REFUSED = {
     "control_hz_zero": (edit_metadata(control_hz=0), "control_hz"),
     "control_hz_string": (edit_metadata(control_hz="fifty"), "control_hz"),
     "short_joint_lower": (edit_metadata(**{"robot.joint_lower": [0.0, 1.0]}), "joint_lower"),
+    "no_control_hz": (remove_metadata("control_hz"), "control_hz"),
+    "no_robot_hash": (remove_metadata("robot.hash"), "robot.hash"),
+    "no_schema_version": (remove_metadata("schema_version"), "schema_version"),
 }
 DROPPED = {
     "nan_state": (edit_array("steps", "states", 5, np.full(30, np.nan, dtype=np.float32)), "NaN"),
+    "inf_action": (edit_array("steps", "actions", 7, np.full(6, np.inf, dtype=np.float32)), "NaN/Inf"),
     "widened_range_50_rad": (widen_and_exceed, "outside the joint range"),
     "negative_length": (edit_array("episodes", "length", 2, -5), "episode length -5"),
     "duplicate_episode": (edit_array("episodes", "start", 3, 600), "duplicate of episode 2"),
@@ -167,6 +185,27 @@ def test_a_flipped_byte_in_any_array_is_caught_naming_it(source, tmp_path, array
     with pytest.raises(DatasetError, match=f"{group}/{name} is corrupt"), DatasetReader(bad) as reader:
         reader.verify()
     assert EPISODE_FIELDS  # the table columns are checksummed too (start, length above)
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(keep=st.floats(0.0, 0.995))
+def test_a_truncated_file_is_refused_by_every_reader(source, tmp_path, capsys, keep):
+    """A file cut short (a copy interrupted, a full disk): one line naming the file from merge,
+    data-info and train, no output, the inputs untouched."""
+    bad = tmp_path / f"cut_{keep:.4f}.h5"
+    data = source[0].read_bytes()
+    bad.write_bytes(data[: int(len(data) * keep)])
+    before = {p: digest(p) for p in (bad, source[1])}
+    out = tmp_path / f"out_{keep:.4f}"
+    for argv in (
+        ["merge", bad, source[1], "-o", out],
+        ["data-info", bad],
+        ["train", "--data", bad, "--epochs", "1", "--out", out],
+    ):
+        code, _, err = run(capsys, *argv)
+        assert code == 2 and str(bad) in err and err.count("\n") == 1 and "Traceback" not in err, (argv, err)
+        assert not out.exists()
+    assert before == {p: digest(p) for p in before}
 
 
 def test_a_killed_recording_keeps_its_cells_and_resumes_to_the_same_arrays(tmp_path):

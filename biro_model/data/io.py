@@ -29,6 +29,7 @@ import hashlib
 import json
 import os
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -78,6 +79,7 @@ class DatasetWriter:
             raise DatasetError(f"{self.path}: cannot write in {self.path.parent} ({error.strerror})") from None
         os.close(fd)
         self.tmp = Path(name)
+        self.check_s = 0.0
         self.metadata = dict(metadata, complete=False)
         self.file = h5py.File(self.tmp, "w")
         self.file.attrs["metadata"] = json.dumps(self.metadata)
@@ -172,12 +174,14 @@ class DatasetWriter:
         self.metadata.update(complete=True, episodes=self.episodes, steps=self.steps)
         self.file.attrs["metadata"] = json.dumps(self.metadata)
         self.file.close()
+        started = time.perf_counter()
         try:
             with DatasetReader(self.tmp) as check:  # the finished file, reopened: structure and checksums
                 check.verify()
         except DatasetError:
             self.abort()
             raise
+        self.check_s = time.perf_counter() - started  # the read-back check's share of closing
         if self.overwrite:
             os.replace(self.tmp, self.path)
             return self.path

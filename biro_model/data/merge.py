@@ -9,6 +9,7 @@ per (source, speed, terrain) cell, and writes the output atomically without touc
 from __future__ import annotations
 
 import datetime
+import time
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,6 +42,9 @@ class MergeReport:
     dropped: list[DroppedEpisode] = field(default_factory=list)
     summary: dict = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    # seconds per stage: read (the inputs' arrays), validate (table and value checks), write,
+    # check (the output reopened, every checksum verified, before the rename), summary
+    timings: dict[str, float] = field(default_factory=dict)
 
 
 def check_alignment(readers: list[DatasetReader]) -> None:
@@ -131,20 +135,26 @@ def _check_inputs(inputs: list[str | Path], output: Path, balance: str, overwrit
         raise DatasetError(f"{output}: output already exists (pass --overwrite to replace it)")
 
 
-def _sort_episodes(readers: list[DatasetReader], strict: bool):
+def _sort_episodes(readers: list[DatasetReader], strict: bool, timings: dict[str, float]):
     """Every input's step arrays, and its episodes split into kept (file index, episode) and
     dropped (with the reason: the episode table's defects, then the value checks)."""
+    started = time.perf_counter()
     table_problems = [validate(r, strict=strict) for r in readers]
+    timings["validate"] = time.perf_counter() - started
     keep: list[tuple[int, Episode]] = []
     dropped: list[DroppedEpisode] = []
     blocks = []
     for f, reader in enumerate(readers):
+        started = time.perf_counter()
         data = {name: reader.read(name) for name in STEP_FIELDS}
+        timings["read"] = timings.get("read", 0.0) + time.perf_counter() - started
+        started = time.perf_counter()
         episodes = reader.episodes()
         source = reader.metadata["source"].get("kind", "unknown")
         for ep in episodes:  # a teacher's episodes carry its source kind unless already labelled
             ep.source = ep.source or source
         problems = {**episode_problems(reader, episodes, data), **table_problems[f]}
+        timings["validate"] += time.perf_counter() - started
         for ep in episodes:
             if ep.index in problems:
                 dropped.append(DroppedEpisode(str(reader.path), ep.index, problems[ep.index]))
@@ -176,8 +186,9 @@ def _merged_metadata(readers: list[DatasetReader], balance: str, dropped: list[D
     return meta
 
 
-def _write(output: Path, meta: dict, blocks: list[dict], keep, lengths: dict, overwrite: bool) -> Path:
+def _write(output: Path, meta: dict, blocks: list[dict], keep, lengths: dict, overwrite: bool, timings) -> Path:
     """The kept steps of each input, in input order (``lengths``: steps taken per episode)."""
+    started = time.perf_counter()
     writer = DatasetWriter(output, meta, overwrite=overwrite)
     try:
         for f, data in enumerate(blocks):
@@ -191,7 +202,10 @@ def _write(output: Path, meta: dict, blocks: list[dict], keep, lengths: dict, ov
                 table.append((start, n, ep.source, ep.terrain, ep.speed, ep.seed))
                 start += n
             writer.append_block({name: data[name][index] for name in STEP_FIELDS}, table)
-        return writer.close()
+        path = writer.close()
+        timings["check"] = writer.check_s
+        timings["write"] = time.perf_counter() - started - writer.check_s
+        return path
     except BaseException:
         writer.abort()
         raise
@@ -203,10 +217,11 @@ def merge_datasets(
     """Check, drop, balance, write; -> the report (kept, dropped with reasons, warnings, summary)."""
     output = Path(output)
     _check_inputs(inputs, output, balance, overwrite)
+    timings: dict[str, float] = {}
     readers = [DatasetReader(p) for p in inputs]
     try:
         check_alignment(readers)
-        blocks, keep, dropped = _sort_episodes(readers, strict)
+        blocks, keep, dropped = _sort_episodes(readers, strict, timings)
         if not keep:
             raise DatasetError("merge: no valid episodes in the inputs (empty dataset or every episode dropped)")
         contributing = {f for f, _ in keep}
@@ -216,13 +231,15 @@ def merge_datasets(
         else:
             key_of = (lambda ep: ep.source) if balance == "source" else (lambda ep: (ep.source, ep.speed, ep.terrain))
             lengths = _balance_lengths(keep, key_of, lambda totals: min(totals.values()))
-        path = _write(output, _merged_metadata(readers, balance, dropped), blocks, keep, lengths, overwrite)
+        path = _write(output, _merged_metadata(readers, balance, dropped), blocks, keep, lengths, overwrite, timings)
     finally:
         for r in readers:
             r.close()
+    started = time.perf_counter()
     with DatasetReader(path) as merged:
         summary = summarise(merged)
-    return MergeReport(str(path), summary["episodes"], summary["steps"], dropped, summary, warnings)
+    timings["summary"] = time.perf_counter() - started
+    return MergeReport(str(path), summary["episodes"], summary["steps"], dropped, summary, warnings, timings)
 
 
 FEET = ("left", "right")  # foot_contact columns, the robot config's foot order

@@ -37,7 +37,9 @@ def _bench(args) -> int:
         print(json_text(result, indent=2))
     else:
         for key, value in result.items():
-            print(f"{key:32s} {value:,.3f}" if isinstance(value, float) else f"{key:32s} {value}")
+            for name, item in value.items() if isinstance(value, dict) else [("", value)]:
+                label = f"{key}.{name}" if name else key
+                print(f"{label:32s} {item:,.3f}" if isinstance(item, float) else f"{label:32s} {item}")
         print("target met" if result["target_met"] else "TARGET MISSED")
     return 0
 

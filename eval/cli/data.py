@@ -26,6 +26,7 @@ def _merge(args) -> int:
                     "episodes": report.episodes,
                     "steps": report.steps,
                     "dropped": [vars(d) for d in report.dropped],
+                    "timings_s": report.timings,
                     **report.summary,
                 },
                 indent=2,
