@@ -222,3 +222,22 @@ def test_train_resume_as_another_kind_and_an_existing_out_are_refused(tmp_path, 
     assert (out / "latest.pt").read_bytes() == before  # nothing written
     assert main([*resume, "--out", str(out), "--other-data", "--json"]) == 0
     assert '"epochs": 2' in capsys.readouterr().out
+
+
+def test_every_option_has_a_help_line_that_shows_its_default():
+    import argparse
+
+    from eval.cli import build_parser
+
+    (commands,) = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    gaps = []
+    for name, command in commands.choices.items():
+        for action in command._actions:
+            if isinstance(action, argparse._HelpAction):
+                continue
+            no_default = action.default is None or action.default is False or action.default == ""
+            shown = action.help and ("%(default)" in action.help or no_default)
+            if not shown:
+                gaps.append(f"{name} {'/'.join(action.option_strings) or action.dest}")
+        command.format_help()  # every %(default)s renders
+    assert not gaps, gaps

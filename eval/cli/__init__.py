@@ -40,11 +40,33 @@ class _Version(argparse.Action):
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="birodiff", description="BiRoDiff: diffusion policies for bipedal walking")
     parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
-    parser.add_argument("--version", action="version", version=f"birodiff {package_version()} (code {code_revision()})")
+    parser.add_argument("--version", action=_Version, nargs=0, help="print the version and code revision")
     sub = parser.add_subparsers(dest="command", required=True)
     for group in GROUPS:
         group.register(sub)
+    for command in sub.choices.values():
+        _document(command)
     return parser
+
+
+# The help of the options every job shares, where a subcommand gives none of its own.
+COMMON_HELP = {
+    "json": "print the summary as JSON on stdout (progress bars off)",
+    "seed": "random seed: the same seed gives the same result",
+    "overwrite": "replace an existing output",
+}
+
+
+def _document(command: argparse.ArgumentParser) -> None:
+    """Every option has a help line, and a help line shows the option's default."""
+    for action in command._actions:
+        if isinstance(action, argparse._HelpAction):
+            continue
+        action.help = action.help or COMMON_HELP.get(action.dest)
+        default = action.default
+        meaningful = not (default is None or default is False or default is argparse.SUPPRESS or default == "")
+        if action.help and meaningful and "%(default)" not in action.help:
+            action.help += " (default: %(default)s)"
 
 
 def main(argv: list[str] | None = None) -> int:

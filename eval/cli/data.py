@@ -167,7 +167,7 @@ def demo_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--envs", type=int, default=rc.num_envs, help="robots in parallel per cell (%(default)s)")
     p.add_argument("--episode-s", type=float, default=rc.episode_s, help="s per episode (%(default)s)")
     p.add_argument("--perturb", default="", help="env perturbations while recording, e.g. push=0.3,push_every=2")
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", required=True, help="the dataset file to write (.h5)")
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--resume", action="store_true", help="continue an interrupted recording of --out (same options)")
     p.add_argument("--json", action="store_true")
@@ -176,7 +176,7 @@ def demo_args(p: argparse.ArgumentParser) -> None:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("merge", help="merge demo datasets with alignment checks")
     p.add_argument("inputs", nargs="+", help="input datasets (.h5)")
-    p.add_argument("-o", "--output", required=True)
+    p.add_argument("-o", "--output", required=True, help="the merged dataset file to write (.h5)")
     p.add_argument("--balance", choices=["none", "source", "cell"], default="none", help="%(default)s")
     p.add_argument("--strict", action="store_true", help="refuse an input with a bad episode instead of dropping it")
     p.add_argument("--overwrite", action="store_true")
@@ -184,13 +184,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=_merge)
 
     p = sub.add_parser("data-info", help="summary of one demo dataset")
-    p.add_argument("file")
+    p.add_argument("file", help="a dataset file (.h5)")
     p.add_argument("--allow-incomplete", action="store_true", help="read a killed job's .partial file")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_data_info)
 
     p = sub.add_parser("rl-demos", help="record demonstrations of the RL teacher")
-    p.add_argument("--checkpoint")
+    p.add_argument("--checkpoint", help="RL teacher checkpoint (default: the shipped one)")
     demo_args(p)
     p.set_defaults(run=_rl_demos)
 

@@ -120,13 +120,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--workers", type=int, default=0, help="cells in parallel processes (0: one per core)")
     p.add_argument("--overwrite", action="store_true", help="write into an existing non-empty --out")
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", required=True, help="results folder (results.json, table.md, plots)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_eval)
 
     p = sub.add_parser("report", help="one table and plot from several eval results.json of one protocol")
     p.add_argument("results", nargs="+", help="results.json files written by birodiff eval")
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", required=True, help="report folder (table.md, plots)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_report)
 
@@ -147,6 +147,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=rc.seed)
     p.add_argument("--workers", type=int, default=1, help="parallel processes")
     p.add_argument("--overwrite", action="store_true", help="write into an existing non-empty --out")
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", required=True, help="results folder (results.json, table.md, plots)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_robustness)

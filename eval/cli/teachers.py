@@ -109,6 +109,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=tc.seed, help="the search's random stream (%(default)s)")
     p.add_argument("--workers", type=int, default=tc.workers, help="candidates scored in parallel (%(default)s)")
     p.add_argument("--start", help="MPCConfig JSON to start from; default: the shipped gains")
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", required=True, help="search folder (trials.jsonl, best.json)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_mpc_tune)

@@ -127,8 +127,8 @@ def _pipeline(args) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train the diffusion policy (or the BC baseline) on demos")
-    p.add_argument("--data", required=True)
-    p.add_argument("--kind", choices=["diffusion", "bc"], default="diffusion")
+    p.add_argument("--data", required=True, help="the demo dataset (.h5), e.g. merged")
+    p.add_argument("--kind", choices=["diffusion", "bc"], default="diffusion", help="the policy to train")
     from diffusion.config import TrainConfig as DiffusionTrainConfig
 
     defaults = DiffusionTrainConfig()
@@ -144,7 +144,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=defaults.obs_noise,
         help="noisy observations with clean labels: noise scale as the env's obs_noise (%(default)s = off)",
     )
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", required=True, help="run folder (latest.pt, best.pt, curve.csv/png)")
     p.add_argument("--resume", help="continue this run's checkpoint (OUT/latest.pt)")
     p.add_argument(
         "--other-data",
@@ -199,8 +199,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=_ship)
 
     p = sub.add_parser("pipeline", help="demos -> merge -> train -> evaluate, with embedded defaults")
-    p.add_argument("--preset", choices=["smoke", "quick", "paper"], default="quick")
+    p.add_argument("--preset", choices=["smoke", "quick", "paper"], default="quick", help="sizes of every stage")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="runs/pipeline")
+    p.add_argument("--out", default="runs/pipeline", help="run folder")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_pipeline)
