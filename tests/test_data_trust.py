@@ -132,8 +132,7 @@ def test_bad_episodes_are_dropped_by_merge_and_refused_by_train(case, source, tm
     code, _, err = run(capsys, "train", "--data", bad, "--epochs", "1", "--out", tmp_path / "run")
     assert code == 2 and text in err and err.count("\n") == 1 and not (tmp_path / "run").exists()
     code, _, err = run(capsys, "merge", bad, source[1], "-o", tmp_path / "strict.h5", "--strict")
-    if case in ("negative_length", "duplicate_episode", "overlapping_episode"):
-        assert code == 2 and "strict" in err and not (tmp_path / "strict.h5").exists()
+    assert code == 2 and "strict" in err and text in err and not (tmp_path / "strict.h5").exists(), err
     assert before == {p: digest(p) for p in before}
 
 

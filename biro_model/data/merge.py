@@ -155,6 +155,9 @@ def _sort_episodes(readers: list[DatasetReader], strict: bool, timings: dict[str
             ep.source = ep.source or source
         problems = {**episode_problems(reader, episodes, data), **table_problems[f]}
         timings["validate"] += time.perf_counter() - started
+        if strict and problems:  # the table's defects refused in validate; the values' here
+            index = min(problems)
+            raise DatasetError(f"{reader.path}: episode {index}: {problems[index]} (strict mode)")
         for ep in episodes:
             if ep.index in problems:
                 dropped.append(DroppedEpisode(str(reader.path), ep.index, problems[ep.index]))
