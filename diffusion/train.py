@@ -210,7 +210,7 @@ def _train_epoch(run: _Run, objective: Objective, train_set: DemoLoader, cfg: Tr
         loss = objective(run.net, obs, act, generator, augment=True)
         if not torch.isfinite(loss):
             raise DatasetError(
-                f"{data}: training loss is {float(loss)} at epoch {epoch + 1}, step {k + 1}; stopped "
+                f"{data}: training loss is {float(loss.detach())} at epoch {epoch + 1}, step {k + 1}; stopped "
                 "(no checkpoint written from it)"
             )
         run.optimizer.zero_grad(set_to_none=True)

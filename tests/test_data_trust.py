@@ -236,3 +236,52 @@ def test_a_killed_recording_keeps_its_cells_and_resumes_to_the_same_arrays(tmp_p
         for name in STEP_FIELDS:
             np.testing.assert_array_equal(a.read(name), b.read(name))
         assert [vars(e) for e in a.episodes()] == [vars(e) for e in b.episodes()]
+
+
+def test_an_interrupted_training_resumes_to_the_uninterrupted_weights(tmp_path):
+    """Ctrl-C (SIGINT) during training: exit 130, one line naming the resume command, the last
+    checkpoint intact; --resume then ends with the same weights as a run never interrupted."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import torch
+
+    data = synthetic_dataset(tmp_path / "d.h5", 3000, "rl", 0, episode_steps=300)
+    argv = [sys.executable, "-m", "eval.cli", "train", "--data", str(data), "--epochs", "40", "--batch", "500"]
+    argv += ["--save-every", "1", "--seed", "2"]
+    subprocess.run([*argv, "--out", str(tmp_path / "whole"), "--json"], check=True, capture_output=True)
+    cut = tmp_path / "cut"
+    proc = subprocess.Popen([*argv, "--out", str(cut)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not (cut / "latest.pt").exists() and time.time() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.3)
+    os.kill(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    lines = [line for line in err.splitlines() if "train diffusion" not in line and line.strip()]
+    assert proc.returncode == 130 and len(lines) == 1 and "--resume OUT/latest.pt" in lines[0], err
+    kept = json.loads(torch.load(cut / "latest.pt", weights_only=True)["info_json"])
+    assert 1 <= kept["epoch"] < 40 and "Traceback" not in err  # stopped part-way, its last save whole
+    subprocess.run([*argv, "--out", str(cut), "--resume", str(cut / "latest.pt"), "--json"], check=True)
+    a = torch.load(tmp_path / "whole" / "latest.pt", weights_only=True)
+    b = torch.load(cut / "latest.pt", weights_only=True)
+    for part in ("model", "ema"):
+        for name, tensor in a[part].items():
+            assert torch.equal(tensor, b[part][name]), (part, name)
+
+
+def test_a_diverging_training_stops_without_a_non_finite_checkpoint(tmp_path, capsys):
+    import torch
+
+    data = synthetic_dataset(tmp_path / "d.h5", 3000, "rl", 0, episode_steps=300)
+    out = tmp_path / "run"
+    code, _, err = run(
+        capsys, "train", "--data", data, "--epochs", "30", "--batch", "500", "--lr", "1e12", "--out", out
+    )
+    assert code == 2 and "training loss is" in err and "no checkpoint written from it" in err, err
+    for path in out.glob("*.pt"):  # a checkpoint of an epoch before the divergence is finite
+        payload = torch.load(path, weights_only=True)
+        assert all(torch.isfinite(t).all() for t in payload["model"].values()), path
