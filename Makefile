@@ -80,18 +80,20 @@ checkpoints: data
 	$(call train_and_ship,diffusion_mpc,--data $(DATA)/mpc.h5)
 	$(call train_and_ship,bc_merged,--kind bc --data $(DATA)/merged.h5,--startup-max-falls 10)
 
-# The robustness recipe (docs/2026-12-16-teacher-and-dagger.md): the merged-data student trained on
-# noisy observations with clean labels, then three DAgger rounds under every perturbation of the env
-# (the shipped RL teacher labels what the student visits), and the robustness table beside the
-# teacher and the shipped student.
-PERTURB_ALL := obs_noise=1,push=0.5,push_every=5,delay=0:2,mass=-0.123:0.123,friction=0.4:1.5
+# The robustness recipe (docs/2026-12-16-dagger-recipe.md): three DAgger rounds from the shipped
+# merged-data student, each round walked under every perturbation of the env at once while the
+# shipped RL teacher labels every state visited, each aggregate fine-tuned with noisy observations
+# and clean labels (the `birodiff dagger` defaults); shipped as diffusion_dagger after the start-up
+# check, then the robustness table beside the teacher and the student it started from.
+SEED ?= 0
 dagger: data
-	$(BIN)/birodiff train --data $(DATA)/merged.h5 $(TRAIN) --obs-noise 1 --out $(RUNS)/noisy --overwrite
-	$(BIN)/birodiff dagger --student $(RUNS)/noisy/best.pt --teacher rl --demos $(DATA)/merged.h5 --rounds 3 \
-	  --perturb "$(PERTURB_ALL)" --obs-noise 1 --out runs/dagger
-	$(BIN)/birodiff robustness --controller rl --controller diffusion --controller diffusion:$(RUNS)/noisy/best.pt \
-	  --controller diffusion:runs/dagger/rounds/3/train/latest.pt --episodes 10 --duration 30 --out runs/robustness \
-	  --overwrite
+	$(BIN)/birodiff dagger --student checkpoints/diffusion_merged/policy.pt --teacher rl --demos $(DATA)/merged.h5 \
+	  --seed $(SEED) --out runs/dagger_s$(SEED)
+	$(BIN)/birodiff ship --run runs/dagger_s$(SEED)/rounds/3/train/latest.pt --out checkpoints/diffusion_dagger \
+	  --overwrite --command-line "make dagger (birodiff dagger --student checkpoints/diffusion_merged/policy.pt \
+	  --teacher rl --demos $(DATA)/merged.h5 --seed $(SEED) --out runs/dagger_s$(SEED))"
+	$(BIN)/birodiff robustness --controller rl --controller diffusion --controller diffusion_dagger \
+	  --episodes 10 --duration 30 --workers 2 --out runs/robustness --overwrite
 
 # The results table of the README (docs/results/): the six controllers on the paper's evaluation set,
 # and the GIFs (make gifs).

@@ -166,6 +166,7 @@ for _name, _default, _text in (
     ("diffusion", "diffusion_merged", "the student trained on both teachers' demos"),
     ("diffusion_rl", "diffusion_rl", "the student trained on RL demos only"),
     ("diffusion_mpc", "diffusion_mpc", "the student trained on MPC demos only"),
+    ("diffusion_dagger", "diffusion_dagger", "the merged-data student after DAgger under every perturbation"),
 ):
     register(_name, ControllerKind(_build_diffusion, "diffusion", _default, DIFFUSION_OPTIONS, _text, _check_diffusion))
 register("bc", ControllerKind(_build_diffusion, "bc", "bc_merged", help="the BC baseline (MSE MLP) on merged demos"))

@@ -43,6 +43,7 @@ from biro_model.walk_batch import WalkConfig
 from diffusion import checkpoint
 from diffusion.config import TrainConfig
 from eval.controllers import parse_controller
+from eval.robustness import PERTURBATIONS
 
 
 @dataclass(frozen=True)
@@ -52,11 +53,15 @@ class DaggerConfig:
     beta_decay: float = 0.5  # beta_r = beta0 * beta_decay^(r - 1)
     terrains: tuple[str, ...] = ("flat", "slope:deg=5.7", "slope:deg=10.2")  # the training cells
     speeds: tuple[float, ...] = (0.3, 1.0)
-    steps_per_cell: int = 5000  # labelled steps per cell and round
+    steps_per_cell: int = 10_000  # labelled steps per cell and round
     episode_s: float = 10.0
     num_envs: int = 16
-    perturb: str = ""  # perturbations of the rounds' env, e.g. "obs_noise=1,push=0.5,push_every=5"
-    train: TrainConfig = field(default_factory=lambda: TrainConfig(epochs=30, lr=3e-4, lr_warmup_steps=10))
+    # The rounds' env: every perturbation of the robustness table at once ("" for none).
+    perturb: str = PERTURBATIONS["all"]
+    # Fine-tuning on each aggregate, with noisy observations and clean labels (the env's scale).
+    train: TrainConfig = field(
+        default_factory=lambda: TrainConfig(epochs=30, lr=3e-4, lr_warmup_steps=10, obs_noise=1.0)
+    )
     report_episodes: int = 3
     report_duration: float = 20.0
     seed: int = 0

@@ -173,3 +173,14 @@ def test_a_registered_controller_kind_runs_through_the_cli(tmp_path, capsys):
         assert [c["controller"] for c in cells] == ["toy"] and cells[0]["episodes"] == 2
     finally:
         REGISTRY.pop("toy")
+
+
+def test_every_shipped_name_resolves_to_its_checkpoint_of_the_expected_kind():
+    """Each registered name with a shipped checkpoint finds it and reads the kind it expects."""
+    from eval.controllers import REGISTRY, resolve
+
+    shipped = [name for name, kind in REGISTRY.items() if kind.checkpoint_kind is not None]
+    assert {"diffusion", "diffusion_rl", "diffusion_mpc", "diffusion_dagger", "bc", "rl"} <= set(shipped)
+    for name in shipped:
+        _, kind, path, _ = resolve(name)
+        assert path is not None and path.endswith(f"{kind.default or name}/policy.pt"), (name, path)

@@ -45,7 +45,7 @@ def _rollout(args) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("model-check", help="compare the Pinocchio and MuJoCo models of the robot")
-    p.add_argument("--configs", type=int, default=25, help="random configurations to compare (default 25)")
+    p.add_argument("--configs", type=int, default=25, help="random configurations to compare")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_model_check)

@@ -161,7 +161,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     dg = DaggerConfig()
     p = sub.add_parser("dagger", help="DAgger rounds: the student walks, the RL teacher labels, the student fine-tunes")
     p.add_argument("--student", help="diffusion checkpoint to start from (default: the shipped merged-data policy)")
-    p.add_argument("--teacher", default="rl", help="the labelling teacher, rl[:CKPT] (default: the shipped one)")
+    p.add_argument("--teacher", default="rl", help="the labelling teacher, rl[:CKPT] (rl: the shipped one)")
     p.add_argument("--demos", nargs="+", required=True, help="the student's original demo dataset(s), aggregated")
     p.add_argument("--rounds", type=int, default=dg.rounds, help="%(default)s")
     p.add_argument("--beta0", type=float, default=dg.beta0, help="teacher share of actions in round 1 (%(default)s)")
@@ -193,7 +193,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=int,
         default=0,
         help="start-up check (10 robots x 3 s on flat at 0.3 and 1.0 m/s, run before shipping a learned "
-        "policy): the most robots per speed allowed to fall (default 0)",
+        "policy): the most robots per speed allowed to fall",
     )
     p.add_argument("--no-startup-check", action="store_true", help="ship without the start-up check")
     p.set_defaults(run=_ship)
