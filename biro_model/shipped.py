@@ -25,3 +25,18 @@ def shipped_dir() -> Path:
 def shipped_checkpoint(name: str) -> Path:
     """``shipped_checkpoint("rl")`` -> .../rl/policy.pt."""
     return shipped_dir() / name / "policy.pt"
+
+
+def portable_path(path: str | Path) -> str:
+    """A path as an artefact records it, never one machine's absolute path: a shipped checkpoint
+    as ``checkpoints/<name>/<file>`` (wherever the checkpoints are installed), a path inside the
+    working directory relative to it, anything else by its file name."""
+    path = Path(path).resolve()
+    try:
+        return str(Path("checkpoints") / path.relative_to(shipped_dir().resolve()))
+    except ValueError:
+        pass
+    try:
+        return str(path.relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return path.name

@@ -39,6 +39,7 @@ from biro_model.data.recorder import Mixing, RecordConfig, record_demos
 from biro_model.errors import ConfigError
 from biro_model.perturbations import parse_perturbations
 from biro_model.provenance import code_revision
+from biro_model.shipped import portable_path
 from biro_model.walk_batch import WalkConfig
 from diffusion import checkpoint
 from diffusion.config import TrainConfig
@@ -134,8 +135,13 @@ def _label(rnd: _Round, teacher: str, config: DaggerConfig, walk: WalkConfig, pr
     )
     source = {
         "kind": "rl_dagger",
-        "labeller": {"kind": "rl", "checkpoint": str(teacher)},
-        "actor": {"kind": rnd.student_kind, "checkpoint": rnd.student, "beta": rnd.beta, "round": rnd.number},
+        "labeller": {"kind": "rl", "checkpoint": portable_path(teacher)},
+        "actor": {
+            "kind": rnd.student_kind,
+            "checkpoint": portable_path(rnd.student),
+            "beta": rnd.beta,
+            "round": rnd.number,
+        },
         "code": code_revision(),
     }
     acting = parse_controller(f"{rnd.student_kind}:{rnd.student}", config.seed + rnd.number)[1]
@@ -223,7 +229,8 @@ def dagger(
         DatasetReader(path).close()  # a bad dataset fails here, before any work
     student_kind = checkpoint.load(student)[0]  # diffusion, or the BC baseline
     out = Path(out)
-    settings = {"student": str(student), "teacher": str(teacher), "demos": [str(d) for d in demos], **asdict(config)}
+    recorded = {"student": portable_path(student), "teacher": portable_path(teacher)}  # no machine paths
+    settings = {**recorded, "demos": [portable_path(d) for d in demos], **asdict(config)}
     run = DaggerRun(out, json.loads(json.dumps(settings)))  # tuples as lists, as read back
     walk = WalkConfig(perturb=parse_perturbations(config.perturb))
     current = str(student)

@@ -24,6 +24,7 @@ import torch
 from biro_model.atomic import atomic_path, write_json
 from biro_model.errors import ConfigError
 from biro_model.provenance import code_revision
+from biro_model.shipped import portable_path
 from diffusion import checkpoint
 from eval.startup import StartupCheckConfig, describe, startup_check
 
@@ -35,16 +36,6 @@ def _copy_curve(run_dir: Path, out: Path) -> None:
         if (run_dir / name).exists():
             with atomic_path(out / name) as tmp:
                 shutil.copyfile(run_dir / name, tmp)
-
-
-def portable_path(path: str | Path) -> str:
-    """A path as a manifest records it: relative to the working directory when inside it (the
-    repository's checkpoints/...), else the file's own name; never one machine's absolute path."""
-    path = Path(path).resolve()
-    try:
-        return str(path.relative_to(Path.cwd().resolve()))
-    except ValueError:
-        return path.name
 
 
 def machine() -> str:

@@ -184,3 +184,15 @@ def test_every_shipped_name_resolves_to_its_checkpoint_of_the_expected_kind():
     for name in shipped:
         _, kind, path, _ = resolve(name)
         assert path is not None and path.endswith(f"{kind.default or name}/policy.pt"), (name, path)
+
+
+def test_artefacts_record_paths_that_travel(tmp_path, monkeypatch):
+    """A shipped checkpoint is recorded as checkpoints/<name>/policy.pt wherever it is installed; a
+    path under the working directory relative to it; anything else by its file name."""
+    from biro_model.shipped import portable_path, shipped_checkpoint
+
+    assert portable_path(shipped_checkpoint("rl")) == "checkpoints/rl/policy.pt"
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "runs").mkdir()
+    assert portable_path(tmp_path / "runs" / "x.pt") == "runs/x.pt"
+    assert portable_path("/elsewhere/y.pt") == "y.pt"
