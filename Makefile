@@ -99,7 +99,7 @@ dagger: data
 # and the GIFs (make gifs).
 # EPISODES=10 is the issue's full default set; the shipped table used 5.
 EPISODES ?= 5
-CONTROLLERS := --controller diffusion --controller diffusion_rl --controller diffusion_mpc --controller bc \
+CONTROLLERS := --controller diffusion --controller diffusion_dagger --controller diffusion_rl --controller diffusion_mpc --controller bc \
   --controller rl --controller mpc
 TABLE_OUT ?= docs/results/table
 table: $(STAMP)
