@@ -26,6 +26,16 @@ class DiffusionConfig:
     beta_end: float = 0.02
     beta_scale_to: int = 1000  # betas are scaled by beta_scale_to / steps (0 = unscaled, the paper's)
     clip_sample: float = 1.0  # clamp predicted x0 to +-1 (actions are min-max normalised to [-1, 1])
+    # Action chunks: each sample is the next ``horizon`` actions (6 x horizon values, one diffusion
+    # variable); the controller executes ``execute`` of them, then samples again (receding horizon).
+    # horizon = execute = 1 is the paper's single-step policy.
+    horizon: int = 1
+    execute: int = 1
+
+    @property
+    def chunk_dim(self) -> int:
+        """The size of one sample: action_dim x horizon (the denoiser's input and output width)."""
+        return self.action_dim * self.horizon
 
     def __post_init__(self) -> None:
         for name in (
@@ -38,11 +48,15 @@ class DiffusionConfig:
             "denoiser_layers",
             "time_embedding",
             "steps",
+            "horizon",
+            "execute",
         ):
             if getattr(self, name) < 1:
                 raise ConfigError(f"DiffusionConfig.{name}: expected >= 1, found {getattr(self, name)}")
         if self.time_embedding % 2:
             raise ConfigError(f"DiffusionConfig.time_embedding: expected an even size, found {self.time_embedding}")
+        if self.execute > self.horizon:
+            raise ConfigError(f"DiffusionConfig.execute: expected <= horizon ({self.horizon}), found {self.execute}")
         if not 0 < self.beta_start < self.beta_end < 1:
             raise ConfigError(
                 f"DiffusionConfig.beta_start/beta_end: expected 0 < start < end < 1, "

@@ -81,7 +81,7 @@ def _linears(seq: torch.nn.Sequential) -> list[torch.nn.Linear]:
 
 
 class FastSampler:
-    """Batch-1 DDPM (all T steps) or DDIM-k (eta 0) sampling of one action, compiled."""
+    """DDPM (all T steps) or DDIM-k (eta 0) sampling of one action chunk per robot, compiled."""
 
     def __init__(self, net: DiffusionNet, schedule: Schedule, ddim_steps: int | None = None):
         cfg = net.config
@@ -89,7 +89,7 @@ class FastSampler:
         self.latent_layers = [(f32(m.weight), f32(m.bias)) for m in _linears(net.latent)]
         layers = _linears(net.denoiser)
         first = layers[0]
-        a, z = cfg.action_dim, cfg.latent_dim
+        a, z = cfg.chunk_dim, cfg.latent_dim  # a: the sample's width, 6 x horizon
         # The hidden width padded to whole SIMD vectors: padded units have zero weights and bias, so
         # their pre-activation is 0, gelu(0) = 0, and they add nothing downstream.
         width = padded_width(cfg.denoiser_hidden)
@@ -139,12 +139,12 @@ class FastSampler:
         return h
 
     def sample(self, obs: np.ndarray, noise: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        """obs (150,) normalised, noise (steps + 1, 6) -> action (6,) normalised."""
+        """obs (150,) normalised, noise (steps + 1, 6H) -> action chunk (6H,) normalised."""
         noise = np.asarray(noise, dtype=np.float32)
         return self.sample_batch(np.asarray(obs)[None], noise[:, None], deterministic)[0]
 
     def sample_batch(self, obs: np.ndarray, noise: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        """obs (B, 150) normalised, noise (steps + 1, B, 6) -> actions (B, 6) normalised.
+        """obs (B, 150) normalised, noise (steps + 1, B, 6H) -> action chunks (B, 6H) normalised.
 
         Each robot's numbers are those of batch 1; the hidden layers take the robots in groups of
         up to 8 per weight load (0.37 vs 0.72 ms per robot at B = 10 for the hidden layers).

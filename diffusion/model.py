@@ -2,8 +2,9 @@
 
     z   = M(obs)                      (B, 150) -> (B, 48)     3 hidden layers of 48, GELU
     e_t = sinusoidal(t)               (B,) -> (B, 128)
-    eps = D([x_t, z, e_t])            (B, 6 + 48 + 128) -> (B, 6)   7 hidden layers of 256, GELU
-Both networks are trained jointly (the paper's Algorithm 1).
+    eps = D([x_t, z, e_t])            (B, 6H + 48 + 128) -> (B, 6H)   7 hidden layers of 256, GELU
+Both networks are trained jointly (the paper's Algorithm 1). x_t is a chunk of the next H actions
+(``DiffusionConfig.horizon``; H = 1, the paper's, is one action of 6 joint targets).
 """
 
 from __future__ import annotations
@@ -44,11 +45,11 @@ class DiffusionNet(nn.Module):
         super().__init__()
         self.config = config
         self.latent = mlp(config.obs_dim, config.latent_hidden, config.latent_layers, config.latent_dim)
-        inputs = config.action_dim + config.latent_dim + config.time_embedding
-        self.denoiser = mlp(inputs, config.denoiser_hidden, config.denoiser_layers, config.action_dim)
+        inputs = config.chunk_dim + config.latent_dim + config.time_embedding
+        self.denoiser = mlp(inputs, config.denoiser_hidden, config.denoiser_layers, config.chunk_dim)
 
     def forward(self, noisy_action: torch.Tensor, obs: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-        """Predicted noise (B, 6) from x_t (B, 6), normalised obs (B, 150), steps t (B,)."""
+        """Predicted noise (B, 6H) from x_t (B, 6H), normalised obs (B, 150), steps t (B,)."""
         return self.denoise(noisy_action, self.latent(obs), t)
 
     def denoise(self, noisy_action: torch.Tensor, latent: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
@@ -61,7 +62,7 @@ class DiffusionNet(nn.Module):
         network's FLOPs; a small sampling batch gathers its rows of E first, the cheaper order there.
         """
         first = cast(nn.Linear, self.denoiser[0])
-        a, z = self.config.action_dim, self.config.latent_dim
+        a, z = self.config.chunk_dim, self.config.latent_dim
         weight = first.weight  # (hidden, a + z + time_embedding)
         w_time = weight[:, a + z :]
         # index_select: its backward (index_add) sums rows in a fixed order, so training stays bit-reproducible.
@@ -90,7 +91,7 @@ class BCNet(nn.Module):
         super().__init__()
         self.config = config
         self.latent = mlp(config.obs_dim, config.latent_hidden, config.latent_layers, config.latent_dim)
-        self.head = mlp(config.latent_dim, config.denoiser_hidden, config.denoiser_layers, config.action_dim)
+        self.head = mlp(config.latent_dim, config.denoiser_hidden, config.denoiser_layers, config.chunk_dim)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.head(self.latent(obs))

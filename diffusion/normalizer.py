@@ -19,7 +19,7 @@ RANGE_FLOOR = 1e-4
 class Normalizer:
     obs_mean: np.ndarray  # (150,)
     obs_std: np.ndarray
-    action_low: np.ndarray  # (6,)
+    action_low: np.ndarray  # (6H,): per joint and step of the chunk
     action_high: np.ndarray
 
     @staticmethod

@@ -1,5 +1,8 @@
 """The diffusion policy (and the BC baseline) as a controller: observations in, joint targets out.
 
+A policy of action chunks (``DiffusionConfig.horizon`` > 1) runs receding horizon: each robot
+executes ``execute`` actions of its chunk, then samples a new one.
+
 Sampling uses the compiled fast path for one robot (the real-time case) and for batches of up to
 FAST_MAX_BATCH robots (their hidden layers share each weight load); the batched PyTorch samplers
 beyond. Noise comes from a seeded generator.
@@ -42,19 +45,45 @@ class DiffusionController:
         self.lower, self.upper = joint_lower, joint_upper
         self.fixed_noise = fixed_noise  # one noise draw per robot and episode: a consistent mode choice
         self._noise: torch.Tensor | None = None
+        self._plan: np.ndarray | None = None  # (N, H, 6) each robot's current chunk (chunked policies)
+        self._left: np.ndarray | None = None  # (N,) actions of it still to execute
         self.fast: FastSampler | None = None
         if fast and isinstance(self.net, DiffusionNet) and self.schedule is not None:
             self.fast = FastSampler(self.net, self.schedule, ddim_steps=steps if sampler == "ddim" else None)
 
     def reset(self, ids: np.ndarray) -> None:
-        """The observation carries the history; only a fixed-noise policy redraws its noise."""
+        """The observation carries the history; a chunked policy drops the rest of these robots'
+        chunks, and a fixed-noise policy redraws their noise."""
+        ids = np.atleast_1d(ids)
+        if self._left is not None:
+            self._left[ids] = 0
         if self._noise is not None:
-            ids = np.atleast_1d(ids)
             self._noise[:, ids] = torch.randn(
                 (self._noise.shape[0], len(ids), self._noise.shape[2]), generator=self.generator
             )
 
     def act(self, observations: np.ndarray, info: dict | None = None) -> np.ndarray:
+        """(N, 150) -> (N, 6) joint targets. With action chunks (``horizon`` H, ``execute`` k), a
+        robot samples a chunk of H actions, executes its first k over k calls, then samples again;
+        the robots due for a new chunk are sampled together."""
+        cfg = self.net.config
+        if cfg.horizon == 1:
+            return self._sample(observations, np.arange(len(observations)))[:, 0]
+        if self._plan is None or len(self._plan) != len(observations):
+            self._plan = np.zeros((len(observations), cfg.horizon, cfg.action_dim))
+            self._left = np.zeros(len(observations), dtype=np.int64)
+        assert self._left is not None
+        due = np.flatnonzero(self._left == 0)
+        if len(due):
+            self._plan[due] = self._sample(observations[due], due)
+            self._left[due] = cfg.execute
+        step = cfg.execute - self._left  # (N,) the index of each robot's next action in its chunk
+        self._left -= 1
+        return self._plan[np.arange(len(observations)), step]
+
+    def _sample(self, observations: np.ndarray, robots: np.ndarray) -> np.ndarray:
+        """(n, 150) observations of these robots -> (n, H, 6) joint-target chunks."""
+        cfg = self.net.config
         obs = self.normalizer.obs(torch.as_tensor(observations, dtype=torch.float32))
         if not isinstance(self.net, DiffusionNet) or self.schedule is None:  # the BC baseline
             with torch.no_grad():
@@ -62,11 +91,12 @@ class DiffusionController:
         else:
             n_noise = (self.schedule.steps if self.sampler == "ddpm" else self.steps) + 1
             if self.fixed_noise:
-                if self._noise is None or self._noise.shape[1] != len(obs):
-                    self._noise = torch.randn((n_noise, len(obs), self.net.config.action_dim), generator=self.generator)
-                noise = self._noise
+                total = len(obs) if cfg.horizon == 1 else len(self._plan)  # type: ignore[arg-type]
+                if self._noise is None or self._noise.shape[1] != total:
+                    self._noise = torch.randn((n_noise, total, cfg.chunk_dim), generator=self.generator)
+                noise = self._noise if len(robots) == total else self._noise[:, robots]
             else:
-                noise = torch.randn((n_noise, len(obs), self.net.config.action_dim), generator=self.generator)
+                noise = torch.randn((n_noise, len(obs), cfg.chunk_dim), generator=self.generator)
             if self.fast is not None and len(obs) == 1:
                 action = torch.as_tensor(self.fast.sample(obs[0].numpy(), noise[:, 0].numpy(), self.deterministic))[
                     None
@@ -77,7 +107,7 @@ class DiffusionController:
                 action = ddpm_sample(self.net, self.schedule, obs, noise=noise, deterministic=self.deterministic)
             else:
                 action = ddim_sample(self.net, self.schedule, obs, steps=self.steps, noise=noise)
-        targets = self.normalizer.unaction(action.double()).numpy()
+        targets = self.normalizer.unaction(action.double()).numpy().reshape(len(obs), cfg.horizon, cfg.action_dim)
         if self.lower is not None:
             targets = np.clip(targets, self.lower, self.upper)
         return targets

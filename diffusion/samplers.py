@@ -1,8 +1,9 @@
 """Reference samplers in PyTorch, batched over robots: DDPM ancestral sampling with the true
 posterior, DDIM with any number of steps, and a deterministic option.
 
-Noise can be passed in (``noise``: (T + 1, B, 6) for DDPM, (k + 1, B, 6) for DDIM: the initial
+Noise can be passed in (``noise``: (T + 1, B, 6H) for DDPM, (k + 1, B, 6H) for DDIM: the initial
 x_T first, then one draw per step) so other implementations can be compared on the same draws.
+H is the chunk's horizon (1: one action).
 """
 
 from __future__ import annotations
@@ -28,8 +29,8 @@ def ddpm_sample(
     generator: torch.Generator | None = None,
     deterministic: bool = False,
 ) -> torch.Tensor:
-    """(B, 150) normalised obs -> (B, 6) normalised actions. deterministic: no noise after x_T."""
-    steps, batch, dim = schedule.steps, obs.shape[0], net.config.action_dim
+    """(B, 150) normalised obs -> (B, 6H) normalised action chunks. deterministic: no noise after x_T."""
+    steps, batch, dim = schedule.steps, obs.shape[0], net.config.chunk_dim
     if noise is None:
         noise = torch.randn((steps + 1, batch, dim), generator=generator)
     latent = net.latent(obs)
@@ -60,7 +61,7 @@ def ddim_sample(
 ) -> torch.Tensor:
     """DDIM (Song et al. 2021); eta = 0 is deterministic given x_T."""
     timesteps = ddim_timesteps(schedule.steps, steps)
-    batch, dim = obs.shape[0], net.config.action_dim
+    batch, dim = obs.shape[0], net.config.chunk_dim
     if noise is None:
         noise = torch.randn((len(timesteps) + 1, batch, dim), generator=generator)
     latent = net.latent(obs)

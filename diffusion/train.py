@@ -141,10 +141,11 @@ class Objective:
         return total / max(count, 1)
 
 
-def _split(data: Path, cfg: TrainConfig) -> tuple[DemoLoader, DemoLoader]:
-    """The train and validation loaders (whole episodes), refused when either would be empty."""
-    train_set = DemoLoader(data, "train", cfg.val_fraction, cfg.seed)
-    val_set = DemoLoader(data, "val", cfg.val_fraction, cfg.seed)
+def _split(data: Path, cfg: TrainConfig, horizon: int) -> tuple[DemoLoader, DemoLoader]:
+    """The train and validation loaders (whole episodes, action chunks of ``horizon``), refused
+    when either would be empty."""
+    train_set = DemoLoader(data, "train", cfg.val_fraction, cfg.seed, horizon=horizon)
+    val_set = DemoLoader(data, "val", cfg.val_fraction, cfg.seed, horizon=horizon)
     if len(val_set) == 0 or len(train_set) == 0:
         episodes = len(train_set.episodes) + len(val_set.episodes)
         needed = math.ceil(0.5 / cfg.val_fraction) if cfg.val_fraction > 0 else "(val_fraction > 0)"
@@ -241,17 +242,27 @@ def train(
     unless ``other_data``, optimiser state, epoch). ``init``: fine-tune, starting from another run's
     weights, EMA and normaliser with a fresh optimiser and epoch count (a DAgger round on its
     aggregated data)."""
-    cfg, model_cfg = train_cfg or TrainConfig(), model_cfg or DiffusionConfig()
+    cfg = train_cfg or TrainConfig()
     init_payload = None
     if init:
         init_kind, _, _, _, init_payload = checkpoint.load(init, use_ema=False)
         if init_kind != kind:
             raise ConfigError(f"{init}: a {init_kind} checkpoint, expected {kind} to fine-tune")
-        model_cfg = checkpoint.config_of(init_payload)
+    base = init or resume  # a run continued or fine-tuned keeps its checkpoint's network
+    if base:
+        base_cfg = checkpoint.config_of(checkpoint.read_payload(base))
+        asked = model_cfg and (model_cfg.horizon, model_cfg.execute)
+        if asked and asked != (base_cfg.horizon, base_cfg.execute):
+            raise ConfigError(
+                f"{base}: a checkpoint of horizon {base_cfg.horizon}, execute {base_cfg.execute}; a run "
+                f"continued or fine-tuned keeps its network (asked: horizon {asked[0]}, execute {asked[1]})"
+            )
+        model_cfg = base_cfg
+    model_cfg = model_cfg or DiffusionConfig()
     data, out = Path(data), Path(out_dir)
     torch.manual_seed(cfg.seed)
     keep_freed_memory()
-    train_set, val_set = _split(data, cfg)
+    train_set, val_set = _split(data, cfg, model_cfg.horizon)
     run = _build(kind, model_cfg, cfg, train_set, init_payload)
     if resume:
         _restore(run, resume, kind, data, other_data)

@@ -10,7 +10,7 @@ from eval.cli.common import floats, fresh_output, specs
 
 
 def _train(args) -> int:
-    from diffusion.config import TrainConfig
+    from diffusion.config import DiffusionConfig, TrainConfig
     from diffusion.train import train
 
     config = TrainConfig(
@@ -28,6 +28,11 @@ def _train(args) -> int:
         raise ConfigError("train: --resume continues a run, --init starts a new one from weights; give one")
     if args.other_data and not args.resume:
         raise ConfigError("train: --other-data only applies with --resume")
+    chunk = (args.horizon, args.execute)
+    # A new network of these chunks; a continued or fine-tuned run keeps its checkpoint's (flags
+    # given with it must agree).
+    given = chunk != (1, 1) or not (args.resume or args.init)
+    model_cfg = DiffusionConfig(horizon=args.horizon, execute=args.execute) if given else None
     summary = train(
         args.data,
         args.out,
@@ -37,6 +42,7 @@ def _train(args) -> int:
         progress=not args.json,
         init=args.init,
         other_data=args.other_data,
+        model_cfg=model_cfg,
     )
     print(json_text(summary, indent=2) if args.json else f"done: {summary}")
     return 0
@@ -129,6 +135,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train the diffusion policy (or the BC baseline) on demos")
     p.add_argument("--data", required=True, help="the demo dataset (.h5), e.g. merged")
     p.add_argument("--kind", choices=["diffusion", "bc"], default="diffusion", help="the policy to train")
+    from diffusion.config import DiffusionConfig
     from diffusion.config import TrainConfig as DiffusionTrainConfig
 
     defaults = DiffusionTrainConfig()
@@ -138,6 +145,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--ema", type=float, default=defaults.ema_decay, help="EMA decay, 0 = off (%(default)s)")
     p.add_argument("--seed", type=int, default=defaults.seed)
     p.add_argument("--save-every", type=int, default=defaults.save_every, help="epochs between checkpoints")
+    net = DiffusionConfig()
+    p.add_argument("--horizon", type=int, default=net.horizon, help="actions per sample, an action chunk")
+    p.add_argument("--execute", type=int, default=net.execute, help="actions of a chunk executed before resampling")
     p.add_argument(
         "--obs-noise",
         type=float,
