@@ -48,6 +48,7 @@ def bench_sampler(seconds: float = 2.0, seed: int = 0) -> dict:
         cell_s = _timeit(lambda: fast.sample_batch(cell_obs, cell_noise), seconds)
         ref = ddpm_sample(net, schedule, obs, noise=noise)[0].numpy()
         diff = float(np.abs(fast.sample(obs[0].numpy(), noise[:, 0].numpy()) - ref).max())
+        chunks = _chunk_costs(obs[0].numpy(), seconds / 4, seed)
         torch.set_num_threads(threads)
         batch = torch.randn(256, cfg.obs_dim)
         batch_noise = torch.randn(cfg.steps + 1, 256, cfg.action_dim)
@@ -63,9 +64,35 @@ def bench_sampler(seconds: float = 2.0, seed: int = 0) -> dict:
         "fast_batch10_ms_per_action": cell_s / 10 * 1e3,
         "batch256_actions_per_s": 256 / batch_s,
         "control_hz_possible": 1.0 / fast_s,
+        **chunks,
         "target_speedup": 15.0,
         "target_met": bool(reference_s / fast_s >= 15.0 and diff <= 1e-4),
     }
+
+
+CHUNKS = ((4, 1), (4, 2), (8, 4), (16, 8))  # (horizon H, execute k) of issue 19's study
+
+
+def _chunk_costs(obs: np.ndarray, seconds: float, seed: int) -> dict[str, float]:
+    """Fast-path cost per control step of chunked policies at batch 1 on one core: one sample of
+    H actions serves k control steps, so the cost per step is the sample's time / k. DDPM-60 and
+    DDIM-10 each, and the single-step policy (H = k = 1) of the same run as the baseline."""
+    from diffusion.config import DiffusionConfig
+    from diffusion.fast_sampler import FastSampler
+    from diffusion.model import DiffusionNet
+    from diffusion.schedule import make_schedule
+
+    out: dict[str, float] = {}
+    for horizon, execute in ((1, 1), *CHUNKS):
+        torch.manual_seed(seed)
+        cfg = DiffusionConfig(horizon=horizon, execute=execute)
+        net, schedule = DiffusionNet(cfg).eval(), make_schedule(cfg)
+        for name, ddim in (("ddpm60", None), ("ddim10", 10)):
+            fast = FastSampler(net, schedule, ddim_steps=ddim)
+            noise = torch.randn((ddim or cfg.steps) + 1, cfg.chunk_dim).numpy()
+            per_sample = _timeit(lambda fast=fast, noise=noise: fast.sample(obs, noise), seconds)
+            out[f"chunk_h{horizon}_k{execute}_{name}_ms_per_control_step"] = per_sample / execute * 1e3
+    return out
 
 
 def bench_train(seconds: float = 5.0, seed: int = 0) -> dict:

@@ -39,7 +39,7 @@ def _bench(args) -> int:
         for key, value in result.items():
             for name, item in value.items() if isinstance(value, dict) else [("", value)]:
                 label = f"{key}.{name}" if name else key
-                print(f"{label:32s} {item:,.3f}" if isinstance(item, float) else f"{label:32s} {item}")
+                print(f"{label:48s} {item:,.3f}" if isinstance(item, float) else f"{label:48s} {item}")
         print("target met" if result["target_met"] else "TARGET MISSED")
     return 0
 
