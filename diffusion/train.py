@@ -227,6 +227,27 @@ def _train_epoch(run: _Run, objective: Objective, train_set: DemoLoader, cfg: Tr
     return total / count
 
 
+def _network(kind: str, model_cfg: DiffusionConfig | None, init: str | None, resume: str | None):
+    """The network config of the run, and the fine-tuning start's payload (``init``): a continued or
+    fine-tuned run keeps its checkpoint's network, and chunks asked otherwise are refused."""
+    init_payload = None
+    if init:
+        init_kind, _, _, _, init_payload = checkpoint.load(init, use_ema=False)
+        if init_kind != kind:
+            raise ConfigError(f"{init}: a {init_kind} checkpoint, expected {kind} to fine-tune")
+    base = init or resume
+    if base:
+        base_cfg = checkpoint.config_of(checkpoint.read_payload(base))
+        asked = model_cfg and (model_cfg.horizon, model_cfg.execute)
+        if asked and asked != (base_cfg.horizon, base_cfg.execute):
+            raise ConfigError(
+                f"{base}: a checkpoint of horizon {base_cfg.horizon}, execute {base_cfg.execute}; a run "
+                f"continued or fine-tuned keeps its network (asked: horizon {asked[0]}, execute {asked[1]})"
+            )
+        model_cfg = base_cfg
+    return model_cfg or DiffusionConfig(), init_payload
+
+
 def train(
     data: str | Path,
     out_dir: str | Path,
@@ -243,22 +264,7 @@ def train(
     weights, EMA and normaliser with a fresh optimiser and epoch count (a DAgger round on its
     aggregated data)."""
     cfg = train_cfg or TrainConfig()
-    init_payload = None
-    if init:
-        init_kind, _, _, _, init_payload = checkpoint.load(init, use_ema=False)
-        if init_kind != kind:
-            raise ConfigError(f"{init}: a {init_kind} checkpoint, expected {kind} to fine-tune")
-    base = init or resume  # a run continued or fine-tuned keeps its checkpoint's network
-    if base:
-        base_cfg = checkpoint.config_of(checkpoint.read_payload(base))
-        asked = model_cfg and (model_cfg.horizon, model_cfg.execute)
-        if asked and asked != (base_cfg.horizon, base_cfg.execute):
-            raise ConfigError(
-                f"{base}: a checkpoint of horizon {base_cfg.horizon}, execute {base_cfg.execute}; a run "
-                f"continued or fine-tuned keeps its network (asked: horizon {asked[0]}, execute {asked[1]})"
-            )
-        model_cfg = base_cfg
-    model_cfg = model_cfg or DiffusionConfig()
+    model_cfg, init_payload = _network(kind, model_cfg, init, resume)
     data, out = Path(data), Path(out_dir)
     torch.manual_seed(cfg.seed)
     keep_freed_memory()

@@ -254,7 +254,15 @@ def test_an_interrupted_training_resumes_to_the_uninterrupted_weights(tmp_path):
     argv += ["--save-every", "1", "--seed", "2"]
     subprocess.run([*argv, "--out", str(tmp_path / "whole"), "--json"], check=True, capture_output=True)
     cut = tmp_path / "cut"
-    proc = subprocess.Popen([*argv, "--out", str(cut)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # SIGINT as a terminal sends it (a job started in the background inherits it ignored)
+    default_sigint = lambda: signal.signal(signal.SIGINT, signal.SIG_DFL)  # noqa: E731
+    proc = subprocess.Popen(
+        [*argv, "--out", str(cut)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=default_sigint,
+    )
     deadline = time.time() + 120
     while not (cut / "latest.pt").exists() and time.time() < deadline:
         time.sleep(0.05)

@@ -18,7 +18,7 @@ import numpy as np
 
 from biro_model.contract import ACTION_DIM, HISTORY, STATE_DIM, ControlRate
 from biro_model.data.io import STEP_FIELDS, DatasetError, DatasetReader
-from biro_model.data.merge import episode_problems
+from biro_model.data.merge import episode_problems, finite_steps
 from biro_model.data.validate import validate
 
 BYTES_PER_STEP = (STATE_DIM + ACTION_DIM) * 4
@@ -66,16 +66,23 @@ class DemoLoader:
         self.streaming = self.reader.total_steps * BYTES_PER_STEP > memory_budget
         self.block_steps = max(int(memory_budget / BYTES_PER_STEP / 4), 1)
         if not self.streaming:
-            data = {name: self.reader.read(name) for name in STEP_FIELDS}
-            problems = episode_problems(self.reader, self.episodes, data)
+            # Every field's values are checked, one field at a time: only states, actions and time
+            # are held (peak memory near the two arrays the loader keeps).
+            data = {name: self.reader.read(name) for name in ("states", "actions", "time")}
+            finite = finite_steps(data)
+            for name in STEP_FIELDS:
+                if name not in data:
+                    finite &= finite_steps({name: self.reader.read(name)})
+            problems = episode_problems(self.reader, self.episodes, data, finite)
             if problems:
                 index = min(problems)
                 raise DatasetError(
                     f"{path}: episode {index}: {problems[index]} ({len(problems)} bad episodes; "
                     "`birodiff merge` drops them into a clean file)"
                 )
-            self.states = data["states"].astype(np.float32)
-            self.actions = data["actions"].astype(np.float32)
+            self.states = data["states"].astype(np.float32, copy=False)
+            self.actions = data["actions"].astype(np.float32, copy=False)
+            del data, finite
 
     def __len__(self) -> int:
         return self.num_samples

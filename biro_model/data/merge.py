@@ -63,8 +63,21 @@ def _short(value) -> str:
     return text if len(text) < 160 else text[:157] + "..."
 
 
-def episode_problems(reader: DatasetReader, episodes: list[Episode], data: dict[str, np.ndarray]) -> dict[int, str]:
-    """Reason per bad episode, from vectorised per-step checks reduced per episode."""
+def finite_steps(data: dict[str, np.ndarray]) -> np.ndarray:
+    """(N,) True where every float field of the step is finite (the fields present in ``data``)."""
+    finite = np.ones(len(next(iter(data.values()))), dtype=bool)
+    for name, (_, dtype) in STEP_FIELDS.items():
+        if dtype.startswith("float") and name in data:
+            finite &= np.all(np.isfinite(data[name].reshape(len(finite), -1)), axis=1)
+    return finite
+
+
+def episode_problems(
+    reader: DatasetReader, episodes: list[Episode], data: dict[str, np.ndarray], finite: np.ndarray | None = None
+) -> dict[int, str]:
+    """Reason per bad episode, from vectorised per-step checks reduced per episode. ``data``: the
+    step arrays (states, actions and time at least); ``finite``: the steps whose every field is
+    finite, when the caller checked fields it does not keep (default: those in ``data``)."""
     meta = reader.metadata
     if not episodes:
         return {}
@@ -72,11 +85,7 @@ def episode_problems(reader: DatasetReader, episodes: list[Episode], data: dict[
     lower = np.asarray(robot.joint_lower) - ACTION_TOLERANCE
     upper = np.asarray(robot.joint_upper) + ACTION_TOLERANCE
     dt = 1.0 / meta["control_hz"]
-    finite = np.ones(len(data["states"]), dtype=bool)
-    for name, (_, dtype) in STEP_FIELDS.items():
-        if dtype.startswith("float"):
-            values = data[name].reshape(len(finite), -1)
-            finite &= np.all(np.isfinite(values), axis=1)
+    finite = finite_steps(data) if finite is None else finite
     actions = data["actions"]
     in_range = np.all((actions >= lower) & (actions <= upper), axis=1) | ~finite
     gravity = np.linalg.norm(data["states"][:, STATE_SLICES["projected_grav"]], axis=1)
