@@ -36,7 +36,21 @@ def portable_path(path: str | Path) -> str:
         return str(Path("checkpoints") / path.relative_to(shipped_dir().resolve()))
     except ValueError:
         pass
+    if len(path.parts) >= 3 and path.parts[-3] in ("checkpoints", "shipped_checkpoints"):
+        return str(Path("checkpoints", *path.parts[-2:]))  # a shipped checkpoint of another install
     try:
         return str(path.relative_to(Path.cwd().resolve()))
     except ValueError:
         return path.name
+
+
+def portable_record(value):
+    """A copy of a JSON-like record with every absolute path in it made portable (``portable_path``):
+    what a shipped artefact keeps of the metadata it was made from."""
+    if isinstance(value, dict):
+        return {k: portable_record(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [portable_record(v) for v in value]
+    if isinstance(value, str) and value.startswith("/") and " " not in value:
+        return portable_path(value)
+    return value

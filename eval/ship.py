@@ -24,7 +24,7 @@ import torch
 from biro_model.atomic import atomic_path, write_json
 from biro_model.errors import ConfigError
 from biro_model.provenance import code_revision
-from biro_model.shipped import portable_path
+from biro_model.shipped import portable_path, portable_record
 from diffusion import checkpoint
 from eval.startup import StartupCheckConfig, describe, startup_check
 
@@ -94,6 +94,7 @@ def ship_run(
     shipping_revision = code_revision()  # before this ship rewrites tracked files
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    info = portable_record(info)  # the shipped record names no machine's paths
     checkpoint.save(out / "policy.pt", kind, model.config, model, normalizer, info)
     _copy_curve(best.parent, out)
     curve = info.get("curve", [])

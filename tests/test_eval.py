@@ -196,3 +196,8 @@ def test_artefacts_record_paths_that_travel(tmp_path, monkeypatch):
     (tmp_path / "runs").mkdir()
     assert portable_path(tmp_path / "runs" / "x.pt") == "runs/x.pt"
     assert portable_path("/elsewhere/y.pt") == "y.pt"
+    from biro_model.shipped import portable_record
+
+    assert portable_path("/opt/env/biro_model/shipped_checkpoints/rl/policy.pt") == "checkpoints/rl/policy.pt"
+    record = {"a": [str(shipped_checkpoint("rl")), "rl"], "b": {"path": "/elsewhere/y.pt", "n": 3}}
+    assert portable_record(record) == {"a": ["checkpoints/rl/policy.pt", "rl"], "b": {"path": "y.pt", "n": 3}}
