@@ -112,7 +112,7 @@ class Objective:
     noise-prediction MSE (diffusion) or the action MSE (BC)."""
 
     def __init__(self, kind: str, model_cfg: DiffusionConfig, normalizer: Normalizer, obs_noise: float):
-        self.kind, self.normalizer = kind, normalizer
+        self.normalizer = normalizer
         self.noise_loss = NoiseLoss(model_cfg) if kind == "diffusion" else None
         # (150,) uniform noise half-width per observation entry, the same for each of the 5 states
         self.noise_width = torch.tensor(
@@ -172,16 +172,17 @@ def _build(kind: str, model_cfg: DiffusionConfig, cfg: TrainConfig, train_set: D
     return _Run(net, ema, make_optimizer(net, cfg.lr), normalizer)
 
 
-def _restore(run: _Run, resume: str, kind: str, data: Path, other_data: bool) -> None:
+def _restore(run: _Run, resume: str, kind: str, data: Path, digest: str, other_data: bool) -> None:
     """Continue ``resume``'s run in place: weights, EMA, optimiser, normaliser, epoch and curve.
-    Refused for another kind, and for another dataset (its arrays' digest) unless ``other_data``."""
+    Refused for another kind, and for another dataset (``digest``: the arrays' of ``data``) unless
+    ``other_data``."""
     resume_kind, _, _, info, payload = checkpoint.load(resume, use_ema=False)
     if resume_kind != kind:
         raise ConfigError(f"{resume}: a {resume_kind} run, resumed as --kind {kind}")
     recorded = info.get("data_arrays_digest")
-    if not other_data and recorded is not None and recorded != _arrays_digest(data):
+    if not other_data and recorded is not None and recorded != digest:
         raise ConfigError(
-            f"{resume}: trained on other data (arrays digest {recorded}, {data} has {_arrays_digest(data)}); "
+            f"{resume}: trained on other data (arrays digest {recorded}, {data} has {digest}); "
             "give the run's dataset, or --other-data to continue on this one"
         )
     run.net.load_state_dict(payload["model"])
@@ -237,7 +238,7 @@ def _network(kind: str, model_cfg: DiffusionConfig | None, init: str | None, res
             raise ConfigError(f"{init}: a {init_kind} checkpoint, expected {kind} to fine-tune")
     base = init or resume
     if base:
-        base_cfg = checkpoint.config_of(checkpoint.read_payload(base))
+        base_cfg = checkpoint.config_of(init_payload if init_payload is not None else checkpoint.read_payload(base))
         asked = model_cfg and (model_cfg.horizon, model_cfg.execute)
         if asked and asked != (base_cfg.horizon, base_cfg.execute):
             raise ConfigError(
@@ -270,14 +271,15 @@ def train(
     keep_freed_memory()
     train_set, val_set = _split(data, cfg, model_cfg.horizon)
     run = _build(kind, model_cfg, cfg, train_set, init_payload)
+    digest = _arrays_digest(data)  # read once: the resume check and the run's record
     if resume:
-        _restore(run, resume, kind, data, other_data)
+        _restore(run, resume, kind, data, digest, other_data)
     out.mkdir(parents=True, exist_ok=True)  # only once the data and the run passed every check
     objective = Objective(kind, model_cfg, run.normalizer, cfg.obs_noise)
     info = {
         "data": str(data),
         "data_digest": file_digest(data),
-        "data_arrays_digest": _arrays_digest(data),
+        "data_arrays_digest": digest,
         "kind": kind,
         "train_config": asdict(cfg),
         "split": train_set.split_record,
