@@ -1,7 +1,8 @@
 """The diffusion policy (and the BC baseline) as a controller: observations in, joint targets out.
 
 A policy of action chunks (``DiffusionConfig.horizon`` > 1) runs receding horizon: each robot
-executes ``execute`` actions of its chunk, then samples a new one.
+executes ``execute`` actions of its chunk, then samples a new one (the trained value, or another
+given at run time: 1 resamples every control step).
 
 Sampling uses the compiled fast path for one robot (the real-time case) and for batches of up to
 FAST_MAX_BATCH robots (their hidden layers share each weight load); the batched PyTorch samplers
@@ -10,9 +11,12 @@ beyond. Noise comes from a seeded generator.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import torch
 
+from biro_model.errors import ConfigError
 from diffusion import checkpoint
 from diffusion.fast_sampler import FastSampler
 from diffusion.model import DiffusionNet
@@ -36,8 +40,15 @@ class DiffusionController:
         joint_upper=None,
         fast: bool = True,
         fixed_noise: bool = False,
+        execute: int | None = None,
     ):
         self.kind, self.net, self.normalizer, self.info, _ = checkpoint.load(path)
+        if execute is not None:
+            # Execute another number of the chunk's actions than trained (1: resample every step).
+            horizon = self.net.config.horizon
+            if not 1 <= execute <= horizon:
+                raise ConfigError(f"{path}: execute {execute}: expected 1..{horizon} (the checkpoint's horizon)")
+            self.net.config = dataclasses.replace(self.net.config, execute=execute)
         self.name = f"{self.kind}:{path}"
         self.sampler, self.steps, self.deterministic = sampler, steps, deterministic
         self.schedule = make_schedule(self.net.config) if self.kind == "diffusion" else None

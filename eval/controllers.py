@@ -4,6 +4,7 @@ Python API (``load_controller``) both read it; adding a policy kind is one modul
 ``register`` call.
 
 Specs: ``NAME[:PATH][?key=value&...]``, e.g. ``rl``, ``diffusion:runs/train/best.pt?sampler=ddim&steps=10``,
+``diffusion:runs/chunks/best.pt?execute=1`` (a chunked policy resampling every step),
 ``mpc:best.json``, ``stand``. Every spec is checked when parsed, before any work: the name, the
 options, and that the checkpoint exists, is readable and holds the kind the name expects.
 """
@@ -97,6 +98,8 @@ def resolve(spec: str) -> tuple[str, ControllerKind, str | None, dict[str, str]]
         found = checkpoint_kind(path)
         if found != kind.checkpoint_kind:
             raise ConfigError(f"{path}: a {found} checkpoint, expected {kind.checkpoint_kind} (controller {spec!r})")
+        if "execute" in options:
+            _check_execute(spec, path, int(options["execute"]))
     elif path and not Path(path).is_file():
         raise ConfigError(f"controller {spec!r}: {path}: no such file")
     return name, kind, path or None, options
@@ -120,9 +123,21 @@ def _check_diffusion(options: dict[str, str]) -> None:
     steps = options.get("steps", "10")
     if not steps.isdigit() or int(steps) < 1:
         raise ConfigError(f"controller option steps: expected an integer >= 1, found {steps!r}")
+    execute = options.get("execute", "1")
+    if not execute.isdigit() or int(execute) < 1:
+        raise ConfigError(f"controller option execute: expected an integer >= 1, found {execute!r}")
     for flag in ("deterministic", "fixed_noise"):
         if options.get(flag, "0") not in ("0", "1", "true", "false"):
             raise ConfigError(f"controller option {flag}: expected 0 or 1, found {options[flag]!r}")
+
+
+def _check_execute(spec: str, path: str, execute: int) -> None:
+    """A run-time ``execute`` must fit the checkpoint's chunk: 1..horizon."""
+    from diffusion.checkpoint import config_of, read_payload
+
+    horizon = config_of(read_payload(path)).horizon
+    if execute > horizon:
+        raise ConfigError(f"controller {spec!r}: execute {execute} > the checkpoint's horizon {horizon} ({path})")
 
 
 def _build_diffusion(path: str | None, options: dict[str, str], seed: int) -> Controller:
@@ -136,6 +151,7 @@ def _build_diffusion(path: str | None, options: dict[str, str], seed: int) -> Co
         deterministic=_flag(options, "deterministic"),
         seed=seed,
         fixed_noise=_flag(options, "fixed_noise"),
+        execute=int(options["execute"]) if "execute" in options else None,
         joint_lower=np.asarray(robot.joint_lower),
         joint_upper=np.asarray(robot.joint_upper),
     )
@@ -158,7 +174,7 @@ def _build_stand(path: str | None, options: dict[str, str], seed: int) -> Contro
     return StandController()
 
 
-DIFFUSION_OPTIONS = ("sampler", "steps", "deterministic", "fixed_noise")
+DIFFUSION_OPTIONS = ("sampler", "steps", "deterministic", "fixed_noise", "execute")
 register("stand", ControllerKind(_build_stand, help="hold the default pose (the no-controller baseline)"))
 register("rl", ControllerKind(_build_rl, "rl", "rl", help="the PPO teacher"))
 register("mpc", ControllerKind(_build_mpc, help="the optimal-control teacher; mpc:CONFIG.json for other gains"))
