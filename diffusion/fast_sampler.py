@@ -24,7 +24,7 @@ import torch
 from numba import njit
 
 from diffusion.model import DiffusionNet, sinusoidal_embedding
-from diffusion.schedule import Schedule
+from diffusion.schedule import Schedule, sampling_steps
 from diffusion.simd_dense import SQRT_HALF, aligned, dense, dense_gelu, dense_gelu_batch, padded_width
 
 
@@ -111,23 +111,9 @@ class FastSampler:
         self._set_schedule(schedule, ddim_steps)
 
     def _set_schedule(self, schedule: Schedule, ddim_steps: int | None) -> None:
-        from diffusion.samplers import ddim_timesteps
-
-        if ddim_steps is None:  # DDPM ancestral with the true posterior
-            t = np.arange(schedule.steps - 1, -1, -1)
-            self.sqrt_abar = np.sqrt(schedule.alpha_bar[t])
-            self.sqrt_one_minus = np.sqrt(1 - schedule.alpha_bar[t])
-            self.c0, self.ct = schedule.posterior_c0[t], schedule.posterior_ct[t]
-            self.sigma = np.where(t > 0, np.sqrt(schedule.posterior_var[t]), 0.0)
-        else:  # DDIM, eta = 0: x_prev = sqrt(abar') x0 + sqrt(1 - abar') (x - sqrt(abar) x0) / sqrt(1 - abar)
-            t = ddim_timesteps(schedule.steps, ddim_steps)
-            abar = schedule.alpha_bar[t]
-            prev = np.concatenate([abar[1:], [1.0]])
-            ratio = np.sqrt(1 - prev) / np.sqrt(1 - abar)
-            self.sqrt_abar, self.sqrt_one_minus = np.sqrt(abar), np.sqrt(1 - abar)
-            self.c0, self.ct = np.sqrt(prev) - ratio * np.sqrt(abar), ratio
-            self.sigma = np.zeros(len(t))
-        self.timesteps = t.astype(np.int64)
+        loop = sampling_steps(schedule, ddim_steps)
+        self.sqrt_abar, self.sqrt_one_minus, self.sigma = loop.sqrt_abar, loop.sqrt_one_minus, loop.sigma
+        self.c0, self.ct, self.timesteps = loop.c0, loop.ct, loop.timesteps
 
     def latent(self, obs: np.ndarray) -> np.ndarray:
         """The latent MLP M: obs (..., 150) -> (..., latent_dim)."""

@@ -20,6 +20,7 @@ from biro_model.errors import ConfigError
 from diffusion import checkpoint
 from diffusion.fast_sampler import FastSampler
 from diffusion.model import DiffusionNet
+from diffusion.receding import RecedingHorizon
 from diffusion.samplers import ddim_sample, ddpm_sample
 from diffusion.schedule import make_schedule
 
@@ -56,8 +57,7 @@ class DiffusionController:
         self.lower, self.upper = joint_lower, joint_upper
         self.fixed_noise = fixed_noise  # one noise draw per robot and episode: a consistent mode choice
         self._noise: torch.Tensor | None = None
-        self._plan: np.ndarray | None = None  # (N, H, 6) each robot's current chunk (chunked policies)
-        self._left: np.ndarray | None = None  # (N,) actions of it still to execute
+        self.chunks = RecedingHorizon(self.net.config.horizon, self.net.config.execute)
         self.fast: FastSampler | None = None
         if fast and isinstance(self.net, DiffusionNet) and self.schedule is not None:
             self.fast = FastSampler(self.net, self.schedule, ddim_steps=steps if sampler == "ddim" else None)
@@ -66,8 +66,7 @@ class DiffusionController:
         """The observation carries the history; a chunked policy drops the rest of these robots'
         chunks, and a fixed-noise policy redraws their noise."""
         ids = np.atleast_1d(ids)
-        if self._left is not None:
-            self._left[ids] = 0
+        self.chunks.reset(ids)
         if self._noise is not None:
             self._noise[:, ids] = torch.randn(
                 (self._noise.shape[0], len(ids), self._noise.shape[2]), generator=self.generator
@@ -77,20 +76,7 @@ class DiffusionController:
         """(N, 150) -> (N, 6) joint targets. With action chunks (``horizon`` H, ``execute`` k), a
         robot samples a chunk of H actions, executes its first k over k calls, then samples again;
         the robots due for a new chunk are sampled together."""
-        cfg = self.net.config
-        if cfg.horizon == 1:
-            return self._sample(observations, np.arange(len(observations)))[:, 0]
-        if self._plan is None or len(self._plan) != len(observations):
-            self._plan = np.zeros((len(observations), cfg.horizon, cfg.action_dim))
-            self._left = np.zeros(len(observations), dtype=np.int64)
-        assert self._left is not None
-        due = np.flatnonzero(self._left == 0)
-        if len(due):
-            self._plan[due] = self._sample(observations[due], due)
-            self._left[due] = cfg.execute
-        step = cfg.execute - self._left  # (N,) the index of each robot's next action in its chunk
-        self._left -= 1
-        return self._plan[np.arange(len(observations)), step]
+        return self.chunks.act(observations, self._sample)
 
     def _sample(self, observations: np.ndarray, robots: np.ndarray) -> np.ndarray:
         """(n, 150) observations of these robots -> (n, H, 6) joint-target chunks."""
@@ -102,7 +88,7 @@ class DiffusionController:
         else:
             n_noise = (self.schedule.steps if self.sampler == "ddpm" else self.steps) + 1
             if self.fixed_noise:
-                total = len(obs) if cfg.horizon == 1 else len(self._plan)  # type: ignore[arg-type]
+                total = len(obs) if cfg.horizon == 1 else self.chunks.robots
                 if self._noise is None or self._noise.shape[1] != total:
                     self._noise = torch.randn((n_noise, total, cfg.chunk_dim), generator=self.generator)
                 noise = self._noise if len(robots) == total else self._noise[:, robots]

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from diffusion.model import DiffusionNet
-from diffusion.schedule import Schedule
+from diffusion.schedule import Schedule, ddim_timesteps
 
 
 def _predict_x0(x, eps, abar, clip):
@@ -42,11 +42,6 @@ def ddpm_sample(
         mean = float(schedule.posterior_c0[t]) * x0 + float(schedule.posterior_ct[t]) * x
         x = mean if (t == 0 or deterministic) else mean + float(np.sqrt(schedule.posterior_var[t])) * noise[k + 1]
     return x
-
-
-def ddim_timesteps(total: int, steps: int) -> np.ndarray:
-    """Descending timesteps (k,) from T-1 to 0, evenly spread."""
-    return np.unique(np.round(np.linspace(0, total - 1, steps)).astype(int))[::-1].copy()
 
 
 @torch.no_grad()

@@ -48,3 +48,47 @@ def make_schedule(config: DiffusionConfig) -> Schedule:
         posterior_ct=(1.0 - alpha_bar_prev) * np.sqrt(alphas) / (1.0 - alpha_bar),
         posterior_var=betas * (1.0 - alpha_bar_prev) / (1.0 - alpha_bar),
     )
+
+
+def ddim_timesteps(total: int, steps: int) -> np.ndarray:
+    """Descending timesteps (k,) from T-1 to 0, evenly spread."""
+    return np.unique(np.round(np.linspace(0, total - 1, steps)).astype(int))[::-1].copy()
+
+
+@dataclass(frozen=True)
+class SamplingSteps:
+    """One sampler's loop as per-step coefficients, k = 0 .. K-1 in the order they run:
+
+        x0 = clamp((x - sqrt_one_minus[k] eps) / sqrt_abar[k]);   x = c0[k] x0 + ct[k] x + sigma[k] n_k
+
+    DDPM ancestral (all T steps, the true posterior) and DDIM with eta 0 (``ddim_steps`` of them)
+    are both of this form. The compiled fast path and the exported ONNX graph run this table.
+    """
+
+    timesteps: np.ndarray  # (K,) int64, descending
+    sqrt_abar: np.ndarray  # (K,) float64
+    sqrt_one_minus: np.ndarray
+    c0: np.ndarray
+    ct: np.ndarray
+    sigma: np.ndarray  # 0 where no noise is added (t = 0, and every DDIM step)
+
+
+def sampling_steps(schedule: Schedule, ddim_steps: int | None = None) -> SamplingSteps:
+    """The loop of DDPM (``ddim_steps`` None) or of DDIM with ``ddim_steps`` steps, eta 0."""
+    if ddim_steps is None:  # DDPM ancestral with the true posterior
+        t = np.arange(schedule.steps - 1, -1, -1)
+        return SamplingSteps(
+            t.astype(np.int64),
+            np.sqrt(schedule.alpha_bar[t]),
+            np.sqrt(1 - schedule.alpha_bar[t]),
+            schedule.posterior_c0[t],
+            schedule.posterior_ct[t],
+            np.where(t > 0, np.sqrt(schedule.posterior_var[t]), 0.0),
+        )
+    # DDIM, eta = 0: x_prev = sqrt(abar') x0 + sqrt(1 - abar') (x - sqrt(abar) x0) / sqrt(1 - abar)
+    t = ddim_timesteps(schedule.steps, ddim_steps)
+    abar = schedule.alpha_bar[t]
+    prev = np.concatenate([abar[1:], [1.0]])
+    ratio = np.sqrt(1 - prev) / np.sqrt(1 - abar)
+    c0 = np.sqrt(prev) - ratio * np.sqrt(abar)
+    return SamplingSteps(t.astype(np.int64), np.sqrt(abar), np.sqrt(1 - abar), c0, ratio, np.zeros(len(t)))

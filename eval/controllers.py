@@ -50,6 +50,7 @@ class ControllerKind:
     options: tuple[str, ...] = ()  # the ?key=value options it accepts
     help: str = ""
     check: Callable[[dict[str, str]], None] | None = None  # refuses bad option values before any work
+    check_file: Callable[[str], None] | None = None  # refuses a file it cannot run (kinds without a checkpoint)
 
 
 REGISTRY: dict[str, ControllerKind] = {}
@@ -102,6 +103,10 @@ def resolve(spec: str) -> tuple[str, ControllerKind, str | None, dict[str, str]]
             _check_execute(spec, path, int(options["execute"]))
     elif path and not Path(path).is_file():
         raise ConfigError(f"controller {spec!r}: {path}: no such file")
+    elif kind.check_file is not None:
+        if not path:
+            raise ConfigError(f"controller {spec!r}: expected {name}:FILE")
+        kind.check_file(path)
     return name, kind, path or None, options
 
 
@@ -170,6 +175,18 @@ def _build_mpc(path: str | None, options: dict[str, str], seed: int) -> Controll
     return MPCController(config=load_config(path)) if path else MPCController()
 
 
+def _build_onnx(path: str | None, options: dict[str, str], seed: int) -> Controller:
+    from eval.onnx_controller import ONNXController
+
+    return ONNXController(str(path), seed=seed)
+
+
+def _check_onnx_file(path: str) -> None:
+    from biro_model.onnx_file import check_contract, read_metadata
+
+    check_contract(path, read_metadata(path))
+
+
 def _build_stand(path: str | None, options: dict[str, str], seed: int) -> Controller:
     return StandController()
 
@@ -178,6 +195,8 @@ DIFFUSION_OPTIONS = ("sampler", "steps", "deterministic", "fixed_noise", "execut
 register("stand", ControllerKind(_build_stand, help="hold the default pose (the no-controller baseline)"))
 register("rl", ControllerKind(_build_rl, "rl", "rl", help="the PPO teacher"))
 register("mpc", ControllerKind(_build_mpc, help="the optimal-control teacher; mpc:CONFIG.json for other gains"))
+_ONNX_HELP = "a policy exported by `birodiff export` (onnx:FILE), run by onnxruntime"
+register("onnx", ControllerKind(_build_onnx, help=_ONNX_HELP, check_file=_check_onnx_file))
 for _name, _default, _text in (
     ("diffusion", "diffusion_merged", "the student trained on both teachers' demos"),
     ("diffusion_rl", "diffusion_rl", "the student trained on RL demos only"),

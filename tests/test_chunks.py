@@ -77,8 +77,8 @@ def test_a_chunked_policy_trains_and_runs_receding_horizon(tmp_path):
     first = policy.act(obs)
     second = policy.act(obs)
     assert sampled == [[0, 1, 2]] and first.shape == (3, 6)
-    np.testing.assert_array_equal(first, policy._plan[:, 0])  # the chunk's first two actions, in order
-    np.testing.assert_array_equal(second, policy._plan[:, 1])
+    np.testing.assert_array_equal(first, policy.chunks._plan[:, 0])  # the chunk's first two actions, in order
+    np.testing.assert_array_equal(second, policy.chunks._plan[:, 1])
     policy.act(obs)  # after k = 2 steps every robot samples its next chunk
     policy.reset(np.array([1]))  # robot 1 starts a new episode: the rest of its chunk is dropped
     policy.act(obs)

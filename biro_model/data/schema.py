@@ -35,18 +35,12 @@ REQUIRED = (*MUST_MATCH, "robot.joint_lower", "robot.joint_upper", "source", "co
 RECORDING_FIELDS = ("created", "seeds", "action_noise", "cells", "perturb", "record_report")
 
 
-def build_metadata(
-    robot: RobotConfig,
-    rate: ControlRate,
-    source: dict,
-    seeds: dict | None = None,
-    action_noise: float = 0.0,
-    extra: dict | None = None,
-) -> dict:
-    """The metadata a teacher's demo job writes. ``source``: {kind, checkpoint or config_hash, code}."""
+def contract_metadata(robot: RobotConfig, rate: ControlRate) -> dict:
+    """The contract an artefact was made under: the robot (joint order, default pose, PD gains,
+    joint ranges), the control rate, the state layout, the action's meaning and the history. Demo
+    datasets, exported policies (ONNX metadata) and exported datasets (LeRobot) all carry it."""
     return {
         "schema_version": SCHEMA_VERSION,
-        "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "robot": {
             "name": robot.name,
             "hash": robot.identity_hash(),
@@ -64,6 +58,23 @@ def build_metadata(
         "action_dim": ACTION_DIM,
         "action_meaning": ACTION_MEANING,
         "history": HISTORY,
+    }
+
+
+def build_metadata(
+    robot: RobotConfig,
+    rate: ControlRate,
+    source: dict,
+    seeds: dict | None = None,
+    action_noise: float = 0.0,
+    extra: dict | None = None,
+) -> dict:
+    """The metadata a teacher's demo job writes. ``source``: {kind, checkpoint or config_hash, code}."""
+    contract = contract_metadata(robot, rate)
+    return {
+        "schema_version": contract.pop("schema_version"),
+        "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        **contract,
         "source": source,
         "seeds": seeds or {},
         "action_noise": action_noise,

@@ -1,7 +1,7 @@
 """``birodiff``: one command, a subcommand per job. It parses arguments and calls library code.
 
 One module per group of subcommands, each registering its own (``register(sub)``): model and
-terrain, data, teachers, training, evaluation, bench. A user's mistake (a ``ConfigError`` or a
+terrain, data, teachers, training, evaluation, interop (ONNX, LeRobot), bench. A user's mistake (a ``ConfigError`` or a
 ``DatasetError``) ends in one line on stderr and exit code 2; ``--debug`` shows the traceback.
 Ctrl-C ends with exit code 130 and one line.
 """
@@ -15,9 +15,9 @@ import sys
 from biro_model.data.io import DatasetError
 from biro_model.errors import ConfigError
 from biro_model.provenance import code_revision, package_version
-from eval.cli import bench, data, evaluation, model, teachers, training
+from eval.cli import bench, data, evaluation, interop, model, teachers, training
 
-GROUPS = (model, data, teachers, training, evaluation, bench)
+GROUPS = (model, data, teachers, training, evaluation, interop, bench)
 # What an interrupted job kept, and how it goes on (every job writes its artefacts atomically).
 RESUME = {
     "train": "checkpoints up to the last save are kept: continue with --resume OUT/latest.pt",

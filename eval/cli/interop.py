@@ -1,0 +1,41 @@
+"""Interop: export a policy to ONNX; export a demo dataset to LeRobot and import one back."""
+
+from __future__ import annotations
+
+import argparse
+
+from biro_model.atomic import json_text
+from eval.cli.common import fresh_output
+
+
+def _export(args) -> int:
+    from eval.controllers import resolve
+    from eval.export import export_policy
+
+    resolve(args.controller)  # a bad spec or checkpoint fails before any work
+    fresh_output(args.output, args.overwrite)
+    meta = export_policy(args.controller, args.output)
+    summary = {"output": str(args.output), "controller": args.controller, **meta["policy"]}
+    if args.json:
+        print(json_text(summary))
+    else:
+        policy = meta["policy"]
+        sampler = f", {policy['sampler']} {policy['sampler_steps']} steps" if "sampler" in policy else ""
+        chunk = f", chunks of {policy['horizon']} executing {policy['execute']}" if policy["horizon"] > 1 else ""
+        print(f"wrote {args.output}: {policy['kind']} policy{sampler}{chunk}")
+        print(f"run it with: birodiff eval --controller onnx:{args.output}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("export", help="export a policy (diffusion, bc, rl) as an ONNX file with its contract")
+    p.add_argument(
+        "--controller",
+        default="diffusion",
+        help="controller spec as for eval, e.g. diffusion:runs/train/best.pt?sampler=ddim&steps=10",
+    )
+    p.add_argument("--format", choices=["onnx"], default="onnx", help="the export format")
+    p.add_argument("-o", "--output", required=True, help="the file to write (.onnx)")
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_export)
