@@ -49,6 +49,7 @@ def bench_sampler(seconds: float = 2.0, seed: int = 0) -> dict:
         ref = ddpm_sample(net, schedule, obs, noise=noise)[0].numpy()
         diff = float(np.abs(fast.sample(obs[0].numpy(), noise[:, 0].numpy()) - ref).max())
         chunks = _chunk_costs(obs[0].numpy(), seconds / 4, seed)
+        onnx = _onnx_costs(net, obs, noise, seconds)
         torch.set_num_threads(threads)
         batch = torch.randn(256, cfg.obs_dim)
         batch_noise = torch.randn(cfg.steps + 1, 256, cfg.action_dim)
@@ -65,6 +66,7 @@ def bench_sampler(seconds: float = 2.0, seed: int = 0) -> dict:
         "batch256_actions_per_s": 256 / batch_s,
         "control_hz_possible": 1.0 / fast_s,
         **chunks,
+        **onnx,
         "target_speedup": 15.0,
         "target_met": bool(reference_s / fast_s >= 15.0 and diff <= 1e-4),
     }
@@ -92,6 +94,41 @@ def _chunk_costs(obs: np.ndarray, seconds: float, seed: int) -> dict[str, float]
             noise = torch.randn((ddim or cfg.steps) + 1, cfg.chunk_dim).numpy()
             per_sample = _timeit(lambda fast=fast, noise=noise: fast.sample(obs, noise), seconds)
             out[f"chunk_h{horizon}_k{execute}_{name}_ms_per_control_step"] = per_sample / execute * 1e3
+    return out
+
+
+def _onnx_costs(net, obs: torch.Tensor, noise: torch.Tensor, seconds: float) -> dict[str, float]:
+    """onnxruntime (one intra-op thread) on the exported sampling graph of the same network, batch 1:
+    DDPM-60 and DDIM-10 per action, and its largest difference from the reference sampler."""
+    import dataclasses
+    import tempfile
+    from pathlib import Path
+
+    from biro_model.onnx_file import export_module
+    from biro_model.robot_config import RobotConfig
+    from diffusion.export import SamplerGraph
+    from diffusion.normalizer import Normalizer
+    from diffusion.samplers import ddpm_sample
+    from diffusion.schedule import make_schedule
+    from eval.onnx_controller import session
+
+    cfg = net.config
+    a = cfg.chunk_dim
+    identity = Normalizer(np.zeros(cfg.obs_dim), np.ones(cfg.obs_dim), -np.ones(a), np.ones(a))
+    # joint ranges wide enough that the clip is inactive on these normalised actions
+    wide = dataclasses.replace(RobotConfig(), joint_lower=(-10.0,) * 6, joint_upper=(10.0,) * 6)
+    out: dict[str, float] = {}
+    with tempfile.TemporaryDirectory() as folder:
+        for name, ddim in (("ddpm60", None), ("ddim10", 10)):
+            file = Path(folder) / f"{name}.onnx"
+            draws = noise[: (ddim or cfg.steps) + 1]
+            export_module(SamplerGraph(net, identity, wide, ddim), (obs, draws), file, {"kind": "diffusion"})
+            run = session(file)
+            feed = {"observation": obs.numpy(), "noise": draws.numpy()}
+            out[f"onnxruntime_{name}_ms"] = _timeit(lambda run=run, feed=feed: run.run(None, feed), seconds) * 1e3
+            if ddim is None:
+                ref = ddpm_sample(net, make_schedule(cfg), obs, noise=noise).numpy()
+                out["onnxruntime_max_abs_diff"] = float(np.abs(run.run(None, feed)[0].reshape(ref.shape) - ref).max())
     return out
 
 

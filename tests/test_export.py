@@ -156,3 +156,10 @@ def test_the_export_command(tmp_path, capsys):
     assert main(["export", "--controller", "mpc", "-o", str(tmp_path / "m.onnx")]) == 2
     assert "no network to export" in capsys.readouterr().err
     assert not (tmp_path / "m.onnx").exists()
+
+
+def test_bench_sampler_measures_onnxruntime_beside_the_fast_path(capsys):
+    assert main(["bench", "sampler", "--seconds", "0.05", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["onnxruntime_ddpm60_ms"] > 0 and result["onnxruntime_ddim10_ms"] > 0 and result["fast_ms"] > 0
+    assert result["onnxruntime_max_abs_diff"] < 1e-5
