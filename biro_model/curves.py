@@ -1,5 +1,6 @@
 """Training curves, one writer for every trainer: rows of numbers per epoch or iteration, as a CSV
-and a PNG of named panels, both written atomically (a killed run keeps the previous pair)."""
+and a PNG of named panels, both written atomically (a killed run keeps the previous pair), and on
+request as TensorBoard scalars (``--tensorboard DIR``), one per numeric column of a row."""
 
 from __future__ import annotations
 
@@ -60,3 +61,32 @@ def plot(path: Path, rows: Sequence[dict], x: str, panels: Sequence[Panel]) -> N
 def _value(cell: object) -> float:
     """A curve cell as a number: None or "" (a CSV's empty cell) is a gap."""
     return np.nan if cell is None or cell == "" else float(cell)  # type: ignore[arg-type]
+
+
+# Row keys whose first word is a group: loss_value -> loss/value in TensorBoard's panels.
+GROUPS = ("loss", "reward", "metrics", "train", "val")
+
+
+class TensorBoardLog:
+    """TensorBoard scalars of curve rows: every numeric value of a row at step ``row[x]``, its tag
+    the key with the group split off (``reward_tracking_lin_vel`` -> ``reward/tracking_lin_vel``).
+    A resumed run appends to the same folder from the step it resumed at."""
+
+    def __init__(self, folder: str | Path, x: str):
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.writer, self.x = SummaryWriter(log_dir=str(folder)), x
+
+    def add(self, row: dict) -> None:
+        step = int(row[self.x])
+        for key, value in row.items():
+            if key == self.x or isinstance(value, bool) or not isinstance(value, (int, float)):
+                continue
+            group, _, rest = key.partition("_")
+            self.writer.add_scalar(f"{group}/{rest}" if group in GROUPS and rest else key, float(value), step)
+
+    def flush(self) -> None:
+        self.writer.flush()
+
+    def close(self) -> None:
+        self.writer.close()

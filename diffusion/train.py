@@ -259,11 +259,12 @@ def train(
     progress: bool = True,
     init: str | None = None,
     other_data: bool = False,
+    tensorboard: str | Path | None = None,
 ) -> dict:
-    """Train on ``data`` into ``out_dir``. ``resume``: continue a run from its checkpoint (same data
-    unless ``other_data``, optimiser state, epoch). ``init``: fine-tune, starting from another run's
-    weights, EMA and normaliser with a fresh optimiser and epoch count (a DAgger round on its
-    aggregated data)."""
+    """Train on ``data`` into ``out_dir`` (and TensorBoard scalars into ``tensorboard``).
+    ``resume``: continue a run from its checkpoint (same data unless ``other_data``, optimiser
+    state, epoch). ``init``: fine-tune, starting from another run's weights, EMA and normaliser with
+    a fresh optimiser and epoch count (a DAgger round on its aggregated data)."""
     cfg = train_cfg or TrainConfig()
     model_cfg, init_payload = _network(kind, model_cfg, init, resume)
     data, out = Path(data), Path(out_dir)
@@ -295,6 +296,7 @@ def train(
     bar = tqdm(
         epochs, desc=f"train {kind}", unit="epoch", disable=not progress, initial=run.start_epoch, total=cfg.epochs
     )
+    board = curves.TensorBoardLog(tensorboard, "epoch") if tensorboard else None
     for epoch in bar:
         train_mse = _train_epoch(run, objective, train_set, cfg, epoch, data)
         val = objective.validate(run.ema if run.ema is not None else run.net, val_set)
@@ -306,6 +308,8 @@ def train(
             "wall_s": round(run.wall_before + time.time() - start, 2),
         }
         run.rows.append(row)
+        if board is not None:
+            board.add(row)
         bar.set_postfix(train=f"{train_mse:.4f}", val=f"{val:.4f}")
         improved, run.best = val < run.best, min(run.best, val)
         info.update(epoch=epoch + 1, curve=run.rows, best_val=run.best, wall_s=row["wall_s"])
@@ -317,6 +321,8 @@ def train(
             checkpoint.save(out / "latest.pt", kind, model_cfg, *saved)
             _write_curve(out, run.rows)
     _write_curve(out, run.rows)
+    if board is not None:
+        board.close()
     train_set.close()
     val_set.close()
     rows = run.rows

@@ -33,6 +33,7 @@ class TrainConfig:
     iterations: int = 1100  # make teacher: about 40 min on 2 cores
     seed: int = 0
     out_dir: str = "runs/rl"
+    tensorboard: str | None = None  # a folder for TensorBoard scalars of every curve row (off: None)
     save_every: int = 50
     resume: str | None = None
     env: RLEnvConfig = field(default_factory=RLEnvConfig)
@@ -112,6 +113,7 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
     t_start = time.time()
     iterations = range(start_it, config.iterations)
     bar = tqdm(iterations, disable=not progress, desc="rl-train", unit="it", initial=start_it, total=config.iterations)
+    board = curves.TensorBoardLog(config.tensorboard, "iteration") if config.tensorboard else None
     steps = config.ppo.num_steps_per_env
     for it in bar:
         t0 = time.time()
@@ -132,6 +134,8 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
             **{k.strip("/").replace("/", "_"): float(np.mean(v)) for k, v in logs.items()},
         }
         rows.append(row)
+        if board is not None:
+            board.add(row)
         shown = {k: f"{row.get(f'metrics_{k}', 0):.2f}" for k in ("episode_s", "tracking_error")}
         bar.set_postfix(rew=f"{reward:.4f}", **shown)
         if (it + 1) % config.save_every == 0 or it == config.iterations - 1:
@@ -139,6 +143,10 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
             for name in (f"model_{it + 1}.pt", "latest.pt"):
                 save_checkpoint(out / name, alg, it, config, row["wall_s"], {"code": code})
             plot_curve(rows, out / "curve.png")
+            if board is not None:
+                board.flush()
+    if board is not None:
+        board.close()
     return {
         "iterations": config.iterations,
         "wall_s": rows[-1]["wall_s"] if rows else 0.0,

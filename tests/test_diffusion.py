@@ -178,7 +178,8 @@ def test_diffusion_reproduces_both_modes_where_bc_averages():
 def test_training_lowers_the_loss_is_seeded_and_round_trips(tmp_path):
     data = synthetic_dataset(tmp_path / "demo.h5", 6000, "rl", 0, episode_steps=300)
     cfg = TrainConfig(epochs=3, batch_size=500, lr=1e-3, save_every=1, lr_warmup_steps=1)
-    first = train(data, tmp_path / "a", cfg, progress=False)
+    board = tmp_path / "tensorboard"
+    first = train(data, tmp_path / "a", cfg, progress=False, tensorboard=board)
     again = train(data, tmp_path / "b", cfg, progress=False)
     kind, net, normalizer, info, _payload = checkpoint.load(tmp_path / "a" / "latest.pt")
     assert kind == "diffusion" and info["epoch"] == 3 and (tmp_path / "a" / "curve.png").exists()
@@ -192,8 +193,15 @@ def test_training_lowers_the_loss_is_seeded_and_round_trips(tmp_path):
     assert set(state) >= {"model", "normalizer", "config_json", "ema"}
     assert isinstance(normalizer, Normalizer) and normalizer.action_low.shape == (6,)
     resumed = TrainConfig(epochs=4, batch_size=500, lr=1e-3, save_every=1, lr_warmup_steps=1)
-    train(data, tmp_path / "a", resumed, resume=str(tmp_path / "a" / "latest.pt"), progress=False)
-    assert checkpoint.load(tmp_path / "a" / "latest.pt")[3]["epoch"] == 4
+    train(data, tmp_path / "a", resumed, resume=str(tmp_path / "a" / "latest.pt"), progress=False, tensorboard=board)
+    info = checkpoint.load(tmp_path / "a" / "latest.pt")[3]
+    assert info["epoch"] == 4
+    # TensorBoard: the curve's numbers per epoch, the resumed run's after the first's
+    from tensorboard_events import tensorboard_scalars
+
+    scalars = tensorboard_scalars(board)
+    assert [step for step, _ in scalars["train/mse"]] == [1, 2, 3, 4]
+    np.testing.assert_allclose([v for _, v in scalars["val/mse"]], [r["val_mse"] for r in info["curve"]], rtol=1e-6)
 
 
 def test_bad_checkpoint_is_a_clear_error(tmp_path):

@@ -134,17 +134,27 @@ def test_total_reward_clips_at_zero_before_the_termination_penalty():
 def test_two_iteration_training_smoke(tmp_path):
     from dataclasses import replace
 
+    from tensorboard_events import tensorboard_scalars
+
     from rl_teacher.config import PPOConfig
     from rl_teacher.train import TrainConfig, train
 
     ppo = replace(PPOConfig(), num_steps_per_env=8, actor_hidden=(32, 32), critic_hidden=(32, 32))
-    config = TrainConfig(iterations=2, out_dir=str(tmp_path), save_every=1, env=replace(SMALL, num_envs=16), ppo=ppo)
+    env = replace(SMALL, num_envs=16)
+    board = tmp_path / "tensorboard"
+    config = TrainConfig(iterations=2, out_dir=str(tmp_path), save_every=1, env=env, ppo=ppo, tensorboard=str(board))
     summary = train(config, progress=False)
     assert summary["iterations"] == 2 and (tmp_path / "latest.pt").exists() and (tmp_path / "curve.png").exists()
     state = torch.load(tmp_path / "latest.pt", weights_only=True)
     assert state["iteration"] == 1
     resumed = train(replace(config, iterations=3, resume=str(tmp_path / "latest.pt")), progress=False)
     assert resumed["final"]["iteration"] == 2
+    # TensorBoard has the losses and every reward term per iteration, the resumed run's after the first's.
+    scalars = tensorboard_scalars(board)
+    assert {"loss/value", "loss/surrogate", "reward/tracking_lin_vel", "reward/per_step"} <= set(scalars)
+    assert [step for step, _ in scalars["loss/value"]] == [0, 1, 2]
+    tracking = dict(scalars["reward/tracking_lin_vel"])  # logged once episodes end (iteration 1 here)
+    assert tracking[1] == pytest.approx(summary["final"]["reward_tracking_lin_vel"], rel=1e-6)
     # Resumed into another folder, the curve goes on from the first run's.
     elsewhere = tmp_path / "fine_tune"
     train(replace(config, iterations=4, resume=str(tmp_path / "latest.pt"), out_dir=str(elsewhere)), progress=False)

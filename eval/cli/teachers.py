@@ -26,6 +26,7 @@ def _rl_train(args) -> int:
         iterations=args.iterations,
         seed=args.seed,
         out_dir=args.out,
+        tensorboard=args.tensorboard,
         save_every=args.save_every,
         resume=args.resume,
         env=env,
@@ -78,6 +79,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--envs", type=int, default=rl.env.num_envs, help="robots (%(default)s)")
     p.add_argument("--seed", type=int, default=rl.seed)
     p.add_argument("--out", default=rl.out_dir, help="%(default)s")
+    p.add_argument(
+        "--tensorboard", metavar="DIR", help="also write the curve (losses, reward terms) as TensorBoard scalars"
+    )
     p.add_argument("--save-every", type=int, default=rl.save_every, help="iterations between checkpoints")
     p.add_argument("--resume", help="checkpoint to continue from (e.g. runs/rl/latest.pt)")
     p.add_argument(

@@ -43,6 +43,7 @@ def _train(args) -> int:
         init=args.init,
         other_data=args.other_data,
         model_cfg=model_cfg,
+        tensorboard=args.tensorboard,
     )
     print(json_text(summary, indent=2) if args.json else f"done: {summary}")
     return 0
@@ -161,6 +162,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="with --resume: continue on a dataset other than the run's (refused by default: arrays digest)",
     )
+    p.add_argument("--tensorboard", metavar="DIR", help="also write the curve as TensorBoard scalars into DIR")
     p.add_argument("--init", metavar="CKPT", help="fine-tune from this checkpoint's weights and normaliser")
     p.add_argument("--overwrite", action="store_true", help="train into an existing non-empty --out")
     p.add_argument("--json", action="store_true")
