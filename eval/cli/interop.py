@@ -27,6 +27,32 @@ def _export(args) -> int:
     return 0
 
 
+def _export_data(args) -> int:
+    from biro_model.data.lerobot import export_lerobot
+
+    fresh_output(args.output, args.overwrite)
+    summary = export_lerobot(args.file, args.output, overwrite=args.overwrite)
+    if args.json:
+        print(json_text(summary))
+    else:
+        print(
+            f"wrote {args.output}: LeRobot {summary['episodes']} episodes, {summary['frames']} frames at "
+            f"{summary['fps']:g} Hz, {summary['tasks']} tasks (LeRobotDataset(repo_id, root={str(args.output)!r}))"
+        )
+    return 0
+
+
+def _import_data(args) -> int:
+    from biro_model.data.lerobot import import_lerobot
+
+    summary = import_lerobot(args.folder, args.output, overwrite=args.overwrite)
+    if args.json:
+        print(json_text(summary))
+    else:
+        print(f"wrote {args.output}: {summary['episodes']} episodes, {summary['frames']} steps")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="export a policy (diffusion, bc, rl) as an ONNX file with its contract")
     p.add_argument(
@@ -39,3 +65,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_export)
+
+    p = sub.add_parser("export-data", help="export a demo dataset as a LeRobot v3 dataset (no video)")
+    p.add_argument("file", help="the demo dataset (.h5)")
+    p.add_argument("--format", choices=["lerobot"], default="lerobot", help="the export format")
+    p.add_argument("-o", "--output", required=True, help="the dataset folder to write")
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_export_data)
+
+    p = sub.add_parser("import-data", help="import a LeRobot dataset that export-data wrote back into a .h5 file")
+    p.add_argument("folder", help="the LeRobot dataset folder")
+    p.add_argument("--format", choices=["lerobot"], default="lerobot", help="the import format")
+    p.add_argument("-o", "--output", required=True, help="the demo dataset file to write (.h5)")
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_import_data)
