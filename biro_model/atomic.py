@@ -16,6 +16,14 @@ from contextlib import contextmanager
 from pathlib import Path
 
 
+def usual_permissions(path: str | Path) -> None:
+    """Give a file made by mkstemp (0600) or a folder by mkdtemp (0700) the permissions a new one
+    gets under the process's umask (0644 / 0755 under 022): artefacts others can read."""
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(path, (0o777 if Path(path).is_dir() else 0o666) & ~mask)
+
+
 @contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a fresh temporary path beside ``path`` (same suffix, so writers that infer a format
@@ -27,6 +35,8 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     tmp = Path(name)
     try:
         yield tmp
+        if tmp.exists():
+            usual_permissions(tmp)
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -45,6 +55,7 @@ def atomic_dir(path: str | Path, overwrite: bool = False) -> Iterator[Path]:
         raise FileExistsError(f"{path}: exists (pass --overwrite to replace it)")
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial"))
+    usual_permissions(tmp)
     try:
         yield tmp
         old = None

@@ -108,3 +108,20 @@ def test_the_data_commands(demos, tmp_path, capsys):
     assert main(["import-data", str(out), "-o", str(tmp_path / "back.h5")]) == 0
     assert main(["import-data", str(demos), "-o", str(tmp_path / "x.h5")]) == 2
     assert "meta/info.json: missing" in capsys.readouterr().err
+
+
+def test_artefacts_get_the_usual_permissions(demos, tmp_path):
+    """Written aside by mkstemp/mkdtemp (0600/0700), an artefact ends with the permissions any new
+    file or folder gets under the umask: a dataset, a LeRobot folder and a JSON others can read."""
+    from biro_model.atomic import write_json
+
+    mask = os.umask(0o022)
+    try:
+        write_json(tmp_path / "a.json", {"x": 1})
+        lerobot.export_lerobot(demos, tmp_path / "lr")
+        lerobot.import_lerobot(tmp_path / "lr", tmp_path / "back.h5")
+    finally:
+        os.umask(mask)
+    assert (tmp_path / "a.json").stat().st_mode & 0o777 == 0o644
+    assert (tmp_path / "back.h5").stat().st_mode & 0o777 == 0o644
+    assert (tmp_path / "lr").stat().st_mode & 0o777 == 0o755

@@ -36,6 +36,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from biro_model.atomic import usual_permissions
 from biro_model.contract import ACTION_DIM, STATE_DIM
 from biro_model.data.schema import REQUIRED, get_field
 from biro_model.errors import ConfigError
@@ -182,6 +183,7 @@ class DatasetWriter:
             self.abort()
             raise
         self.check_s = time.perf_counter() - started  # the read-back check's share of closing
+        usual_permissions(self.tmp)
         if self.overwrite:
             os.replace(self.tmp, self.path)
             return self.path
