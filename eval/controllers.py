@@ -116,6 +116,44 @@ def parse_controller(spec: str, seed: int = 0) -> tuple[str, Callable[[], Contro
     return spec, partial(kind.build, path, options, seed)
 
 
+class ByValue:
+    """A controller factory that carries its checkpoint (or config) file's bytes, for workers that do
+    not share this machine's filesystem (Ray): called in a worker, it writes the bytes once per
+    process into a temporary folder of its own (named by their sha256) and builds from there."""
+
+    def __init__(self, make: Callable[[], Controller]):
+        self.make = make
+        path = make.args[0] if isinstance(make, partial) and make.args else None
+        self.file = (Path(path).name, Path(path).read_bytes()) if path else None
+
+    def __call__(self) -> Controller:
+        if self.file is None or not isinstance(self.make, partial):
+            return self.make()
+        local = _materialise(*self.file)
+        return self.make.func(str(local), *self.make.args[1:], **self.make.keywords)
+
+
+_MATERIALISED: dict[str, Path] = {}
+
+
+def _materialise(name: str, data: bytes) -> Path:
+    import hashlib
+    import tempfile
+
+    digest = hashlib.sha256(data).hexdigest()
+    if digest not in _MATERIALISED:
+        folder = Path(tempfile.mkdtemp(prefix="birodiff-by-value-")) / digest[:16]
+        folder.mkdir()
+        (folder / name).write_bytes(data)
+        _MATERIALISED[digest] = folder / name
+    return _MATERIALISED[digest]
+
+
+def by_value(make: Callable[[], Controller]) -> Callable[[], Controller]:
+    """``make`` with its file inside (see ByValue); a factory without a file is returned as it is."""
+    return ByValue(make) if isinstance(make, partial) and make.args and make.args[0] else make
+
+
 # ---- the shipped kinds --------------------------------------------------------------------------
 def _flag(options: dict[str, str], key: str) -> bool:
     return options.get(key, "0") in ("1", "true")

@@ -11,13 +11,16 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from biro_model.atomic import write_bytes
 from biro_model.controller import Controller
 from biro_model.episodes import walk_cell
 from biro_model.errors import ConfigError
+from biro_model.parallel import Backend, run_tasks
 from biro_model.perturbations import Perturbations
 from biro_model.terrain_spec import parse_terrain
 from biro_model.walk_batch import BatchWalkEnv, WalkConfig
@@ -156,9 +159,30 @@ def _sweep_task(name, make, text, speed, config) -> dict:
     return {"controller": name, **sweep(make(), text, speed, config)}
 
 
-def _run(task):
-    kind, args = task
-    return _cell_task(*args) if kind == "cell" else _sweep_task(*args)
+@dataclass(frozen=True)
+class _Tasks:
+    """The evaluation's task function: the factories travel once inside it (Ray: one object in the
+    store), a task names its controller. ``videos_by_value``: render into a folder of the worker and
+    return the files' bytes, for the driver to write (no shared filesystem)."""
+
+    factories: dict
+    videos_by_value: bool = False
+
+    def __call__(self, task):
+        kind, (name, *rest) = task
+        make = self.factories[name]
+        if kind == "sweep":
+            return _sweep_task(name, make, *rest)
+        terrain, speed, config, video_dir, video_format = rest
+        if video_dir is None or not self.videos_by_value:
+            return _cell_task(name, make, terrain, speed, config, video_dir, video_format)
+        import tempfile
+        from pathlib import Path
+
+        with tempfile.TemporaryDirectory() as local:
+            episodes = _cell_task(name, make, terrain, speed, config, local, video_format)
+            files = {p.name: p.read_bytes() for p in Path(local).iterdir()}
+        return {"episodes": episodes, "video_files": files}
 
 
 def evaluate(
@@ -169,40 +193,46 @@ def evaluate(
     video_dir=None,
     video_format: str = "mp4",
     workers: int = 1,
+    backend: Backend | None = None,
 ) -> dict:
-    """Every cell (and sweep) of every controller. ``workers`` > 1 runs cells in that many processes
-    (the factories must then be picklable: classes or functools.partial, as parse_controller's are);
-    the results are identical to a serial run's, in the same order."""
+    """Every cell (and sweep) of every controller, in this process, in ``workers`` local processes
+    or on Ray (``backend``; the factories must then be picklable: classes or functools.partial, as
+    parse_controller's are; on Ray each checkpoint travels by value). The results are identical to
+    a serial run's, in the same order."""
+    backend = backend or Backend(workers=workers)
     tasks: list[tuple[str, tuple]] = []
-    for name, make in controllers.items():
+    for name in controllers:
         for terrain in config.terrains:
             for speed in config.speeds:
-                tasks.append(("cell", (name, make, terrain, speed, config, video_dir, video_format)))
+                tasks.append(("cell", (name, terrain, speed, config, video_dir, video_format)))
         for text in sweeps:
             for speed in config.speeds:
-                tasks.append(("sweep", (name, make, text, speed, config)))
+                tasks.append(("sweep", (name, text, speed, config)))
+    if backend.ray is not None:
+        from eval.controllers import by_value
+
+        run = _Tasks({name: by_value(make) for name, make in controllers.items()}, videos_by_value=True)
+    else:
+        run = _Tasks(dict(controllers))
     bar = tqdm(total=len(tasks), desc="eval cells", unit="cell", disable=not progress)
     outputs: list = [None] * len(tasks)
 
     def done(k: int, output) -> None:
-        outputs[k] = output
         kind, args = tasks[k]
+        if isinstance(output, dict) and "video_files" in output:
+            for file, data in output["video_files"].items():
+                write_bytes(Path(video_dir) / file, data)
+            output = output["episodes"]
+        outputs[k] = output
         if kind == "cell":
-            bar.set_postfix(last=f"{args[0]} {args[2]} {args[3]}: {cell_metrics(output)['success_rate']:.0%}")
+            bar.set_postfix(last=f"{args[0]} {args[1]} {args[2]}: {cell_metrics(output)['success_rate']:.0%}")
         else:
-            bar.set_postfix(last=f"{args[0]} {args[2]} {args[3]}: up to {output['hardest_survived']}")
+            bar.set_postfix(last=f"{args[0]} {args[1]} {args[2]}: up to {output['hardest_survived']}")
         bar.update(1)
 
-    if workers > 1 and len(tasks) > 1:
-        import multiprocessing
-
-        # spawn: a fresh interpreter per worker (torch's and MuJoCo's threads do not survive fork).
-        with multiprocessing.get_context("spawn").Pool(min(workers, len(tasks)), _worker_init) as pool:
-            for k, output in pool.imap_unordered(_indexed, list(enumerate(tasks))):
-                done(k, output)
-    else:
-        for k, task in enumerate(tasks):
-            done(k, _run(task))
+    parallel = backend.parallel and len(tasks) > 1
+    for k, output in run_tasks(run, tasks, backend if parallel else Backend(), _worker_init if parallel else None):
+        done(k, output)
     bar.close()
     cells: list[dict] = []
     episodes: list[dict] = []
@@ -210,7 +240,7 @@ def evaluate(
     for (kind, args), output in zip(tasks, outputs, strict=True):
         if kind == "cell":
             episodes += output
-            cells.append({"controller": args[0], "terrain": args[2], "speed": args[3], **cell_metrics(output)})
+            cells.append({"controller": args[0], "terrain": args[1], "speed": args[2], **cell_metrics(output)})
         else:
             sweep_results.append(output)
     return {
@@ -219,11 +249,6 @@ def evaluate(
         "episodes": episodes,
         "sweeps": sweep_results,
     }
-
-
-def _indexed(item):
-    k, task = item
-    return k, _run(task)
 
 
 def _write_video(folder, name: str, terrain: str, speed: float, trajectory: np.ndarray, env, fmt: str) -> None:

@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 
 from biro_model.controller import Controller
 from biro_model.errors import ConfigError
+from biro_model.parallel import Backend
 from biro_model.perturbations import parse_perturbations
 from eval.evaluate import EvalConfig, evaluate
 
@@ -50,6 +51,7 @@ def robustness(
     config: RobustnessConfig | None = None,
     progress: bool = True,
     workers: int = 1,
+    backend: Backend | None = None,
 ) -> dict:
     """-> {"config", "rows": [{perturbation, spec, controller, terrain, speed, survived, episodes,
     survival_mean_s}], "summary": [{perturbation, controller, survived, episodes, vs_baseline}]}."""
@@ -64,7 +66,8 @@ def robustness(
     rows = []
     for name in config.perturbations:
         spec = PERTURBATIONS[name]
-        result = evaluate(controllers, replace(base, perturb=parse_perturbations(spec)), progress, workers=workers)
+        config_k = replace(base, perturb=parse_perturbations(spec))
+        result = evaluate(controllers, config_k, progress, backend=backend or Backend(workers=workers))
         for cell in result["cells"]:
             rows.append(
                 {

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from biro_model.errors import ConfigError
+from biro_model.parallel import Backend, run_tasks
 from mpc_teacher.config import MPCConfig
 
 # MPCConfig field: (low, high, log-uniform)
@@ -154,8 +155,15 @@ def _score_task(item: tuple[MPCConfig, TuneConfig]) -> dict:
     return score(*item)
 
 
-def tune(tune_config: TuneConfig, out: str | Path, start: MPCConfig | None = None, progress: bool = True) -> dict:
-    """Run the search; write ``out``/trials.jsonl (one line per candidate, appended as each generation
+def tune(
+    tune_config: TuneConfig,
+    out: str | Path,
+    start: MPCConfig | None = None,
+    progress: bool = True,
+    ray: str | None = None,
+) -> dict:
+    """Run the search (candidates in ``workers`` local processes, or on Ray: ``ray`` "local" or a
+    cluster address); write ``out``/trials.jsonl (one line per candidate, appended as each generation
     ends) and ``out``/best.json (the best config so far, rewritten atomically after every generation,
     loadable by ``mpc_teacher.config.load_config``). Returns the summary (also in best.json)."""
     from tqdm import tqdm
@@ -178,7 +186,8 @@ def tune(tune_config: TuneConfig, out: str | Path, start: MPCConfig | None = Non
     done, began = 0, time.perf_counter()
     bar = tqdm(total=tune_config.trials, desc="mpc-tune candidates", unit="cfg", disable=not progress)
     pool = None
-    if tune_config.workers > 1:
+    backend = Backend(workers=tune_config.workers, ray=ray) if ray else None
+    if tune_config.workers > 1 and backend is None:
         import multiprocessing
 
         pool = multiprocessing.get_context("spawn").Pool(tune_config.workers)
@@ -190,7 +199,10 @@ def tune(tune_config: TuneConfig, out: str | Path, start: MPCConfig | None = Non
                 if done == 0:
                     configs[0] = start  # exactly (decode(encode(x)) rounds in the last digits)
                 tasks = [(c, tune_config) for c in configs]
-                results = pool.map(_score_task, tasks) if pool else [_score_task(t) for t in tasks]
+                if backend is not None:  # Ray: each candidate a task, results in candidate order
+                    results = [r for _, r in run_tasks(_score_task, tasks, backend, ordered=True)]
+                else:
+                    results = pool.map(_score_task, tasks) if pool else [_score_task(t) for t in tasks]
                 for u, config, result in zip(population, configs, results, strict=True):
                     record = {"trial": done, **result, "config": asdict(config)}
                     log.write(json.dumps(record) + "\n")

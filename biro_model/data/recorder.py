@@ -28,6 +28,7 @@ from biro_model.data.io import DatasetWriter, partial_paths
 from biro_model.data.schema import build_metadata
 from biro_model.episodes import Transition, bind_controller, controller_statistics, run_episodes
 from biro_model.errors import ConfigError
+from biro_model.parallel import Backend, run_tasks
 from biro_model.walk_batch import BatchWalkEnv, WalkConfig
 
 
@@ -85,9 +86,10 @@ def record_demos(
     workers: int = 1,
     mixing: Mixing | None = None,
     resume: bool = False,
+    backend: Backend | None = None,
 ) -> dict:
-    """Record every cell (in parallel processes with ``workers`` > 1) and write them in cell order,
-    so the same seed gives the same file whatever the number of workers.
+    """Record every cell (in parallel processes with ``workers`` > 1, or on Ray with ``backend``)
+    and write them in cell order, so the same seed gives the same file whatever runs them.
 
     Each cell is written as it finishes: a killed or interrupted recording keeps its finished cells
     in its partial file (complete = false), and ``resume`` continues it after them, ending with the
@@ -121,15 +123,9 @@ def record_demos(
 
     todo = list(range(len(done), len(jobs)))
     try:
-        if workers > 1:
-            import multiprocessing
-
-            with multiprocessing.get_context("fork").Pool(workers) as pool:
-                for k, result in zip(todo, pool.imap(_record_cell_job, [jobs[k] for k in todo]), strict=True):
-                    write_cell(k, result)
-        else:
-            for k in todo:
-                write_cell(k, _record_cell_job(jobs[k]))
+        backend = backend or Backend(workers=workers, start_method="fork")
+        for i, result in run_tasks(_record_cell_job, [jobs[k] for k in todo], backend, ordered=True):
+            write_cell(todo[i], result)
         report["short_cells"] = _short_cells(report["cells"], config.steps_per_cell)
         bar.close()
         path = writer.close({"record_report": report})

@@ -59,3 +59,26 @@ def fresh_output(path, overwrite: bool, allowed: str = "--overwrite") -> None:
     if path.is_dir() and not any(path.iterdir()):
         return
     raise ConfigError(f"{path}: exists and is not empty (pass {allowed} to write into it)")
+
+
+def add_backend(parser, workers_default: int, workers_help: str) -> None:
+    """``--workers N`` and ``--ray [ADDRESS]``: where a job's independent tasks run."""
+    parser.add_argument("--workers", type=int, default=workers_default, help=workers_help)
+    parser.add_argument(
+        "--ray",
+        nargs="?",
+        const="local",
+        metavar="ADDRESS",
+        help="run the tasks on Ray: a local instance of --workers CPUs, or the cluster at ADDRESS",
+    )
+
+
+def backend_of(args):
+    """The Backend the options name; Ray checked to be installed before any work."""
+    import os
+
+    from biro_model.parallel import Backend, check_ray
+
+    if args.ray:
+        check_ray()
+    return Backend(workers=args.workers or os.cpu_count() or 1, ray=args.ray)

@@ -7,7 +7,7 @@ import sys
 
 from biro_model.atomic import json_text
 from biro_model.data.io import DatasetError
-from eval.cli.common import floats, specs
+from eval.cli.common import add_backend, backend_of, floats, specs
 
 
 def _merge(args) -> int:
@@ -139,9 +139,18 @@ def _mpc_demos(args) -> int:
         walk=_demo_walk(args),
         resume=args.resume,
         workers=args.workers,
+        backend=_recording_backend(args),
     )
     _print_record_report(report, args.json)
     return 0
+
+
+def _recording_backend(args):
+    """Local processes fork (the MPC teacher's state is cheap to inherit); Ray as asked."""
+    from dataclasses import replace
+
+    backend = backend_of(args)
+    return backend if backend.ray else replace(backend, start_method="fork")
 
 
 def demo_args(p: argparse.ArgumentParser) -> None:
@@ -195,7 +204,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=_rl_demos)
 
     p = sub.add_parser("mpc-demos", help="record demonstrations of the optimal-control teacher")
-    p.add_argument("--workers", type=int, default=2, help="cells recorded in parallel processes")
+    add_backend(p, 2, "cells recorded in parallel processes")
     p.add_argument("--config", help="MPCConfig JSON (e.g. mpc-tune's best.json); default: the shipped gains")
     demo_args(p)
     p.set_defaults(run=_mpc_demos)

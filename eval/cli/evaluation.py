@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 
 from biro_model.atomic import json_text
-from eval.cli.common import floats, fresh_output, specs
+from eval.cli.common import add_backend, backend_of, floats, fresh_output, specs
 
 
 def _eval(args) -> int:
@@ -37,7 +36,7 @@ def _eval(args) -> int:
         sweeps=sweeps,
         video_dir=out / "videos" if args.video else None,
         video_format=args.video or "mp4",
-        workers=args.workers or os.cpu_count() or 1,
+        backend=backend_of(args),
     )
     results["command"] = "birodiff " + " ".join(sys.argv[1:])
     return _print_results(results, out, args.json)
@@ -80,7 +79,7 @@ def _robustness(args) -> int:
         seed=args.seed,
         perturbations=tuple(args.perturbations.split(",")) if args.perturbations else tuple(PERTURBATIONS),
     )
-    result = robustness(controllers, config, progress=not args.json, workers=args.workers)
+    result = robustness(controllers, config, progress=not args.json, backend=backend_of(args))
     out = Path(args.out)
     write_json(out / "results.json", result)
     write_text(out / "table.md", table_markdown(result))
@@ -118,7 +117,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         choices=["mp4", "gif"],
         help="a video of episode 0 of every cell under OUT/videos (mp4, or gif)",
     )
-    p.add_argument("--workers", type=int, default=0, help="cells in parallel processes (0: one per core)")
+    add_backend(p, 0, "cells in parallel processes (0: one per core)")
     p.add_argument("--overwrite", action="store_true", help="write into an existing non-empty --out")
     p.add_argument("--out", required=True, help="results folder (results.json, table.md, plots)")
     p.add_argument("--json", action="store_true")
@@ -145,7 +144,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=f"names, comma-separated (default all: {', '.join(PERTURBATIONS)})".replace("%", "%%"),
     )
     p.add_argument("--seed", type=int, default=rc.seed)
-    p.add_argument("--workers", type=int, default=1, help="parallel processes")
+    add_backend(p, 1, "cells in parallel processes")
     p.add_argument("--overwrite", action="store_true", help="write into an existing non-empty --out")
     p.add_argument("--out", required=True, help="results folder (results.json, table.md, plots)")
     p.add_argument("--json", action="store_true")

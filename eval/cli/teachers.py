@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from biro_model.atomic import json_text
-from eval.cli.common import spec_values
+from eval.cli.common import add_backend, spec_values
 
 
 def _rl_train(args) -> int:
@@ -41,6 +41,7 @@ def _rl_train(args) -> int:
 
 
 def _mpc_tune(args) -> int:
+    from biro_model.parallel import check_ray
     from mpc_teacher.config import load_config
     from mpc_teacher.tuning import TuneConfig, tune
 
@@ -54,7 +55,10 @@ def _mpc_tune(args) -> int:
         seed=args.seed,
         workers=args.workers,
     )
-    summary = tune(config, args.out, load_config(args.start) if args.start else None, progress=not args.json)
+    if args.ray:
+        check_ray()
+    start = load_config(args.start) if args.start else None
+    summary = tune(config, args.out, start, progress=not args.json, ray=args.ray)
     if args.json:
         print(json_text(summary, indent=2))
     else:
@@ -111,7 +115,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=tc.duration, help="s per episode (%(default)s)")
     p.add_argument("--eval-seed", type=int, default=tc.eval_seed, help="episode seed of the cells (%(default)s)")
     p.add_argument("--seed", type=int, default=tc.seed, help="the search's random stream (%(default)s)")
-    p.add_argument("--workers", type=int, default=tc.workers, help="candidates scored in parallel (%(default)s)")
+    add_backend(p, tc.workers, "candidates scored in parallel processes (%(default)s)")
     p.add_argument("--start", help="MPCConfig JSON to start from; default: the shipped gains")
     p.add_argument("--out", required=True, help="search folder (trials.jsonl, best.json)")
     p.add_argument("--json", action="store_true")

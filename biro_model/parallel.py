@@ -1,0 +1,133 @@
+"""Where independent tasks run: in this process, in local worker processes, or on Ray.
+
+One function, ``run_tasks(fn, tasks, backend)``, yields ``(index, result)`` for every task, for
+every job that fans out (evaluation cells, demo-recording cells, MPC-tuning candidates, seed
+studies). The results do not depend on the backend: every task is seeded on its own.
+
+Ray (``pip install birodiff[ray]``): ``Backend(ray="local")`` starts a Ray instance on this
+machine with ``workers`` CPUs; ``Backend(ray="ADDRESS")`` joins a running cluster (``ray start
+--head`` on one machine, ``ray start --address=HEAD:6379`` on the others). ``fn`` goes to the
+object store once (``ray.put``) and every task reads it from there; a task whose worker dies is
+retried (``RETRIES`` times); a task that raises ends the job with an error naming the task,
+never a silently missing result. Nothing assumes a shared filesystem: what a task reads must
+travel inside ``fn`` or the task (see ``eval.controllers.by_value`` for checkpoints).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from biro_model.errors import ConfigError
+
+RETRIES = 2  # Ray: re-runs of a task whose worker process or node died
+
+
+@dataclass(frozen=True)
+class Backend:
+    workers: int = 1  # local worker processes, or the CPUs of a local Ray instance
+    ray: str | None = None  # None: no Ray; "local": a Ray instance here; else a cluster address
+    start_method: str = "spawn"  # local processes: spawn (torch's and MuJoCo's threads do not survive fork)
+
+    def __post_init__(self) -> None:
+        if self.workers < 1:
+            raise ConfigError(f"--workers: expected >= 1, found {self.workers}")
+
+    @property
+    def parallel(self) -> bool:
+        return self.ray is not None or self.workers > 1
+
+    def describe(self) -> str:
+        if self.ray is None:
+            return f"{self.workers} local process(es)" if self.workers > 1 else "this process"
+        return f"Ray ({'a local instance, ' + str(self.workers) + ' CPUs' if self.ray == 'local' else self.ray})"
+
+
+def check_ray() -> None:
+    """Fail before any work when Ray is asked for but not installed."""
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        raise ConfigError("--ray: Ray is not installed (pip install 'birodiff[ray]')") from None
+
+
+def _call(fn: Callable, task, initializer: Callable[[], None] | None):
+    if initializer is not None:
+        initializer()
+    return fn(task)
+
+
+def _call_indexed(args):
+    fn, k, task = args
+    return k, fn(task)
+
+
+def run_tasks(
+    fn: Callable,
+    tasks: Sequence,
+    backend: Backend,
+    initializer: Callable[[], None] | None = None,
+    ordered: bool = False,
+) -> Iterator[tuple[int, Any]]:
+    """``(k, fn(tasks[k]))`` for every task: as they finish, or in task order with ``ordered``.
+    ``initializer`` runs in each worker (a local process once, a Ray task before its task)."""
+    if backend.ray is not None:
+        yield from _run_ray(fn, tasks, backend, initializer, ordered)
+    elif backend.workers > 1 and len(tasks) > 1:
+        import multiprocessing
+
+        context = multiprocessing.get_context(backend.start_method)
+        with context.Pool(min(backend.workers, len(tasks)), initializer) as pool:
+            jobs = [(fn, k, task) for k, task in enumerate(tasks)]
+            yield from (pool.imap if ordered else pool.imap_unordered)(_call_indexed, jobs)
+    else:
+        for k, task in enumerate(tasks):
+            yield k, fn(task)
+
+
+def _run_ray(fn, tasks, backend: Backend, initializer, ordered: bool):
+    check_ray()
+    import ray
+
+    if not ray.is_initialized():  # one instance per process, reused by later calls, shut down at exit
+        if backend.ray == "local":
+            ray.init(
+                num_cpus=backend.workers, include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR
+            )
+        else:
+            ray.init(address=backend.ray, log_to_driver=False, logging_level=logging.ERROR)
+    remote = ray.remote(num_cpus=1, max_retries=RETRIES)(_call)
+    fn_ref = ray.put(fn)  # once, not once per task
+    pending = {remote.remote(fn_ref, task, initializer): k for k, task in enumerate(tasks)}
+    try:
+        if ordered:
+            for ref, k in list(pending.items()):
+                del pending[ref]
+                yield k, _get(ray, ref, k)
+            return
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            k = pending.pop(ready[0])
+            yield k, _get(ray, ready[0], k)
+    finally:
+        for ref in pending:  # a failed or interrupted job leaves no task running
+            ray.cancel(ref, force=True)
+
+
+def _get(ray, ref, k: int):
+    try:
+        return ray.get(ref)
+    except ray.exceptions.RayTaskError as error:
+        cause = error.cause if getattr(error, "cause", None) is not None else error
+        if isinstance(cause, ConfigError):
+            raise cause from None
+        raise RuntimeError(f"task {k} failed on Ray: {type(cause).__name__}: {cause}") from cause
+    except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError) as error:
+        raise RuntimeError(f"task {k} failed on Ray after {RETRIES} retries: {error}") from error
+
+
+def cpu_count() -> int:
+    return os.cpu_count() or 1
