@@ -79,6 +79,8 @@ class TrainConfig:
     # scale times the env's per-field half-widths (biro_model.perturbations.NOISE_STD; 1 = the env's
     # obs_noise=1). Validation stays clean. 0 = off.
     obs_noise: float = 0.0
+    device: str = "auto"  # auto (CUDA when present), cpu, cuda
+    precision: str = "fp32"  # fp32, or bf16 autocast (GPUs; CPUs with AMX / AVX512-BF16)
 
     def __post_init__(self) -> None:
         checks = {
@@ -90,6 +92,8 @@ class TrainConfig:
             "save_every": self.save_every >= 1,
             "lr_schedule": self.lr_schedule in ("cosine", "constant"),
             "obs_noise": self.obs_noise >= 0,
+            "device": self.device.partition(":")[0] in ("auto", "cpu", "cuda"),
+            "precision": self.precision in ("fp32", "bf16"),
         }
         for name, ok in checks.items():
             if not ok:

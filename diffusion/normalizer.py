@@ -42,7 +42,7 @@ class Normalizer:
     @staticmethod
     def _t(array: np.ndarray, like):
         if isinstance(like, torch.Tensor):
-            return torch.as_tensor(array, dtype=like.dtype)
+            return torch.as_tensor(array, dtype=like.dtype, device=like.device)
         return array.astype(like.dtype) if hasattr(like, "dtype") else array
 
     def state_dict(self) -> dict[str, torch.Tensor]:

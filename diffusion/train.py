@@ -24,6 +24,7 @@ from biro_model import curves
 from biro_model.contract import HISTORY
 from biro_model.data.io import DatasetError, DatasetReader
 from biro_model.data.loader import DemoLoader
+from biro_model.devices import autocast, check_precision, resolve_device
 from biro_model.errors import ConfigError
 from biro_model.perturbations import Perturbations
 from biro_model.provenance import code_revision
@@ -57,10 +58,14 @@ class NoiseLoss:
         self.steps = config.steps
 
     def __call__(self, net: DiffusionNet, obs, actions, generator=None):
+        # Drawn on the CPU generator, then moved: the same draws on every device.
         t = torch.randint(0, self.steps, (len(obs),), generator=generator)
         eps = torch.randn(actions.shape, generator=generator)
-        noisy = self.sqrt_abar[t, None] * actions + self.sqrt_one_minus[t, None] * eps
-        return torch.mean((net(noisy, obs, t) - eps) ** 2)
+        a, b = self.sqrt_abar[t, None], self.sqrt_one_minus[t, None]
+        if actions.device.type != "cpu":
+            t, eps, a, b = (x.to(actions.device) for x in (t, eps, a, b))
+        noisy = a * actions + b * eps
+        return torch.mean((net(noisy, obs, t).float() - eps) ** 2)
 
 
 def keep_freed_memory() -> bool:
@@ -111,8 +116,17 @@ class Objective:
     """The loss of one batch: normalise, optionally add the training observation noise, then the
     noise-prediction MSE (diffusion) or the action MSE (BC)."""
 
-    def __init__(self, kind: str, model_cfg: DiffusionConfig, normalizer: Normalizer, obs_noise: float):
+    def __init__(
+        self,
+        kind: str,
+        model_cfg: DiffusionConfig,
+        normalizer: Normalizer,
+        obs_noise: float,
+        device=None,
+        precision: str = "fp32",
+    ):
         self.normalizer = normalizer
+        self.device, self.precision = device or torch.device("cpu"), precision
         self.noise_loss = NoiseLoss(model_cfg) if kind == "diffusion" else None
         # (150,) uniform noise half-width per observation entry, the same for each of the 5 states
         self.noise_width = torch.tensor(
@@ -124,11 +138,12 @@ class Objective:
         obs_t = torch.as_tensor(obs, dtype=torch.float32)
         if augment and self.augment:
             obs_t = obs_t + (2 * torch.rand(obs_t.shape, generator=generator) - 1) * self.noise_width
-        obs_t = self.normalizer.obs(obs_t)
-        act_t = self.normalizer.action(torch.as_tensor(act, dtype=torch.float32))
-        if self.noise_loss is not None:
-            return self.noise_loss(model, obs_t, act_t, generator)
-        return torch.mean((model(obs_t) - act_t) ** 2)
+        obs_t = self.normalizer.obs(obs_t.to(self.device))
+        act_t = self.normalizer.action(torch.as_tensor(act, dtype=torch.float32).to(self.device))
+        with autocast(self.precision, self.device):
+            if self.noise_loss is not None:
+                return self.noise_loss(model, obs_t, act_t, generator)
+            return torch.mean((model(obs_t).float() - act_t) ** 2)
 
     def validate(self, model, val_set: DemoLoader) -> float:
         """Mean loss over the validation split, with the same noise draws every epoch."""
@@ -156,7 +171,9 @@ def _split(data: Path, cfg: TrainConfig, horizon: int) -> tuple[DemoLoader, Demo
     return train_set, val_set
 
 
-def _build(kind: str, model_cfg: DiffusionConfig, cfg: TrainConfig, train_set: DemoLoader, init_payload) -> _Run:
+def _build(
+    kind: str, model_cfg: DiffusionConfig, cfg: TrainConfig, train_set: DemoLoader, init_payload, device=None
+) -> _Run:
     """A new model, with the normaliser fitted on the training split, or another run's weights,
     EMA and normaliser (``init_payload``) under a fresh optimiser."""
     obs_all, act_all = train_set.arrays() if len(train_set) <= 2_000_000 else next(train_set.batches(200_000))
@@ -169,6 +186,10 @@ def _build(kind: str, model_cfg: DiffusionConfig, cfg: TrainConfig, train_set: D
     ema = copy.deepcopy(net) if cfg.ema_decay > 0 else None
     if ema is not None and init_payload is not None and "ema" in init_payload:
         ema.load_state_dict(init_payload["ema"])
+    if device is not None and device.type != "cpu":  # before the optimiser: its state follows the weights
+        net.to(device)
+        if ema is not None:
+            ema.to(device)
     return _Run(net, ema, make_optimizer(net, cfg.lr), normalizer)
 
 
@@ -270,13 +291,15 @@ def train(
     data, out = Path(data), Path(out_dir)
     torch.manual_seed(cfg.seed)
     keep_freed_memory()
+    device = resolve_device(cfg.device)
+    check_precision(cfg.precision, device)
     train_set, val_set = _split(data, cfg, model_cfg.horizon)
-    run = _build(kind, model_cfg, cfg, train_set, init_payload)
+    run = _build(kind, model_cfg, cfg, train_set, init_payload, device)
     digest = _arrays_digest(data)  # read once: the resume check and the run's record
     if resume:
         _restore(run, resume, kind, data, digest, other_data)
     out.mkdir(parents=True, exist_ok=True)  # only once the data and the run passed every check
-    objective = Objective(kind, model_cfg, run.normalizer, cfg.obs_noise)
+    objective = Objective(kind, model_cfg, run.normalizer, cfg.obs_noise, device, cfg.precision)
     info = {
         "data": str(data),
         "data_digest": file_digest(data),
@@ -288,6 +311,7 @@ def train(
         "val_samples": len(val_set),
         "source": train_set.metadata["source"],
         "code": code_revision(),  # the code that trained it (ship records it in the manifest)
+        "device": str(device),
         "init": str(init) if init else None,
     }
     start = time.time()
@@ -331,6 +355,7 @@ def train(
         "epochs": cfg.epochs,
         "wall_s": rows[-1]["wall_s"] if rows else 0.0,
         "final_train_mse": rows[-1]["train_mse"] if rows else None,
+        "final_val_mse": rows[-1]["val_mse"] if rows else None,
         "best_val_mse": run.best,
     }
 

@@ -132,8 +132,9 @@ def _onnx_costs(net, obs: torch.Tensor, noise: torch.Tensor, seconds: float) -> 
     return out
 
 
-def bench_train(seconds: float = 5.0, seed: int = 0) -> dict:
-    """Training samples/s at batch 4000 and the fraction of this machine's dense-matmul FLOP rate."""
+def bench_train(seconds: float = 5.0, seed: int = 0, epochs: int = 6) -> dict:
+    """Training samples/s at batch 4000, fp32 and bf16 autocast side by side, the fraction of this
+    machine's dense-matmul FLOP rate, and the final validation loss of a short training in each."""
     from diffusion.config import DiffusionConfig
     from diffusion.model import DiffusionNet
     from diffusion.train import NoiseLoss, keep_freed_memory, make_optimizer
@@ -141,39 +142,55 @@ def bench_train(seconds: float = 5.0, seed: int = 0) -> dict:
     torch.manual_seed(seed)
     keep_freed_memory()  # as training does
     cfg, batch = DiffusionConfig(), 4000
-    net = DiffusionNet(cfg)
     loss_fn = NoiseLoss(cfg)
-    optimizer = make_optimizer(net, 1e-4)
     obs, act = torch.randn(batch, cfg.obs_dim), torch.rand(batch, cfg.action_dim) * 2 - 1
+    bf16 = _bf16_available()
 
-    def step():
-        loss = loss_fn(net, obs, act)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
+    def stepper(precision: str):
+        torch.manual_seed(seed)
+        net = DiffusionNet(cfg)
+        optimizer = make_optimizer(net, 1e-4)
 
+        def step():
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
+                loss = loss_fn(net, obs, act)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+
+        return net, step
+
+    net, step = stepper("fp32")
+    _, step_bf16 = stepper("bf16")
     n = 1024
     a, b = torch.randn(n, n), torch.randn(n, n)
-    # Interleaved: a training step, then the matmul baseline, again and again, so that a slower
-    # stretch of a shared machine slows both sides of the ratio alike.
+    # Interleaved: an fp32 step, a bf16 step, then the matmul baseline, again and again, so that a
+    # slower stretch of a shared machine slows every side of the ratios alike.
     step(), a @ b
+    if bf16:
+        step_bf16()
     step_times: list[float] = []
+    bf16_times: list[float] = []
     matmul_times: list[float] = []
     start = time.perf_counter()
     while time.perf_counter() - start < seconds or len(step_times) < 5:
         t0 = time.perf_counter()
         step()
         t1 = time.perf_counter()
+        if bf16:
+            step_bf16()
+        t2 = time.perf_counter()
         for _ in range(4):
             a @ b
         step_times.append(t1 - t0)
-        matmul_times.append((time.perf_counter() - t1) / 4)
+        bf16_times.append(t2 - t1)
+        matmul_times.append((time.perf_counter() - t2) / 4)
     step_s, matmul_s = float(np.median(step_times)), float(np.median(matmul_times))
     params = sum(p.numel() for n, p in net.named_parameters() if n.endswith("weight"))
     model_flops = 6 * params * batch  # forward 2 + backward 4 FLOPs per weight and sample
     matmul_gflops = 2 * n**3 / matmul_s / 1e9
     model_gflops = model_flops / step_s / 1e9
-    return {
+    out = {
         "samples_per_s": batch / step_s,
         "model_gflops": model_gflops,
         "matmul_gflops": matmul_gflops,
@@ -181,6 +198,48 @@ def bench_train(seconds: float = 5.0, seed: int = 0) -> dict:
         "threads": torch.get_num_threads(),
         "target_fraction": 0.6,
         "target_met": bool(model_gflops / matmul_gflops >= 0.6),
+        "bf16_available": bf16,
+    }
+    if bf16:
+        out |= _bf16_comparison(batch / float(np.median(bf16_times)), batch / step_s, seed, epochs)
+    return out
+
+
+def _bf16_available() -> bool:
+    from biro_model.devices import cpu_has_bf16
+
+    return cpu_has_bf16()
+
+
+def _bf16_comparison(bf16_rate: float, fp32_rate: float, seed: int, epochs: int) -> dict:
+    """A short training in each precision on the same synthetic demos: the final validation MSE."""
+    import tempfile
+    from pathlib import Path
+
+    from biro_model.data.synthetic import synthetic_dataset
+    from diffusion.config import TrainConfig
+    from diffusion.train import train
+
+    losses = {}
+    with tempfile.TemporaryDirectory() as folder:
+        data = synthetic_dataset(Path(folder) / "demos.h5", 60_000, "rl", seed, episode_steps=300)
+        for precision in ("fp32", "bf16"):
+            config = TrainConfig(
+                epochs=epochs, batch_size=500, lr_warmup_steps=20, seed=seed, save_every=epochs, precision=precision
+            )
+            result = train(data, Path(folder) / precision, config, progress=False)
+            losses[precision] = result["final_val_mse"]
+    ratio = losses["bf16"] / losses["fp32"]
+    speedup = bf16_rate / fp32_rate
+    return {
+        "bf16_samples_per_s": bf16_rate,
+        "bf16_speedup": speedup,
+        "fp32_final_val_mse": losses["fp32"],
+        "bf16_final_val_mse": losses["bf16"],
+        "bf16_val_mse_ratio": ratio,
+        "bf16_epochs": epochs,
+        "bf16_target_speedup": 1.5,
+        "bf16_target_met": bool(speedup >= 1.5 and abs(ratio - 1) <= 0.05),
     }
 
 

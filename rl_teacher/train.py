@@ -23,6 +23,7 @@ from tqdm import tqdm
 
 from biro_model import curves
 from biro_model.atomic import atomic_path
+from biro_model.devices import resolve_device
 from biro_model.provenance import code_revision
 from rl_teacher.config import PPOConfig, RLEnvConfig
 from rl_teacher.vec_env import BoltVecEnv
@@ -34,6 +35,7 @@ class TrainConfig:
     seed: int = 0
     out_dir: str = "runs/rl"
     tensorboard: str | None = None  # a folder for TensorBoard scalars of every curve row (off: None)
+    device: str = "auto"  # auto (CUDA when present), cpu, cuda: the networks and PPO's buffers (MuJoCo: CPU)
     save_every: int = 50
     resume: str | None = None
     env: RLEnvConfig = field(default_factory=RLEnvConfig)
@@ -55,12 +57,12 @@ def save_checkpoint(path: Path, alg: PPO, iteration: int, config: TrainConfig, w
         torch.save(payload, tmp)
 
 
-def build_algorithm(env: BoltVecEnv, ppo: PPOConfig) -> PPO:
+def build_algorithm(env: BoltVecEnv, ppo: PPOConfig, device: str = "cpu") -> PPO:
     cfg = ppo.runner_dict()
     cfg["multi_gpu"] = None
     # rsl-rl prints the networks to stdout; keep stdout for results (a --json consumer reads it).
     with contextlib.redirect_stdout(sys.stderr):
-        return PPO.construct_algorithm(env.get_observations(), env, cfg, "cpu")
+        return PPO.construct_algorithm(env.get_observations(), env, cfg, device)
 
 
 def _restore(alg: PPO, config: TrainConfig, curve_path: Path) -> tuple[int, float, list[dict]]:
@@ -68,7 +70,7 @@ def _restore(alg: PPO, config: TrainConfig, curve_path: Path) -> tuple[int, floa
     seconds so far, the curve rows before it: out_dir's curve, else the resumed run's)."""
     if not config.resume:
         return 0, 0.0, []
-    state = torch.load(config.resume, weights_only=True)
+    state = torch.load(config.resume, weights_only=True, map_location="cpu")
     alg.actor.load_state_dict(state["actor"])
     alg.critic.load_state_dict(state["critic"])
     alg.optimizer.load_state_dict(state["optimizer"])
@@ -103,8 +105,9 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
     torch.manual_seed(config.seed)
     out = Path(config.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    env = BoltVecEnv(config.env, seed=config.seed)
-    alg = build_algorithm(env, config.ppo)
+    device = str(resolve_device(config.device))
+    env = BoltVecEnv(config.env, seed=config.seed, device=device)
+    alg = build_algorithm(env, config.ppo, device)
     curve_path = out / "curve.csv"
     start_it, wall_before, rows = _restore(alg, config, curve_path)
     code = code_revision()  # the code this run started with (a later commit does not change it)

@@ -64,7 +64,7 @@ class BoltVecEnv(VecEnv):
         self.prev_foot_pos = self._info["foot_pos"].copy()
         self.prev_terrain = self._info["terrain_height"].copy()
         self._resample(np.arange(n))
-        self.episode_length_buf = torch.zeros(n, dtype=torch.long)
+        self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=device)
 
     # ---- helpers ---------------------------------------------------------------------------
     def _slices(self):
@@ -124,8 +124,8 @@ class BoltVecEnv(VecEnv):
     def _obs_dict(self, obs: np.ndarray, info: dict) -> TensorDict:
         return TensorDict(
             {
-                "policy": torch.as_tensor(obs, dtype=torch.float32),
-                "privileged": torch.as_tensor(self._privileged(info), dtype=torch.float32),
+                "policy": torch.as_tensor(obs, dtype=torch.float32, device=self.device),
+                "privileged": torch.as_tensor(self._privileged(info), dtype=torch.float32, device=self.device),
             },
             batch_size=[self.num_envs],
         )
@@ -210,13 +210,13 @@ class BoltVecEnv(VecEnv):
             self._resample(expired)
 
         self.episode_length_buf += 1
-        self.episode_length_buf[torch.as_tensor(done_ids, dtype=torch.long)] = 0
+        self.episode_length_buf[torch.as_tensor(done_ids, dtype=torch.long, device=self.device)] = 0
         self._obs, self._info = obs, fresh
-        extras = {"time_outs": torch.as_tensor(truncated, dtype=torch.float32), "log": log}
+        extras = {"time_outs": torch.as_tensor(truncated, dtype=torch.float32, device=self.device), "log": log}
         return (
             self._obs_dict(obs, fresh),
-            torch.as_tensor(reward, dtype=torch.float32),
-            torch.as_tensor(done, dtype=torch.long),
+            torch.as_tensor(reward, dtype=torch.float32, device=self.device),
+            torch.as_tensor(done, dtype=torch.long, device=self.device),
             extras,
         )
 

@@ -285,3 +285,33 @@ def test_split_first_layer_equals_the_concatenated_input():
     t = torch.randint(0, cfg.steps, (64,))
     joined = torch.cat([x, z, sinusoidal_embedding(t, cfg.time_embedding)], dim=1)
     torch.testing.assert_close(net.denoise(x, z, t), net.denoiser(joined), rtol=1e-5, atol=1e-6)
+
+
+def test_bf16_training_runs_on_this_cpu_and_learns_as_fp32(tmp_path):
+    """--precision bf16 (autocast) trains where the CPU has AMX/AVX512-BF16: other numbers than
+    fp32 (autocast is on), a validation loss within 5% of fp32's; the run records its device."""
+    from biro_model.devices import cpu_has_bf16
+
+    if not cpu_has_bf16():
+        pytest.skip("this CPU has no native bf16 (bf16 is refused there: the CLI test checks that)")
+    data = synthetic_dataset(tmp_path / "demo.h5", 6000, "rl", 0, episode_steps=300)
+    results = {}
+    for precision in ("fp32", "bf16"):
+        cfg = TrainConfig(epochs=3, batch_size=500, lr_warmup_steps=5, save_every=3, precision=precision)
+        results[precision] = train(data, tmp_path / precision, cfg, progress=False)
+    assert results["bf16"]["final_val_mse"] != results["fp32"]["final_val_mse"]
+    assert abs(results["bf16"]["final_val_mse"] / results["fp32"]["final_val_mse"] - 1) < 0.05
+    info = checkpoint.load(tmp_path / "bf16" / "latest.pt")[3]
+    assert info["device"] == "cpu" and info["train_config"]["precision"] == "bf16"
+
+
+def test_a_missing_gpu_or_a_bad_device_is_refused_before_any_work(tmp_path, capsys):
+    from eval.cli import main
+
+    data = synthetic_dataset(tmp_path / "demo.h5", 1200, "rl", 0, episode_steps=300)
+    if not torch.cuda.is_available():
+        assert main(["train", "--data", str(data), "--device", "cuda", "--out", str(tmp_path / "a")]) == 2
+        assert "no CUDA GPU" in capsys.readouterr().err
+    assert main(["rl-train", "--device", "tpu", "--out", str(tmp_path / "b")]) == 2
+    assert "expected one of auto, cpu, cuda" in capsys.readouterr().err
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()

@@ -11,9 +11,11 @@ from eval.cli.common import add_backend, spec_values
 def _rl_train(args) -> int:
     from dataclasses import replace
 
+    from biro_model.devices import resolve_device
     from rl_teacher.config import RLEnvConfig, with_floats
     from rl_teacher.train import TrainConfig, train
 
+    resolve_device(args.device)  # a missing GPU fails before any work
     env = replace(RLEnvConfig(), num_envs=args.envs)
     if args.terrain:
         env = replace(env, terrains=spec_values(args.terrain))
@@ -27,6 +29,7 @@ def _rl_train(args) -> int:
         seed=args.seed,
         out_dir=args.out,
         tensorboard=args.tensorboard,
+        device=args.device,
         save_every=args.save_every,
         resume=args.resume,
         env=env,
@@ -86,6 +89,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--tensorboard", metavar="DIR", help="also write the curve (losses, reward terms) as TensorBoard scalars"
     )
+    p.add_argument("--device", default=rl.device, help="auto (CUDA when present), cpu or cuda")
     p.add_argument("--save-every", type=int, default=rl.save_every, help="iterations between checkpoints")
     p.add_argument("--resume", help="checkpoint to continue from (e.g. runs/rl/latest.pt)")
     p.add_argument(

@@ -21,7 +21,12 @@ def _train(args) -> int:
         save_every=args.save_every,
         ema_decay=args.ema,
         obs_noise=args.obs_noise,
+        device=args.device,
+        precision=args.precision,
     )
+    from biro_model.devices import check_precision, resolve_device
+
+    check_precision(args.precision, resolve_device(args.device))  # before any work
     if not args.resume:
         fresh_output(args.out, args.overwrite, "--resume OUT/latest.pt to continue, or --overwrite")
     if args.resume and args.init:
@@ -163,6 +168,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="with --resume: continue on a dataset other than the run's (refused by default: arrays digest)",
     )
     p.add_argument("--tensorboard", metavar="DIR", help="also write the curve as TensorBoard scalars into DIR")
+    p.add_argument("--device", default=defaults.device, help="auto (CUDA when present), cpu or cuda")
+    p.add_argument(
+        "--precision",
+        choices=["fp32", "bf16"],
+        default=defaults.precision,
+        help="bf16: autocast (GPUs, AMX CPUs)",
+    )
     p.add_argument("--init", metavar="CKPT", help="fine-tune from this checkpoint's weights and normaliser")
     p.add_argument("--overwrite", action="store_true", help="train into an existing non-empty --out")
     p.add_argument("--json", action="store_true")
