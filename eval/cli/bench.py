@@ -25,6 +25,10 @@ def _bench(args) -> int:
         from eval.bench_models import bench_train
 
         result = bench_train(seconds=args.seconds, seed=args.seed)
+    elif args.what == "eval":
+        from eval.bench_eval import bench_eval
+
+        result = bench_eval(workers=args.workers, seed=args.seed, ray=args.ray or "local")
     elif args.what == "mpc":
         from eval.bench_models import bench_mpc
 
@@ -46,10 +50,12 @@ def _bench(args) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="benchmarks")
-    p.add_argument("what", choices=["env", "data", "sampler", "train", "rl", "mpc"], help="what to measure")
+    p.add_argument("what", choices=["env", "data", "sampler", "train", "rl", "mpc", "eval"], help="what to measure")
     p.add_argument("--steps", type=int, default=500_000, help="bench data: total steps of the pair")
     p.add_argument("--envs", type=int, default=None, help="robots (env: 256, rl: 1024)")
     p.add_argument("--seconds", type=float, default=3.0, help="measuring time per timed part, s")
+    p.add_argument("--workers", type=int, default=2, help="bench eval: local processes and Ray CPUs")
+    p.add_argument("--ray", metavar="ADDRESS", help="bench eval: a Ray cluster (default: a local instance)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_bench)

@@ -1,4 +1,4 @@
-"""The student: train, dagger, ship, pipeline."""
+"""The student: train, seed-study, dagger, ship, pipeline."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import argparse
 
 from biro_model.atomic import json_text
 from biro_model.errors import ConfigError
-from eval.cli.common import floats, fresh_output, specs
+from eval.cli.common import add_backend, backend_of, floats, fresh_output, specs
 
 
 def _train(args) -> int:
@@ -27,6 +27,8 @@ def _train(args) -> int:
     from biro_model.devices import check_precision, resolve_device
 
     check_precision(args.precision, resolve_device(args.device))  # before any work
+    if args.seeds:
+        return _train_seeds(args, config)
     if not args.resume:
         fresh_output(args.out, args.overwrite, "--resume OUT/latest.pt to continue, or --overwrite")
     if args.resume and args.init:
@@ -51,6 +53,60 @@ def _train(args) -> int:
         tensorboard=args.tensorboard,
     )
     print(json_text(summary, indent=2) if args.json else f"done: {summary}")
+    return 0
+
+
+def _train_seeds(args, config) -> int:
+    """train --seeds: the same recipe under each seed, into OUT/seed_<s>/ (a done seed is kept)."""
+    from diffusion.config import DiffusionConfig
+    from eval.seed_study import parse_seeds, train_seeds
+
+    if args.resume or args.init or args.tensorboard:
+        raise ConfigError("train --seeds: trains new runs; --resume, --init and --tensorboard apply to one run")
+    seeds = parse_seeds(args.seeds)
+    model = DiffusionConfig(horizon=args.horizon, execute=args.execute)
+    summaries = train_seeds(args.data, args.out, seeds, config, args.kind, model, backend_of(args), not args.json)
+    if args.json:
+        print(json_text(summaries, indent=2))
+    else:
+        for seed, summary in summaries.items():
+            print(
+                f"seed {seed}: best val {summary['best_val_mse']:.5f}, {summary['wall_s']:.0f} s, {summary['out_dir']}"
+            )
+    return 0
+
+
+def _seed_study(args) -> int:
+    from diffusion.config import DiffusionConfig, TrainConfig
+    from eval.evaluate import TERRAIN_SETS, EvalConfig
+    from eval.seed_study import parse_seeds, seed_study
+
+    seeds = parse_seeds(args.seeds)
+    config = TrainConfig(
+        epochs=args.epochs,
+        batch_size=args.batch,
+        lr=args.lr,
+        ema_decay=args.ema,
+        obs_noise=args.obs_noise,
+        device=args.device,
+        precision=args.precision,
+    )
+    evaluation = EvalConfig(
+        terrains=TERRAIN_SETS.get(args.terrains) or specs(args.terrains),
+        speeds=floats(args.speeds),
+        episodes=args.episodes,
+        duration=args.duration,
+        seed=args.eval_seed,
+    )
+    backend = backend_of(args)
+    model = DiffusionConfig(horizon=args.horizon, execute=args.execute)
+    record = seed_study(args.data, args.out, seeds, config, evaluation, args.kind, model, backend, not args.json)
+    if args.json:
+        print(json_text({k: record[k] for k in ("seeds", "cells", "backend")}, indent=2))
+    else:
+        from pathlib import Path
+
+        print((Path(args.out) / "seeds.md").read_text())
     return 0
 
 
@@ -176,9 +232,37 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="bf16: autocast (GPUs, AMX CPUs)",
     )
     p.add_argument("--init", metavar="CKPT", help="fine-tune from this checkpoint's weights and normaliser")
+    p.add_argument("--seeds", help="train one run per seed (comma-separated) into OUT/seed_<s>/, done seeds kept")
+    add_backend(p, 1, "with --seeds: trainings in parallel processes")
     p.add_argument("--overwrite", action="store_true", help="train into an existing non-empty --out")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_train)
+
+    from eval.evaluate import EvalConfig
+
+    ev = EvalConfig()
+    p = sub.add_parser("seed-study", help="train under several seeds, evaluate each, min / mean per cell over seeds")
+    p.add_argument("--data", required=True, help="the demo dataset (.h5)")
+    p.add_argument("--seeds", default="0,1,2", help="training seeds, comma-separated")
+    p.add_argument("--kind", choices=["diffusion", "bc"], default="diffusion", help="the policy to train")
+    p.add_argument("--epochs", type=int, default=defaults.epochs, help="passes over the training split")
+    p.add_argument("--batch", type=int, default=defaults.batch_size, help="samples per step")
+    p.add_argument("--lr", type=float, default=defaults.lr, help="Adam learning rate")
+    p.add_argument("--ema", type=float, default=defaults.ema_decay, help="EMA decay, 0 = off")
+    p.add_argument("--obs-noise", type=float, default=defaults.obs_noise, help="training observation noise scale")
+    p.add_argument("--horizon", type=int, default=net.horizon, help="actions per sample, an action chunk")
+    p.add_argument("--execute", type=int, default=net.execute, help="actions of a chunk executed before resampling")
+    p.add_argument("--device", default=defaults.device, help="auto (CUDA when present), cpu or cuda")
+    p.add_argument("--precision", choices=["fp32", "bf16"], default=defaults.precision, help="fp32 or bf16 autocast")
+    p.add_argument("--terrains", default="paper", help="a terrain set (paper, training) or specs")
+    p.add_argument("--speeds", default=",".join(f"{v:g}" for v in ev.speeds), help="m/s")
+    p.add_argument("--episodes", type=int, default=10, help="per cell and seed")
+    p.add_argument("--duration", type=float, default=ev.duration, help="s per episode")
+    p.add_argument("--eval-seed", type=int, default=ev.seed, help="the first episode seed of every cell")
+    add_backend(p, 1, "trainings, then evaluation cells, in parallel processes")
+    p.add_argument("--out", required=True, help="study folder (seed_<s>/, eval/, seeds.json, seeds.md)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_seed_study)
 
     from eval.dagger import DaggerConfig
 
