@@ -132,38 +132,43 @@ def _onnx_costs(net, obs: torch.Tensor, noise: torch.Tensor, seconds: float) -> 
     return out
 
 
-def bench_train(seconds: float = 5.0, seed: int = 0, epochs: int = 6) -> dict:
+def bench_train(seconds: float = 5.0, seed: int = 0, epochs: int = 6, device: str = "cpu") -> dict:
     """Training samples/s at batch 4000, fp32 and bf16 autocast side by side, the fraction of this
-    machine's dense-matmul FLOP rate, and the final validation loss of a short training in each."""
+    device's dense-matmul FLOP rate, and the final validation loss of a short training in each."""
+    from biro_model.devices import resolve_device
     from diffusion.config import DiffusionConfig
     from diffusion.model import DiffusionNet
     from diffusion.train import NoiseLoss, keep_freed_memory, make_optimizer
 
+    where = resolve_device(device)
+    sync = torch.cuda.synchronize if where.type == "cuda" else (lambda: None)
     torch.manual_seed(seed)
     keep_freed_memory()  # as training does
     cfg, batch = DiffusionConfig(), 4000
     loss_fn = NoiseLoss(cfg)
     obs, act = torch.randn(batch, cfg.obs_dim), torch.rand(batch, cfg.action_dim) * 2 - 1
-    bf16 = _bf16_available()
+    obs, act = obs.to(where), act.to(where)
+    bf16 = where.type == "cuda" or _bf16_available()
 
     def stepper(precision: str):
         torch.manual_seed(seed)
-        net = DiffusionNet(cfg)
+        net = DiffusionNet(cfg).to(where)
         optimizer = make_optimizer(net, 1e-4)
 
         def step():
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
+            with torch.autocast(where.type, dtype=torch.bfloat16, enabled=precision == "bf16"):
                 loss = loss_fn(net, obs, act)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
+            sync()
 
         return net, step
 
     net, step = stepper("fp32")
     _, step_bf16 = stepper("bf16")
     n = 1024
-    a, b = torch.randn(n, n), torch.randn(n, n)
+    a, b = torch.randn(n, n, device=where), torch.randn(n, n, device=where)
     # Interleaved: an fp32 step, a bf16 step, then the matmul baseline, again and again, so that a
     # slower stretch of a shared machine slows every side of the ratios alike.
     step(), a @ b
@@ -182,6 +187,7 @@ def bench_train(seconds: float = 5.0, seed: int = 0, epochs: int = 6) -> dict:
         t2 = time.perf_counter()
         for _ in range(4):
             a @ b
+        sync()
         step_times.append(t1 - t0)
         bf16_times.append(t2 - t1)
         matmul_times.append((time.perf_counter() - t2) / 4)
@@ -196,12 +202,13 @@ def bench_train(seconds: float = 5.0, seed: int = 0, epochs: int = 6) -> dict:
         "matmul_gflops": matmul_gflops,
         "fraction": model_gflops / matmul_gflops,
         "threads": torch.get_num_threads(),
+        "device": str(where),
         "target_fraction": 0.6,
         "target_met": bool(model_gflops / matmul_gflops >= 0.6),
         "bf16_available": bf16,
     }
     if bf16:
-        out |= _bf16_comparison(batch / float(np.median(bf16_times)), batch / step_s, seed, epochs)
+        out |= _bf16_comparison(batch / float(np.median(bf16_times)), batch / step_s, seed, epochs, str(where))
     return out
 
 
@@ -211,7 +218,7 @@ def _bf16_available() -> bool:
     return cpu_has_bf16()
 
 
-def _bf16_comparison(bf16_rate: float, fp32_rate: float, seed: int, epochs: int) -> dict:
+def _bf16_comparison(bf16_rate: float, fp32_rate: float, seed: int, epochs: int, device: str = "cpu") -> dict:
     """A short training in each precision on the same synthetic demos: the final validation MSE."""
     import tempfile
     from pathlib import Path
@@ -225,7 +232,13 @@ def _bf16_comparison(bf16_rate: float, fp32_rate: float, seed: int, epochs: int)
         data = synthetic_dataset(Path(folder) / "demos.h5", 60_000, "rl", seed, episode_steps=300)
         for precision in ("fp32", "bf16"):
             config = TrainConfig(
-                epochs=epochs, batch_size=500, lr_warmup_steps=20, seed=seed, save_every=epochs, precision=precision
+                epochs=epochs,
+                batch_size=500,
+                lr_warmup_steps=20,
+                seed=seed,
+                save_every=epochs,
+                precision=precision,
+                device=device,
             )
             result = train(data, Path(folder) / precision, config, progress=False)
             losses[precision] = result["final_val_mse"]

@@ -24,7 +24,7 @@ def _bench(args) -> int:
     elif args.what == "train":
         from eval.bench_models import bench_train
 
-        result = bench_train(seconds=args.seconds, seed=args.seed)
+        result = bench_train(seconds=args.seconds, seed=args.seed, device=args.device)
     elif args.what == "eval":
         from eval.bench_eval import bench_eval
 
@@ -56,6 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seconds", type=float, default=3.0, help="measuring time per timed part, s")
     p.add_argument("--workers", type=int, default=2, help="bench eval: local processes and Ray CPUs")
     p.add_argument("--ray", metavar="ADDRESS", help="bench eval: a Ray cluster (default: a local instance)")
+    p.add_argument("--device", default="cpu", help="bench train: cpu, cuda or auto")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_bench)
