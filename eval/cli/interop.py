@@ -66,18 +66,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_export)
 
-    p = sub.add_parser("export-data", help="export a demo dataset as a LeRobot v3 dataset (no video)")
-    p.add_argument("file", help="the demo dataset (.h5)")
-    p.add_argument("--format", choices=["lerobot"], default="lerobot", help="the export format")
-    p.add_argument("-o", "--output", required=True, help="the dataset folder to write")
-    p.add_argument("--overwrite", action="store_true")
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(run=_export_data)
-
-    p = sub.add_parser("import-data", help="import a LeRobot dataset that export-data wrote back into a .h5 file")
-    p.add_argument("folder", help="the LeRobot dataset folder")
-    p.add_argument("--format", choices=["lerobot"], default="lerobot", help="the import format")
-    p.add_argument("-o", "--output", required=True, help="the demo dataset file to write (.h5)")
-    p.add_argument("--overwrite", action="store_true")
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(run=_import_data)
+    for name, what, source, output, run in (
+        ("export-data", "export a demo dataset as a LeRobot v3 dataset (no video)", ("file", "the demo dataset (.h5)"),
+         "the dataset folder to write", _export_data),
+        ("import-data", "import a LeRobot dataset that export-data wrote back into a .h5 file",
+         ("folder", "the LeRobot dataset folder"), "the demo dataset file to write (.h5)", _import_data),
+    ):  # fmt: skip
+        p = sub.add_parser(name, help=what)
+        p.add_argument(source[0], help=source[1])
+        p.add_argument("--format", choices=["lerobot"], default="lerobot", help="the dataset format")
+        p.add_argument("-o", "--output", required=True, help=output)
+        p.add_argument("--overwrite", action="store_true")
+        p.add_argument("--json", action="store_true")
+        p.set_defaults(run=run)

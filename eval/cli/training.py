@@ -9,21 +9,27 @@ from biro_model.errors import ConfigError
 from eval.cli.common import add_backend, backend_of, floats, fresh_output, specs
 
 
-def _train(args) -> int:
-    from diffusion.config import DiffusionConfig, TrainConfig
-    from diffusion.train import train
+def _train_config(args, **fields):
+    """The recipe options train and seed-study share, as a TrainConfig."""
+    from diffusion.config import TrainConfig
 
-    config = TrainConfig(
+    return TrainConfig(
         epochs=args.epochs,
         batch_size=args.batch,
         lr=args.lr,
-        seed=args.seed,
-        save_every=args.save_every,
         ema_decay=args.ema,
         obs_noise=args.obs_noise,
         device=args.device,
         precision=args.precision,
+        **fields,
     )
+
+
+def _train(args) -> int:
+    from diffusion.config import DiffusionConfig
+    from diffusion.train import train
+
+    config = _train_config(args, seed=args.seed, save_every=args.save_every)
     from biro_model.devices import check_precision, resolve_device
 
     check_precision(args.precision, resolve_device(args.device))  # before any work
@@ -77,20 +83,12 @@ def _train_seeds(args, config) -> int:
 
 
 def _seed_study(args) -> int:
-    from diffusion.config import DiffusionConfig, TrainConfig
+    from diffusion.config import DiffusionConfig
     from eval.evaluate import TERRAIN_SETS, EvalConfig
     from eval.seed_study import parse_seeds, seed_study
 
     seeds = parse_seeds(args.seeds)
-    config = TrainConfig(
-        epochs=args.epochs,
-        batch_size=args.batch,
-        lr=args.lr,
-        ema_decay=args.ema,
-        obs_noise=args.obs_noise,
-        device=args.device,
-        precision=args.precision,
-    )
+    config = _train_config(args)
     evaluation = EvalConfig(
         terrains=TERRAIN_SETS.get(args.terrains) or specs(args.terrains),
         speeds=floats(args.speeds),
