@@ -121,16 +121,16 @@ class ByValue:
     not share this machine's filesystem (Ray): called in a worker, it writes the bytes once per
     process into a temporary folder of its own (named by their sha256) and builds from there."""
 
-    def __init__(self, make: Callable[[], Controller]):
+    def __init__(self, make: Callable[..., Controller]):
         self.make = make
         path = make.args[0] if isinstance(make, partial) and make.args else None
         self.file = (Path(path).name, Path(path).read_bytes()) if path else None
 
-    def __call__(self) -> Controller:
+    def __call__(self, *args) -> Controller:
         if self.file is None or not isinstance(self.make, partial):
-            return self.make()
+            return self.make(*args)
         local = _materialise(*self.file)
-        return self.make.func(str(local), *self.make.args[1:], **self.make.keywords)
+        return self.make.func(str(local), *self.make.args[1:], *args, **self.make.keywords)
 
 
 _MATERIALISED: dict[str, Path] = {}
@@ -149,7 +149,7 @@ def _materialise(name: str, data: bytes) -> Path:
     return _MATERIALISED[digest]
 
 
-def by_value(make: Callable[[], Controller]) -> Callable[[], Controller]:
+def by_value(make: Callable[..., Controller]) -> Callable[..., Controller]:
     """``make`` with its file inside (see ByValue); a factory without a file is returned as it is."""
     return ByValue(make) if isinstance(make, partial) and make.args and make.args[0] else make
 

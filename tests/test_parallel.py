@@ -122,3 +122,22 @@ def test_seed_trainings_on_ray_equal_local_processes(tmp_path):
     assert (tmp_path / "ray" / "seed_2" / "done.json").exists()
     with pytest.raises(ConfigError, match="distinct seeds"):
         parse_seeds("1,1")
+
+
+def test_rl_demos_on_ray_record_the_same_arrays_with_the_checkpoint_by_value(tmp_path):
+    from functools import partial
+
+    from eval.cli.data import rl_teacher_for
+    from eval.controllers import DEFAULTS, by_value
+
+    copy = tmp_path / "teacher.pt"
+    copy.write_bytes(DEFAULTS["rl"].read_bytes())
+    config = RecordConfig(terrains=("flat", "rough"), speeds=(0.3,), steps_per_cell=200, episode_s=2.0, num_envs=4)
+    make = partial(rl_teacher_for, str(copy))
+    source = {"kind": "rl"}
+    record_demos(make, config, tmp_path / "here.h5", source, progress=False)
+    shipped = by_value(make)
+    copy.unlink()  # Ray's workers build the teacher from the bytes they were sent
+    record_demos(shipped, config, tmp_path / "ray.h5", source, progress=False, backend=RAY)
+    with DatasetReader(tmp_path / "here.h5") as a, DatasetReader(tmp_path / "ray.h5") as b:
+        assert a.arrays_digest() == b.arrays_digest()

@@ -89,8 +89,11 @@ def _demo_walk(args):
 
 
 def _rl_demos(args) -> int:
+    from functools import partial
+
     from biro_model.data.recorder import record_demos
     from biro_model.provenance import code_revision
+    from eval.controllers import by_value
     from rl_teacher.policy import DEFAULT_CHECKPOINT, RLController
 
     checkpoint = args.checkpoint or str(DEFAULT_CHECKPOINT)
@@ -98,8 +101,10 @@ def _rl_demos(args) -> int:
     if args.control_hz != 50.0:
         print(f"note: the RL teacher was trained at 50 Hz; recording at {args.control_hz} Hz as asked")
     source = {"kind": "rl", "checkpoint": checkpoint, "code": code_revision()}
+    backend = _recording_backend(args, "spawn")
+    make = partial(rl_teacher_for, checkpoint)
     report = record_demos(
-        lambda n, rate: RLController(checkpoint),
+        by_value(make) if backend.ray else make,
         _record_config(args),
         args.out,
         source,
@@ -107,9 +112,18 @@ def _rl_demos(args) -> int:
         progress=not args.json,
         walk=_demo_walk(args),
         resume=args.resume,
+        workers=args.workers,
+        backend=backend,
     )
     _print_record_report(report, args.json)
     return 0
+
+
+def rl_teacher_for(checkpoint: str, num: int, rate):
+    """A picklable factory of the RL teacher for demo recording (one checkpoint, any robot count)."""
+    from rl_teacher.policy import RLController
+
+    return RLController(checkpoint)
 
 
 def _print_record_report(report: dict, as_json: bool) -> None:
@@ -145,12 +159,13 @@ def _mpc_demos(args) -> int:
     return 0
 
 
-def _recording_backend(args):
-    """Local processes fork (the MPC teacher's state is cheap to inherit); Ray as asked."""
+def _recording_backend(args, start_method: str = "fork"):
+    """Local processes fork for the MPC teacher (its state is cheap to inherit) and spawn for the RL
+    teacher (torch's threads do not survive a fork); Ray as asked."""
     from dataclasses import replace
 
     backend = backend_of(args)
-    return backend if backend.ray else replace(backend, start_method="fork")
+    return backend if backend.ray else replace(backend, start_method=start_method)
 
 
 def demo_args(p: argparse.ArgumentParser) -> None:
@@ -200,6 +215,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("rl-demos", help="record demonstrations of the RL teacher")
     p.add_argument("--checkpoint", help="RL teacher checkpoint (default: the shipped one)")
+    add_backend(p, 1, "cells recorded in parallel processes (each steps its robots as one batch)")
     demo_args(p)
     p.set_defaults(run=_rl_demos)
 
