@@ -270,6 +270,24 @@ def _network(kind: str, model_cfg: DiffusionConfig | None, init: str | None, res
     return model_cfg or DiffusionConfig(), init_payload
 
 
+def _record(data: Path, digest: str, kind: str, cfg: TrainConfig, train_set, val_set, device, init) -> dict:
+    """What a checkpoint records of its run (the start of its ``info``)."""
+    return {
+        "data": str(data),
+        "data_digest": file_digest(data),
+        "data_arrays_digest": digest,
+        "kind": kind,
+        "train_config": asdict(cfg),
+        "split": train_set.split_record,
+        "train_samples": len(train_set),
+        "val_samples": len(val_set),
+        "source": train_set.metadata["source"],
+        "code": code_revision(),  # the code that trained it (ship records it in the manifest)
+        "device": str(device),
+        "init": str(init) if init else None,
+    }
+
+
 def train(
     data: str | Path,
     out_dir: str | Path,
@@ -300,20 +318,7 @@ def train(
         _restore(run, resume, kind, data, digest, other_data)
     out.mkdir(parents=True, exist_ok=True)  # only once the data and the run passed every check
     objective = Objective(kind, model_cfg, run.normalizer, cfg.obs_noise, device, cfg.precision)
-    info = {
-        "data": str(data),
-        "data_digest": file_digest(data),
-        "data_arrays_digest": digest,
-        "kind": kind,
-        "train_config": asdict(cfg),
-        "split": train_set.split_record,
-        "train_samples": len(train_set),
-        "val_samples": len(val_set),
-        "source": train_set.metadata["source"],
-        "code": code_revision(),  # the code that trained it (ship records it in the manifest)
-        "device": str(device),
-        "init": str(init) if init else None,
-    }
+    info = _record(data, digest, kind, cfg, train_set, val_set, device, init)
     start = time.time()
     steps_per_epoch = math.ceil(len(train_set) / cfg.batch_size)
     epochs = range(run.start_epoch, cfg.epochs)

@@ -192,75 +192,9 @@ def _pipeline(args) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("train", help="train the diffusion policy (or the BC baseline) on demos")
-    p.add_argument("--data", required=True, help="the demo dataset (.h5), e.g. merged")
-    p.add_argument("--kind", choices=["diffusion", "bc"], default="diffusion", help="the policy to train")
-    from diffusion.config import DiffusionConfig
-    from diffusion.config import TrainConfig as DiffusionTrainConfig
+    _register_train(sub)
 
-    defaults = DiffusionTrainConfig()
-    p.add_argument("--epochs", type=int, default=defaults.epochs, help="passes over the training split (%(default)s)")
-    p.add_argument("--batch", type=int, default=defaults.batch_size, help="samples per step (%(default)s)")
-    p.add_argument("--lr", type=float, default=defaults.lr, help="Adam learning rate (%(default)s)")
-    p.add_argument("--ema", type=float, default=defaults.ema_decay, help="EMA decay, 0 = off (%(default)s)")
-    p.add_argument("--seed", type=int, default=defaults.seed)
-    p.add_argument("--save-every", type=int, default=defaults.save_every, help="epochs between checkpoints")
-    net = DiffusionConfig()
-    p.add_argument("--horizon", type=int, default=net.horizon, help="actions per sample, an action chunk")
-    p.add_argument("--execute", type=int, default=net.execute, help="actions of a chunk executed before resampling")
-    p.add_argument(
-        "--obs-noise",
-        type=float,
-        default=defaults.obs_noise,
-        help="noisy observations with clean labels: noise scale as the env's obs_noise (%(default)s = off)",
-    )
-    p.add_argument("--out", required=True, help="run folder (latest.pt, best.pt, curve.csv/png)")
-    p.add_argument("--resume", help="continue this run's checkpoint (OUT/latest.pt)")
-    p.add_argument(
-        "--other-data",
-        action="store_true",
-        help="with --resume: continue on a dataset other than the run's (refused by default: arrays digest)",
-    )
-    p.add_argument("--tensorboard", metavar="DIR", help="also write the curve as TensorBoard scalars into DIR")
-    p.add_argument("--device", default=defaults.device, help="auto (CUDA when present), cpu or cuda")
-    p.add_argument(
-        "--precision",
-        choices=["fp32", "bf16"],
-        default=defaults.precision,
-        help="bf16: autocast (GPUs, AMX CPUs)",
-    )
-    p.add_argument("--init", metavar="CKPT", help="fine-tune from this checkpoint's weights and normaliser")
-    p.add_argument("--seeds", help="train one run per seed (comma-separated) into OUT/seed_<s>/, done seeds kept")
-    add_backend(p, 1, "with --seeds: trainings in parallel processes")
-    p.add_argument("--overwrite", action="store_true", help="train into an existing non-empty --out")
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(run=_train)
-
-    from eval.evaluate import EvalConfig
-
-    ev = EvalConfig()
-    p = sub.add_parser("seed-study", help="train under several seeds, evaluate each, min / mean per cell over seeds")
-    p.add_argument("--data", required=True, help="the demo dataset (.h5)")
-    p.add_argument("--seeds", default="0,1,2", help="training seeds, comma-separated")
-    p.add_argument("--kind", choices=["diffusion", "bc"], default="diffusion", help="the policy to train")
-    p.add_argument("--epochs", type=int, default=defaults.epochs, help="passes over the training split")
-    p.add_argument("--batch", type=int, default=defaults.batch_size, help="samples per step")
-    p.add_argument("--lr", type=float, default=defaults.lr, help="Adam learning rate")
-    p.add_argument("--ema", type=float, default=defaults.ema_decay, help="EMA decay, 0 = off")
-    p.add_argument("--obs-noise", type=float, default=defaults.obs_noise, help="training observation noise scale")
-    p.add_argument("--horizon", type=int, default=net.horizon, help="actions per sample, an action chunk")
-    p.add_argument("--execute", type=int, default=net.execute, help="actions of a chunk executed before resampling")
-    p.add_argument("--device", default=defaults.device, help="auto (CUDA when present), cpu or cuda")
-    p.add_argument("--precision", choices=["fp32", "bf16"], default=defaults.precision, help="fp32 or bf16 autocast")
-    p.add_argument("--terrains", default="paper", help="a terrain set (paper, training) or specs")
-    p.add_argument("--speeds", default=",".join(f"{v:g}" for v in ev.speeds), help="m/s")
-    p.add_argument("--episodes", type=int, default=10, help="per cell and seed")
-    p.add_argument("--duration", type=float, default=ev.duration, help="s per episode")
-    p.add_argument("--eval-seed", type=int, default=ev.seed, help="the first episode seed of every cell")
-    add_backend(p, 1, "trainings, then evaluation cells, in parallel processes")
-    p.add_argument("--out", required=True, help="study folder (seed_<s>/, eval/, seeds.json, seeds.md)")
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(run=_seed_study)
+    _register_seed_study(sub)
 
     from eval.dagger import DaggerConfig
 
@@ -310,3 +244,81 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="runs/pipeline", help="run folder")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_pipeline)
+
+
+def _register_seed_study(sub: argparse._SubParsersAction) -> None:
+    from diffusion.config import DiffusionConfig
+    from diffusion.config import TrainConfig as DiffusionTrainConfig
+
+    defaults, net = DiffusionTrainConfig(), DiffusionConfig()
+    from eval.evaluate import EvalConfig
+
+    ev = EvalConfig()
+    p = sub.add_parser("seed-study", help="train under several seeds, evaluate each, min / mean per cell over seeds")
+    p.add_argument("--data", required=True, help="the demo dataset (.h5)")
+    p.add_argument("--seeds", default="0,1,2", help="training seeds, comma-separated")
+    p.add_argument("--kind", choices=["diffusion", "bc"], default="diffusion", help="the policy to train")
+    p.add_argument("--epochs", type=int, default=defaults.epochs, help="passes over the training split")
+    p.add_argument("--batch", type=int, default=defaults.batch_size, help="samples per step")
+    p.add_argument("--lr", type=float, default=defaults.lr, help="Adam learning rate")
+    p.add_argument("--ema", type=float, default=defaults.ema_decay, help="EMA decay, 0 = off")
+    p.add_argument("--obs-noise", type=float, default=defaults.obs_noise, help="training observation noise scale")
+    p.add_argument("--horizon", type=int, default=net.horizon, help="actions per sample, an action chunk")
+    p.add_argument("--execute", type=int, default=net.execute, help="actions of a chunk executed before resampling")
+    p.add_argument("--device", default=defaults.device, help="auto (CUDA when present), cpu or cuda")
+    p.add_argument("--precision", choices=["fp32", "bf16"], default=defaults.precision, help="fp32 or bf16 autocast")
+    p.add_argument("--terrains", default="paper", help="a terrain set (paper, training) or specs")
+    p.add_argument("--speeds", default=",".join(f"{v:g}" for v in ev.speeds), help="m/s")
+    p.add_argument("--episodes", type=int, default=10, help="per cell and seed")
+    p.add_argument("--duration", type=float, default=ev.duration, help="s per episode")
+    p.add_argument("--eval-seed", type=int, default=ev.seed, help="the first episode seed of every cell")
+    add_backend(p, 1, "trainings, then evaluation cells, in parallel processes")
+    p.add_argument("--out", required=True, help="study folder (seed_<s>/, eval/, seeds.json, seeds.md)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_seed_study)
+
+
+def _register_train(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train", help="train the diffusion policy (or the BC baseline) on demos")
+    p.add_argument("--data", required=True, help="the demo dataset (.h5), e.g. merged")
+    p.add_argument("--kind", choices=["diffusion", "bc"], default="diffusion", help="the policy to train")
+    from diffusion.config import DiffusionConfig
+    from diffusion.config import TrainConfig as DiffusionTrainConfig
+
+    defaults = DiffusionTrainConfig()
+    p.add_argument("--epochs", type=int, default=defaults.epochs, help="passes over the training split (%(default)s)")
+    p.add_argument("--batch", type=int, default=defaults.batch_size, help="samples per step (%(default)s)")
+    p.add_argument("--lr", type=float, default=defaults.lr, help="Adam learning rate (%(default)s)")
+    p.add_argument("--ema", type=float, default=defaults.ema_decay, help="EMA decay, 0 = off (%(default)s)")
+    p.add_argument("--seed", type=int, default=defaults.seed)
+    p.add_argument("--save-every", type=int, default=defaults.save_every, help="epochs between checkpoints")
+    net = DiffusionConfig()
+    p.add_argument("--horizon", type=int, default=net.horizon, help="actions per sample, an action chunk")
+    p.add_argument("--execute", type=int, default=net.execute, help="actions of a chunk executed before resampling")
+    p.add_argument(
+        "--obs-noise",
+        type=float,
+        default=defaults.obs_noise,
+        help="noisy observations with clean labels: noise scale as the env's obs_noise (%(default)s = off)",
+    )
+    p.add_argument("--out", required=True, help="run folder (latest.pt, best.pt, curve.csv/png)")
+    p.add_argument("--resume", help="continue this run's checkpoint (OUT/latest.pt)")
+    p.add_argument(
+        "--other-data",
+        action="store_true",
+        help="with --resume: continue on a dataset other than the run's (refused by default: arrays digest)",
+    )
+    p.add_argument("--tensorboard", metavar="DIR", help="also write the curve as TensorBoard scalars into DIR")
+    p.add_argument("--device", default=defaults.device, help="auto (CUDA when present), cpu or cuda")
+    p.add_argument(
+        "--precision",
+        choices=["fp32", "bf16"],
+        default=defaults.precision,
+        help="bf16: autocast (GPUs, AMX CPUs)",
+    )
+    p.add_argument("--init", metavar="CKPT", help="fine-tune from this checkpoint's weights and normaliser")
+    p.add_argument("--seeds", help="train one run per seed (comma-separated) into OUT/seed_<s>/, done seeds kept")
+    add_backend(p, 1, "with --seeds: trainings in parallel processes")
+    p.add_argument("--overwrite", action="store_true", help="train into an existing non-empty --out")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_train)
