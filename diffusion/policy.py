@@ -2,7 +2,8 @@
 
 A policy of action chunks (``DiffusionConfig.horizon`` > 1) runs receding horizon: each robot
 executes ``execute`` actions of its chunk, then samples a new one (the trained value, or another
-given at run time: 1 resamples every control step).
+given at run time: 1 resamples every control step), or, with ``ensemble``, samples every step and
+executes the temporal ensemble of its overlapping chunks (diffusion/ensemble.py).
 
 Sampling uses the compiled fast path for one robot (the real-time case) and for batches of up to
 FAST_MAX_BATCH robots (their hidden layers share each weight load); the batched PyTorch samplers
@@ -18,6 +19,7 @@ import torch
 
 from biro_model.errors import ConfigError
 from diffusion import checkpoint
+from diffusion.ensemble import TemporalEnsemble
 from diffusion.fast_sampler import FastSampler
 from diffusion.model import DiffusionNet
 from diffusion.receding import RecedingHorizon
@@ -42,6 +44,7 @@ class DiffusionController:
         fast: bool = True,
         fixed_noise: bool = False,
         execute: int | None = None,
+        ensemble: float | None = None,
     ):
         self.kind, self.net, self.normalizer, self.info, _ = checkpoint.load(path)
         if execute is not None:
@@ -57,7 +60,11 @@ class DiffusionController:
         self.lower, self.upper = joint_lower, joint_upper
         self.fixed_noise = fixed_noise  # one noise draw per robot and episode: a consistent mode choice
         self._noise: torch.Tensor | None = None
-        self.chunks = RecedingHorizon(self.net.config.horizon, self.net.config.execute)
+        self.chunks: RecedingHorizon | TemporalEnsemble = (
+            RecedingHorizon(self.net.config.horizon, self.net.config.execute)
+            if ensemble is None
+            else TemporalEnsemble(self.net.config.horizon, ensemble)  # a sample every step
+        )
         self.fast: FastSampler | None = None
         if fast and isinstance(self.net, DiffusionNet) and self.schedule is not None:
             self.fast = FastSampler(self.net, self.schedule, ddim_steps=steps if sampler == "ddim" else None)

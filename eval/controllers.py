@@ -5,6 +5,7 @@ Python API (``load_controller``) both read it; adding a policy kind is one modul
 
 Specs: ``NAME[:PATH][?key=value&...]``, e.g. ``rl``, ``diffusion:runs/train/best.pt?sampler=ddim&steps=10``,
 ``diffusion:runs/chunks/best.pt?execute=1`` (a chunked policy resampling every step),
+``diffusion:runs/chunks/best.pt?ensemble=0`` (sampling every step, the mean of its overlapping chunks),
 ``mpc:best.json``, ``stand``. Every spec is checked when parsed, before any work: the name, the
 options, and that the checkpoint exists, is readable and holds the kind the name expects.
 """
@@ -169,6 +170,13 @@ def _check_diffusion(options: dict[str, str]) -> None:
     execute = options.get("execute", "1")
     if not execute.isdigit() or int(execute) < 1:
         raise ConfigError(f"controller option execute: expected an integer >= 1, found {execute!r}")
+    if "ensemble" in options:
+        try:
+            float(options["ensemble"])
+        except ValueError:
+            raise ConfigError(f"controller option ensemble: expected a number, found {options['ensemble']!r}") from None
+        if "execute" in options:
+            raise ConfigError("controller options: ensemble samples every step; give execute or ensemble, not both")
     for flag in ("deterministic", "fixed_noise"):
         if options.get(flag, "0") not in ("0", "1", "true", "false"):
             raise ConfigError(f"controller option {flag}: expected 0 or 1, found {options[flag]!r}")
@@ -195,6 +203,7 @@ def _build_diffusion(path: str | None, options: dict[str, str], seed: int) -> Co
         seed=seed,
         fixed_noise=_flag(options, "fixed_noise"),
         execute=int(options["execute"]) if "execute" in options else None,
+        ensemble=float(options["ensemble"]) if "ensemble" in options else None,
         joint_lower=np.asarray(robot.joint_lower),
         joint_upper=np.asarray(robot.joint_upper),
     )
@@ -229,7 +238,7 @@ def _build_stand(path: str | None, options: dict[str, str], seed: int) -> Contro
     return StandController()
 
 
-DIFFUSION_OPTIONS = ("sampler", "steps", "deterministic", "fixed_noise", "execute")
+DIFFUSION_OPTIONS = ("sampler", "steps", "deterministic", "fixed_noise", "execute", "ensemble")
 register("stand", ControllerKind(_build_stand, help="hold the default pose (the no-controller baseline)"))
 register("rl", ControllerKind(_build_rl, "rl", "rl", help="the PPO teacher"))
 register("mpc", ControllerKind(_build_mpc, help="the optimal-control teacher; mpc:CONFIG.json for other gains"))

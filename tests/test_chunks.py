@@ -113,3 +113,40 @@ def test_a_chunked_checkpoint_walks_through_the_cli(tmp_path, capsys):
     assert main([*args, "--out", str(out), "--json"]) == 0
     results = json.loads((out / "results.json").read_text())
     assert results["cells"][0]["episodes"] == 1
+
+
+def test_temporal_ensembling_averages_the_overlapping_chunks_of_each_robot():
+    from diffusion.ensemble import TemporalEnsemble
+
+    step = {"t": 0}
+
+    def sample(obs, robots):  # chunk sampled at step t: action i is 10 t + i, robot r adds 1000 r
+        t = step["t"]
+        return np.array([[[1000 * r + 10 * t + i] * 6 for i in range(3)] for r in robots], dtype=float)
+
+    ensemble = TemporalEnsemble(horizon=3, weight=0.0)
+    obs = np.zeros((2, 150))
+    outputs = []
+    for t in range(4):
+        step["t"] = t
+        if t == 3:
+            ensemble.reset(np.array([1]))  # robot 1 starts again: only its newest chunk counts
+        outputs.append(ensemble.act(obs, sample)[:, 0])
+    assert outputs[0].tolist() == [0, 1000]  # one chunk so far
+    assert outputs[1].tolist() == [(10 + 1) / 2, 1000 + (10 + 1) / 2]  # chunks of t=1 (action 0), t=0 (action 1)
+    assert outputs[2].tolist() == [(20 + 11 + 2) / 3, 1000 + 11]
+    assert outputs[3].tolist() == [(30 + 21 + 12) / 3, 1030]
+    older = TemporalEnsemble(horizon=3, weight=50.0)  # heavy weight on the oldest chunk
+    for t in range(3):
+        step["t"] = t
+        out = older.act(obs, sample)[:, 0]
+    assert out[0] == pytest.approx(2.0)  # the chunk of t=0, its action 2
+
+
+def test_ensemble_and_execute_are_checked_before_any_work():
+    from eval.controllers import parse_controller
+
+    with pytest.raises(ConfigError, match="give execute or ensemble"):
+        parse_controller("diffusion?ensemble=0&execute=1")
+    with pytest.raises(ConfigError, match="ensemble: expected a number"):
+        parse_controller("diffusion?ensemble=x")
