@@ -19,8 +19,10 @@ import logging
 import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
+from biro_model.atomic import atomic_path
 from biro_model.errors import ConfigError
 
 RETRIES = 2  # Ray: re-runs of a task whose worker process or node died
@@ -127,6 +129,22 @@ def _get(ray, ref, k: int):
         raise RuntimeError(f"task {k} failed on Ray: {type(cause).__name__}: {cause}") from cause
     except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError) as error:
         raise RuntimeError(f"task {k} failed on Ray after {RETRIES} retries: {error}") from error
+
+
+def materialise(name: str, data: bytes) -> Path:
+    """A file sent by value (a checkpoint, a dataset) as a path on this machine: one copy per content
+    under the temporary folder (``birodiff-by-value/<sha256>/<name>``), written aside and renamed,
+    so the workers of one machine share it and a repeated job adds nothing."""
+    import hashlib
+    import tempfile
+
+    digest = hashlib.sha256(data).hexdigest()
+    path = Path(tempfile.gettempdir()) / "birodiff-by-value" / digest[:32] / name
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path) as tmp:
+            tmp.write_bytes(data)
+    return path
 
 
 def cpu_count() -> int:

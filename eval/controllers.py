@@ -120,7 +120,7 @@ def parse_controller(spec: str, seed: int = 0) -> tuple[str, Callable[[], Contro
 class ByValue:
     """A controller factory that carries its checkpoint (or config) file's bytes, for workers that do
     not share this machine's filesystem (Ray): called in a worker, it writes the bytes once per
-    process into a temporary folder of its own (named by their sha256) and builds from there."""
+    machine (``biro_model.parallel.materialise``) and builds from there."""
 
     def __init__(self, make: Callable[..., Controller]):
         self.make = make
@@ -130,24 +130,10 @@ class ByValue:
     def __call__(self, *args) -> Controller:
         if self.file is None or not isinstance(self.make, partial):
             return self.make(*args)
-        local = _materialise(*self.file)
+        from biro_model.parallel import materialise
+
+        local = materialise(*self.file)
         return self.make.func(str(local), *self.make.args[1:], *args, **self.make.keywords)
-
-
-_MATERIALISED: dict[str, Path] = {}
-
-
-def _materialise(name: str, data: bytes) -> Path:
-    import hashlib
-    import tempfile
-
-    digest = hashlib.sha256(data).hexdigest()
-    if digest not in _MATERIALISED:
-        folder = Path(tempfile.mkdtemp(prefix="birodiff-by-value-")) / digest[:16]
-        folder.mkdir()
-        (folder / name).write_bytes(data)
-        _MATERIALISED[digest] = folder / name
-    return _MATERIALISED[digest]
 
 
 def by_value(make: Callable[..., Controller]) -> Callable[..., Controller]:

@@ -12,7 +12,6 @@ backend as ``birodiff eval`` would.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import tempfile
@@ -23,7 +22,7 @@ import numpy as np
 
 from biro_model.atomic import write_bytes, write_json, write_text
 from biro_model.errors import ConfigError
-from biro_model.parallel import Backend, run_tasks
+from biro_model.parallel import Backend, materialise, run_tasks
 from diffusion.config import DiffusionConfig, TrainConfig
 from eval.evaluate import EvalConfig, evaluate
 
@@ -48,23 +47,11 @@ class _TrainSeed:
 
         if self.threads:
             torch.set_num_threads(self.threads)
-        data = self.data if isinstance(self.data, str) else _materialise(*self.data)
+        data = self.data if isinstance(self.data, str) else str(materialise(*self.data))
         with tempfile.TemporaryDirectory() as folder:
             summary = train(data, folder, replace(self.train, seed=seed), self.kind, self.model, progress=False)
             files = {name: (Path(folder) / name).read_bytes() for name in RUN_FILES if (Path(folder) / name).exists()}
         return {"seed": seed, "summary": summary, "files": files}
-
-
-_DATA: dict[str, str] = {}
-
-
-def _materialise(name: str, data: bytes) -> str:
-    digest = hashlib.sha256(data).hexdigest()
-    if digest not in _DATA:
-        folder = Path(tempfile.mkdtemp(prefix="birodiff-seed-study-"))
-        (folder / name).write_bytes(data)
-        _DATA[digest] = str(folder / name)
-    return _DATA[digest]
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:

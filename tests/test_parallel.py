@@ -81,6 +81,9 @@ def test_a_checkpoint_travels_by_value(tmp_path):
     copy.unlink()  # the worker's machine has no such file
     controller = factory()
     assert isinstance(controller, DiffusionController)
+    assert "birodiff-by-value" in controller.name  # built from this machine's one copy of the bytes
+    again = ByValue(parse_controller("diffusion", 0)[1])()
+    assert again.name == controller.name  # the same content: the same copy, nothing added
     obs = np.zeros((1, 150))
     reference = parse_controller("diffusion", 0)[1]()
     np.testing.assert_array_equal(controller.act(obs), reference.act(obs))
