@@ -16,7 +16,6 @@ travel inside ``fn`` or the task (see ``eval.controllers.by_value`` for checkpoi
 from __future__ import annotations
 
 import logging
-import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -145,7 +144,3 @@ def materialise(name: str, data: bytes) -> Path:
         with atomic_path(path) as tmp:
             tmp.write_bytes(data)
     return path
-
-
-def cpu_count() -> int:
-    return os.cpu_count() or 1

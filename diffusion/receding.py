@@ -38,16 +38,16 @@ class RecedingHorizon:
         n = len(observations)
         if self.horizon == 1:
             return sample(observations, np.arange(n))[:, 0]
-        if self._plan is None or len(self._plan) != n:
-            self._plan = np.zeros((n, self.horizon, 0))
-            self._left = np.zeros(n, dtype=np.int64)
+        if len(self._left) != n:  # a new batch of robots: every one samples now
+            self._plan, self._left = None, np.zeros(n, dtype=np.int64)
         due = np.flatnonzero(self._left == 0)
         if len(due):
             chunks = sample(observations[due], due)
-            if self._plan.shape[2] != chunks.shape[2]:
-                self._plan = np.zeros((n, self.horizon, chunks.shape[2]))
+            if self._plan is None:
+                self._plan = np.zeros((n, *chunks.shape[1:]))
             self._plan[due] = chunks
             self._left[due] = self.execute
+        assert self._plan is not None
         step = self.execute - self._left  # (N,) the index of each robot's next action in its chunk
         self._left -= 1
         return self._plan[np.arange(n), step]

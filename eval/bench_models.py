@@ -135,7 +135,7 @@ def _onnx_costs(net, obs: torch.Tensor, noise: torch.Tensor, seconds: float) -> 
 def bench_train(seconds: float = 5.0, seed: int = 0, epochs: int = 6, device: str = "cpu") -> dict:
     """Training samples/s at batch 4000, fp32 and bf16 autocast side by side, the fraction of this
     device's dense-matmul FLOP rate, and the final validation loss of a short training in each."""
-    from biro_model.devices import resolve_device
+    from biro_model.devices import autocast, cpu_has_bf16, resolve_device
     from diffusion.config import DiffusionConfig
     from diffusion.model import DiffusionNet
     from diffusion.train import NoiseLoss, keep_freed_memory, make_optimizer
@@ -148,7 +148,7 @@ def bench_train(seconds: float = 5.0, seed: int = 0, epochs: int = 6, device: st
     loss_fn = NoiseLoss(cfg)
     obs, act = torch.randn(batch, cfg.obs_dim), torch.rand(batch, cfg.action_dim) * 2 - 1
     obs, act = obs.to(where), act.to(where)
-    bf16 = where.type == "cuda" or _bf16_available()
+    bf16 = where.type == "cuda" or cpu_has_bf16()
 
     def stepper(precision: str):
         torch.manual_seed(seed)
@@ -156,7 +156,7 @@ def bench_train(seconds: float = 5.0, seed: int = 0, epochs: int = 6, device: st
         optimizer = make_optimizer(net, 1e-4)
 
         def step():
-            with torch.autocast(where.type, dtype=torch.bfloat16, enabled=precision == "bf16"):
+            with autocast(precision, where):
                 loss = loss_fn(net, obs, act)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
@@ -210,12 +210,6 @@ def bench_train(seconds: float = 5.0, seed: int = 0, epochs: int = 6, device: st
     if bf16:
         out |= _bf16_comparison(batch / float(np.median(bf16_times)), batch / step_s, seed, epochs, str(where))
     return out
-
-
-def _bf16_available() -> bool:
-    from biro_model.devices import cpu_has_bf16
-
-    return cpu_has_bf16()
 
 
 def _bf16_comparison(bf16_rate: float, fp32_rate: float, seed: int, epochs: int, device: str = "cpu") -> dict:

@@ -177,7 +177,6 @@ class _Tasks:
         if video_dir is None or not self.videos_by_value:
             return _cell_task(name, make, terrain, speed, config, video_dir, video_format)
         import tempfile
-        from pathlib import Path
 
         with tempfile.TemporaryDirectory() as local:
             episodes = _cell_task(name, make, terrain, speed, config, local, video_format)

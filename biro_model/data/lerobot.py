@@ -114,7 +114,6 @@ def export_lerobot(source: str | Path, out: str | Path, overwrite: bool = False)
         meta = reader.metadata
         episodes = reader.episodes()
         steps = {name: reader.read(name) for name in STEP_FIELDS}
-        table = {name: reader._column(name) for name in EPISODE_FIELDS}
     if not episodes:
         raise DatasetError(f"{source}: no episodes to export")
     fps = float(meta["control_hz"])
@@ -181,8 +180,7 @@ def export_lerobot(source: str | Path, out: str | Path, overwrite: bool = False)
             "splits": {"train": f"0:{len(episodes)}"},
         }
         (root / "meta/info.json").write_text(json_text(info) + "\n")
-        episode_table = {name: [v.decode() if isinstance(v, bytes) else v for v in table[name].tolist()]
-                         for name in EPISODE_FIELDS}  # fmt: skip
+        episode_table = {name: [getattr(e, name) for e in episodes] for name in EPISODE_FIELDS}
         own = {"metadata": meta, "episodes": episode_table, "features": FEATURES}
         (root / "meta/birodiff.json").write_text(json_text(own) + "\n")
     return {"output": str(out), "episodes": len(episodes), "frames": len(order), "tasks": len(tasks),

@@ -9,11 +9,9 @@ from eval.cli.common import fresh_output
 
 
 def _export(args) -> int:
-    from eval.controllers import resolve
     from eval.export import export_policy
 
-    resolve(args.controller)  # a bad spec or checkpoint fails before any work
-    fresh_output(args.output, args.overwrite)
+    fresh_output(args.output, args.overwrite)  # the spec and checkpoint are checked first thing after
     meta = export_policy(args.controller, args.output)
     summary = {"output": str(args.output), "controller": args.controller, **meta["policy"]}
     if args.json:
