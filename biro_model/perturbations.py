@@ -58,6 +58,28 @@ class Perturbations:
             return int(self.delay[0]), int(self.delay[1])
         return int(self.delay), int(self.delay)
 
+    def scaled(self, strength: float, nominal_friction: float) -> Perturbations:
+        """These perturbations at ``strength`` in [0, 1]: 0 = none of them (friction at its nominal
+        value, no mass change, no kick, no noise, no delay), 1 = these; linear between (ranges shrink
+        toward the nominal value, delay bounds are rounded). A randomisation curriculum's step."""
+        if not 0.0 <= strength <= 1.0:
+            raise ConfigError(f"Perturbations.scaled: expected a strength in [0, 1], found {strength}")
+
+        def toward(value: tuple[float, float] | None, nominal: float) -> tuple[float, float] | None:
+            if value is None:
+                return None
+            return (nominal + strength * (value[0] - nominal), nominal + strength * (value[1] - nominal))
+
+        lo, hi = self.delay_bounds()
+        return replace(
+            self,
+            friction=toward(self.friction, nominal_friction),
+            mass=toward(self.mass, 0.0),
+            push=self.push * strength,
+            obs_noise=self.obs_noise * strength,
+            delay=(round(lo * strength), round(hi * strength)),
+        )
+
     def noise_std(self) -> np.ndarray:
         """(30,) uniform noise half-width per state entry."""
         std = np.zeros(STATE_DIM)

@@ -88,6 +88,9 @@ class BatchWalkEnv:
         self.joint_upper = np.asarray(config.robot.joint_upper)
         self.terrain_geoms = np.array([g for g in range(model.ngeom) if model.geom(g).name.startswith("terrain")])
         self.base_mass = float(model.body_mass[index.base_body])
+        # The perturbations in force: the config's, or a fraction of them (set_perturbation_strength).
+        # Buffers (the delay FIFO, the clean history) are sized for the config's.
+        self.perturb = config.perturb
         self.noise_std = config.perturb.noise_std()
         self.min_gravity_z = -np.cos(np.radians(config.fall_tilt_deg))
 
@@ -97,9 +100,9 @@ class BatchWalkEnv:
         self.prev_action = np.tile(self.default_joint_pos, (n, 1))
         # Action delay FIFO (N, max_delay + 1, 6): the newest action last; robot i executes the one
         # delay[i] control steps old.
-        self.delay_bounds = config.perturb.delay_bounds()
-        self.pending = np.tile(self.default_joint_pos, (n, self.delay_bounds[1] + 1, 1))
-        self.delay = np.full(n, self.delay_bounds[1])
+        self.max_delay = config.perturb.delay_bounds()[1]
+        self.pending = np.tile(self.default_joint_pos, (n, self.max_delay + 1, 1))
+        self.delay = np.full(n, self.max_delay)
         self.episode_step = np.zeros(n, dtype=int)
         self.next_push = np.zeros(n)
         self.history = ObservationHistory(n)
@@ -118,7 +121,7 @@ class BatchWalkEnv:
         return self.history.observations()
 
     def _reset(self, ids: np.ndarray) -> None:
-        cfg, perturb = self.config, self.config.perturb
+        cfg, perturb = self.config, self.perturb
         noise = cfg.reset_joint_noise
         joints = np.stack([self.rngs[i].uniform(-noise, noise, ACTION_DIM) for i in ids]) + self.default_joint_pos
         if perturb.friction is not None:
@@ -127,9 +130,11 @@ class BatchWalkEnv:
         if perturb.mass is not None:
             mass = self.base_mass + np.array([self.rngs[i].uniform(*perturb.mass) for i in ids])
             self.physics.set_mass(ids, self.index.base_body, mass)
-        lo, hi = self.delay_bounds
+        lo, hi = self.perturb.delay_bounds()
         if lo < hi:
             self.delay[ids] = [self.rngs[i].integers(lo, hi + 1) for i in ids]
+        else:
+            self.delay[ids] = hi
         self.next_push[ids] = perturb.push_every
         qpos = np.tile(self.scene.default_qpos, (len(ids), 1))
         qpos[:, self.index.qpos_joints] = np.clip(joints, self.joint_lower, self.joint_upper)
@@ -162,7 +167,7 @@ class BatchWalkEnv:
         # Action delay: execute the action of `delay` control steps ago.
         self.pending = np.concatenate([self.pending[:, 1:], actions[:, None]], axis=1)
         all_ids = np.arange(self.num_envs)
-        self.physics.ctrl[:, self.index.actuators] = self.pending[all_ids, self.delay_bounds[1] - self.delay]
+        self.physics.ctrl[:, self.index.actuators] = self.pending[all_ids, self.max_delay - self.delay]
         self._push()
         self.physics.step(self.decimation)
         self.prev_action[:] = actions
@@ -186,7 +191,7 @@ class BatchWalkEnv:
         return self.history.observations(), terminated, truncated, info
 
     def _push(self) -> None:
-        perturb = self.config.perturb
+        perturb = self.perturb
         if perturb.push <= 0:
             return
         time = self.episode_step * self.control_dt
@@ -207,7 +212,7 @@ class BatchWalkEnv:
 
     def _observe(self, ids: np.ndarray, states: np.ndarray) -> np.ndarray:
         """The states the controller sees: with observation noise when it is on."""
-        if self.config.perturb.obs_noise <= 0:
+        if self.perturb.obs_noise <= 0:
             return states
         noise = np.stack([self.rngs[i].uniform(-1.0, 1.0, states.shape[1]) for i in ids])
         return states + noise * self.noise_std
@@ -220,6 +225,13 @@ class BatchWalkEnv:
         cause[self.states[:, STATE_SLICES["projected_grav"]][:, 2] > self.min_gravity_z] = 2  # gravity z
         cause[info["body_contact"]] = 3
         return cause
+
+    def set_perturbation_strength(self, strength: float) -> None:
+        """Put a fraction in [0, 1] of the config's perturbations in force (a randomisation
+        curriculum): kicks and observation noise from the next step, friction, mass and delay from
+        each robot's next reset."""
+        self.perturb = self.config.perturb.scaled(strength, self.config.robot.contact.friction)
+        self.noise_std = self.perturb.noise_std()
 
     # ---- queries -----------------------------------------------------------------------------
     def clean_observations(self) -> np.ndarray:

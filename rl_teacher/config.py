@@ -97,11 +97,25 @@ class RLEnvConfig:
     action_clip: float = 6.0
     control_hz: float = 50.0
     perturb: Perturbations = field(default_factory=lambda: TEACHER_RANDOMISATION)
+    # A randomisation curriculum: the perturbations grow linearly from none to ``perturb`` over the
+    # first ``randomisation_ramp`` PPO iterations (0: in full from the first), so the gait is learnt
+    # before it is made robust (docs/2026-12-17-teacher-curriculum.md).
+    randomisation_ramp: int = 500
     commands: CommandRanges = field(default_factory=CommandRanges)
     rewards: RewardScales = field(default_factory=RewardScales)
     reward_params: RewardParams = field(default_factory=RewardParams)
 
+    def randomisation_strength(self, iteration: int) -> float:
+        """The share in [0, 1] of ``perturb`` in force during PPO iteration ``iteration`` (from 0)."""
+        if self.randomisation_ramp <= 0:
+            return 1.0
+        return min(1.0, iteration / self.randomisation_ramp)
+
     def __post_init__(self) -> None:
+        if self.randomisation_ramp < 0:
+            raise ConfigError(
+                f"RLEnvConfig.randomisation_ramp: expected >= 0 iterations, found {self.randomisation_ramp}"
+            )
         if self.num_envs < len(self.terrains):
             raise ConfigError(f"RLEnvConfig.num_envs: expected >= {len(self.terrains)} (one per terrain)")
         if abs(sum(w for _, w in self.terrains) - 1.0) > 1e-6:

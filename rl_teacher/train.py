@@ -120,6 +120,8 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
     steps = config.ppo.num_steps_per_env
     for it in bar:
         t0 = time.time()
+        strength = config.env.randomisation_strength(it)
+        env.set_randomisation_strength(strength)
         obs, reward, logs = _collect(alg, env, obs, steps)
         t1 = time.time()
         losses = alg.update()
@@ -133,6 +135,7 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
             "reward_per_step": reward,
             "learning_rate": float(alg.learning_rate),
             "action_std": float(alg.actor.output_std.detach().mean()),
+            "randomisation_strength": strength,
             **{f"loss_{k}": float(v) for k, v in losses.items()},
             **{k.strip("/").replace("/", "_"): float(np.mean(v)) for k, v in logs.items()},
         }

@@ -220,5 +220,10 @@ class BoltVecEnv(VecEnv):
             extras,
         )
 
+    def set_randomisation_strength(self, strength: float) -> None:
+        """Put a share in [0, 1] of the configured randomisation in force on every robot."""
+        for group in self.groups:
+            group.set_perturbation_strength(strength)
+
     def with_config(self, **changes) -> RLEnvConfig:
         return replace(self.cfg, **changes)

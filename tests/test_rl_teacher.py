@@ -237,3 +237,20 @@ def test_teacher_randomisation_is_bolts_field_recipe():
     assert perturb.mass == pytest.approx((-0.123, 0.123))  # +-20% of the 0.614 kg base
     terrains = {spec.split(":")[0] for spec, _ in RLEnvConfig().terrains}
     assert terrains == {"flat", "slope"}  # rough, steps and discrete terrain stay unseen
+
+
+def test_randomisation_ramps_in_over_the_configured_iterations(tmp_path):
+    from biro_model.errors import ConfigError
+    from rl_teacher.config import PPOConfig
+    from rl_teacher.train import TrainConfig, train
+
+    assert RLEnvConfig(randomisation_ramp=0).randomisation_strength(0) == 1.0
+    ramp = RLEnvConfig(randomisation_ramp=4)
+    assert [ramp.randomisation_strength(i) for i in (0, 1, 4, 9)] == [0.0, 0.25, 1.0, 1.0]
+    with pytest.raises(ConfigError, match="randomisation_ramp"):
+        RLEnvConfig(randomisation_ramp=-1)
+    env = RLEnvConfig(num_envs=8, randomisation_ramp=2)
+    ppo = PPOConfig(actor_hidden=(16,), critic_hidden=(16,), num_steps_per_env=4)
+    train(TrainConfig(iterations=3, out_dir=str(tmp_path), save_every=1, env=env, ppo=ppo), progress=False)
+    with (tmp_path / "curve.csv").open() as f:
+        assert [float(r["randomisation_strength"]) for r in csv.DictReader(f)] == [0.0, 0.5, 1.0]

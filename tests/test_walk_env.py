@@ -105,3 +105,37 @@ def test_action_delay_range_draws_each_robots_delay_per_episode():
         np.testing.assert_allclose(executed[i], targets[2 - delay])  # the action `delay` steps old
     with pytest.raises(ConfigError, match="delay"):
         parse_perturbations("delay=2:1")
+
+
+def test_perturbations_scale_toward_none():
+    perturb = parse_perturbations("friction=0.4:1.5,mass=-0.1:0.2,push=0.5,push_every=7,obs_noise=1,delay=0:2")
+    assert perturb.scaled(1.0, nominal_friction=1.0) == perturb
+    half = perturb.scaled(0.5, nominal_friction=1.0)
+    assert half.friction == pytest.approx((0.7, 1.25)) and half.mass == pytest.approx((-0.05, 0.1))
+    assert (half.push, half.push_every, half.obs_noise, half.delay_bounds()) == (0.25, 7.0, 0.5, (0, 1))
+    none = perturb.scaled(0.0, nominal_friction=1.0)
+    assert none.friction == (1.0, 1.0) and none.mass == (0.0, 0.0) and none.delay_bounds() == (0, 0)
+    with pytest.raises(ConfigError, match="strength"):
+        perturb.scaled(1.5, nominal_friction=1.0)
+
+
+def test_perturbation_strength_zero_walks_as_the_clean_env_and_one_restores_them():
+    from rl_teacher.config import TEACHER_RANDOMISATION
+
+    clean = BatchWalkEnv(WalkConfig(terrain="slope:deg=5.7"), num_envs=3, seed=4)
+    ramped = BatchWalkEnv(WalkConfig(terrain="slope:deg=5.7", perturb=TEACHER_RANDOMISATION), num_envs=3, seed=4)
+    ramped.set_perturbation_strength(0.0)
+    obs_clean, obs_ramped = clean.reset(), ramped.reset()
+    np.testing.assert_array_equal(obs_clean, obs_ramped)
+    assert ramped.delay.tolist() == [0, 0, 0]
+    targets = np.tile(clean.default_joint_pos, (3, 1))
+    for _ in range(20):  # 0.4 s standing, before the robots sag and fall (no reset in between)
+        obs_clean, fell, *_ = clean.step(targets)
+        obs_ramped, *_ = ramped.step(targets)
+        assert not fell.any()
+    np.testing.assert_array_equal(obs_clean, obs_ramped)
+    ramped.set_perturbation_strength(1.0)
+    obs_noisy, *_ = ramped.step(targets)
+    assert not np.allclose(obs_noisy, ramped.clean_observations())  # the noise is back at once
+    ramped.reset()
+    assert set(ramped.delay.tolist()) <= {0, 1, 2}

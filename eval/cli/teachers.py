@@ -16,7 +16,7 @@ def _rl_train(args) -> int:
     from rl_teacher.train import TrainConfig, train
 
     resolve_device(args.device)  # a missing GPU fails before any work
-    env = replace(RLEnvConfig(), num_envs=args.envs)
+    env = replace(RLEnvConfig(), num_envs=args.envs, randomisation_ramp=args.randomisation_ramp)
     if args.terrain:
         env = replace(env, terrains=spec_values(args.terrain))
     env = replace(
@@ -98,6 +98,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="SPEC@WEIGHT",
         help="a training terrain and its share of the robots (repeat; shares sum to 1); "
         "default: flat and 5.7/10.2/14 deg slopes",
+    )
+    p.add_argument(
+        "--randomisation-ramp",
+        type=int,
+        default=rl.env.randomisation_ramp,
+        metavar="N",
+        help="PPO iterations over which the domain randomisation grows from none to full "
+        "(%(default)s; 0: full from the start)",
     )
     p.add_argument("--reward", default="", help="reward scales to set, e.g. feet_clearance=-2 (rl_teacher/config.py)")
     p.add_argument("--reward-param", default="", help="reward parameters, e.g. foot_clearance_target=0.08")
