@@ -39,11 +39,12 @@ test-fast: $(STAMP)
 	$(BIN)/pytest -m "not slow and not closed_loop"
 
 # The RL teacher from random weights under the current code: rl-train's defaults (flat ground and
-# 5.7/10.2/14 deg slopes, Bolt's field randomisation, 1100 PPO iterations of 1024 robots; about
-# 40 min on 2 cores), packed as a shipped folder with the command that rebuilds it. The final
-# checkpoint is the result: none is chosen, so nothing unseen (rough, steps, discrete) enters a choice.
-# It is packed into TEACHER_OUT (runs/teacher_shipped), not over checkpoints/rl: measured on
-# 2026-12-16 it is weaker on rough ground than the shipped teacher (docs/2026-12-16-teacher-and-dagger.md);
+# 5.7/10.2/14 deg slopes, Bolt's field randomisation grown in over the first 500 of 1100 PPO
+# iterations of 1024 robots; 80 min on the 2-core AMD EPYC of 2026-12-17), packed as a shipped folder
+# with the command that rebuilds it. The final checkpoint is the result: none is chosen, so nothing
+# unseen (rough, steps, discrete) enters a choice. It is packed into TEACHER_OUT (runs/teacher_shipped),
+# not over checkpoints/rl: measured on 2026-12-17 it walks as well as the shipped teacher, but the
+# student of its demos walks far worse than the shipped student (docs/2026-12-17-teacher-curriculum.md);
 # `make teacher TEACHER_OUT=checkpoints/rl` replaces the shipped one.
 TEACHER_RUN ?= runs/teacher
 TEACHER_OUT ?= runs/teacher_shipped

@@ -8,6 +8,7 @@ and slower, and refused). Checkpoints are read onto the CPU (``map_location``) w
 
 from __future__ import annotations
 
+import platform
 from pathlib import Path
 
 from biro_model.errors import ConfigError
@@ -30,12 +31,24 @@ def resolve_device(name: str):
     return torch.device(name)
 
 
+def _cpuinfo() -> str:
+    try:
+        return Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return ""
+
+
+def cpu_model() -> str:
+    """The CPU's model name (Linux: /proc/cpuinfo's first ``model name``), else the platform's."""
+    for line in _cpuinfo().splitlines():
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return platform.processor() or "unknown model"
+
+
 def cpu_has_bf16() -> bool:
     """Whether this CPU has native bfloat16 matrix instructions (Linux: AMX or AVX512-BF16 flags)."""
-    try:
-        flags = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return False
+    flags = _cpuinfo()
     return any(flag in flags for flag in ("amx_bf16", "avx512_bf16"))
 
 

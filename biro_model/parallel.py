@@ -15,7 +15,9 @@ travel inside ``fn`` or the task (see ``eval.controllers.by_value`` for checkpoi
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -66,6 +68,24 @@ def _call_indexed(args):
     return k, fn(task)
 
 
+@contextlib.contextmanager
+def _single_threaded_children():
+    """Spawned workers start with one BLAS/OpenMP thread each, as Ray's one-CPU tasks do: the workers
+    fill the cores, and numpy's matrix products then sum in the same order on both backends (with
+    two OpenBLAS threads a product differs in the last bits, and a closed-loop episode with it)."""
+    names = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+    before = {name: os.environ.get(name) for name in names}
+    os.environ.update(dict.fromkeys(names, "1"))
+    try:
+        yield
+    finally:
+        for name, value in before.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
 def run_tasks(
     fn: Callable,
     tasks: Sequence,
@@ -81,7 +101,9 @@ def run_tasks(
         import multiprocessing
 
         context = multiprocessing.get_context(backend.start_method)
-        with context.Pool(min(backend.workers, len(tasks)), initializer) as pool:
+        with _single_threaded_children():  # the environment the workers start with, then the driver's again
+            pool = context.Pool(min(backend.workers, len(tasks)), initializer)
+        with pool:
             jobs = [(fn, k, task) for k, task in enumerate(tasks)]
             yield from (pool.imap if ordered else pool.imap_unordered)(_call_indexed, jobs)
     else:

@@ -22,6 +22,7 @@ from pathlib import Path
 import torch
 
 from biro_model.atomic import atomic_path, write_json
+from biro_model.devices import cpu_model
 from biro_model.errors import ConfigError
 from biro_model.provenance import code_revision
 from biro_model.shipped import portable_path, portable_record
@@ -40,7 +41,7 @@ def _copy_curve(run_dir: Path, out: Path) -> None:
 
 def machine() -> str:
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU"
-    return f"{os.cpu_count()}-core {platform.machine()} CPU ({platform.processor() or 'unknown model'}), {gpu}"
+    return f"{os.cpu_count()}-core {platform.machine()} CPU ({cpu_model()}), {gpu}"
 
 
 def evaluation_cells(results_path: str | Path, controller: str) -> dict:

@@ -31,7 +31,7 @@ from rl_teacher.vec_env import BoltVecEnv
 
 @dataclass
 class TrainConfig:
-    iterations: int = 1100  # make teacher: about 40 min on 2 cores
+    iterations: int = 1100  # make teacher: 80 min on a 2-core AMD EPYC (docs/2026-12-17-teacher-curriculum.md)
     seed: int = 0
     out_dir: str = "runs/rl"
     tensorboard: str | None = None  # a folder for TensorBoard scalars of every curve row (off: None)

@@ -140,7 +140,7 @@ def test_two_iteration_training_smoke(tmp_path):
     from rl_teacher.train import TrainConfig, train
 
     ppo = replace(PPOConfig(), num_steps_per_env=8, actor_hidden=(32, 32), critic_hidden=(32, 32))
-    env = replace(SMALL, num_envs=16)
+    env = replace(SMALL, num_envs=16, randomisation_ramp=1)  # iteration 0 without, 1 with the randomisation
     board = tmp_path / "tensorboard"
     config = TrainConfig(iterations=2, out_dir=str(tmp_path), save_every=1, env=env, ppo=ppo, tensorboard=str(board))
     summary = train(config, progress=False)
@@ -220,7 +220,7 @@ def test_same_seed_gives_the_same_teacher(tmp_path):
     from rl_teacher.train import TrainConfig, train
 
     ppo = replace(PPOConfig(), num_steps_per_env=8, actor_hidden=(32, 32), critic_hidden=(32, 32))
-    env = replace(SMALL, num_envs=16)
+    env = replace(SMALL, num_envs=16, randomisation_ramp=1)  # iteration 0 without, 1 with the randomisation
     states = []
     for name in ("a", "b"):
         train(TrainConfig(iterations=2, out_dir=str(tmp_path / name), save_every=1, env=env, ppo=ppo), progress=False)
