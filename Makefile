@@ -43,8 +43,9 @@ test-fast: $(STAMP)
 # iterations of 1024 robots; 80 min on the 2-core AMD EPYC of 2026-12-17), packed as a shipped folder
 # with the command that rebuilds it. The final checkpoint is the result: none is chosen, so nothing
 # unseen (rough, steps, discrete) enters a choice. It is packed into TEACHER_OUT (runs/teacher_shipped),
-# not over checkpoints/rl: measured on 2026-12-17 it walks as well as the shipped teacher, but the
-# student of its demos walks far worse than the shipped student (docs/2026-12-17-teacher-curriculum.md);
+# not over checkpoints/rl: measured on 2026-12-17 it walks every cell the shipped teacher walks (better
+# on rough ground and discrete blocks, worse on rough slopes at 1 m/s), but the student of its demos
+# walks far worse than the shipped student (docs/2026-12-17-teacher-curriculum.md);
 # `make teacher TEACHER_OUT=checkpoints/rl` replaces the shipped one.
 TEACHER_RUN ?= runs/teacher
 TEACHER_OUT ?= runs/teacher_shipped

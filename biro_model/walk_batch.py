@@ -130,7 +130,7 @@ class BatchWalkEnv:
         if perturb.mass is not None:
             mass = self.base_mass + np.array([self.rngs[i].uniform(*perturb.mass) for i in ids])
             self.physics.set_mass(ids, self.index.base_body, mass)
-        lo, hi = self.perturb.delay_bounds()
+        lo, hi = perturb.delay_bounds()
         if lo < hi:
             self.delay[ids] = [self.rngs[i].integers(lo, hi + 1) for i in ids]
         else:

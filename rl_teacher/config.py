@@ -107,7 +107,7 @@ class RLEnvConfig:
 
     def randomisation_strength(self, iteration: int) -> float:
         """The share in [0, 1] of ``perturb`` in force during PPO iteration ``iteration`` (from 0)."""
-        if self.randomisation_ramp <= 0:
+        if self.randomisation_ramp == 0:
             return 1.0
         return min(1.0, iteration / self.randomisation_ramp)
 
