@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import json
+import os
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -132,6 +133,9 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
             "wall_s": round(wall_before + time.time() - t_start, 2),
             "collect_s": round(t1 - t0, 3),
             "update_s": round(t2 - t1, 3),
+            # the machine's 1-min load average: above its core count, another job shared the cores
+            # and the timings of this iteration are not the training's own
+            "load_avg": round(os.getloadavg()[0], 2),
             "reward_per_step": reward,
             "learning_rate": float(alg.learning_rate),
             "action_std": float(alg.actor.output_std.detach().mean()),

@@ -147,6 +147,7 @@ def test_two_iteration_training_smoke(tmp_path):
     assert summary["iterations"] == 2 and (tmp_path / "latest.pt").exists() and (tmp_path / "curve.png").exists()
     state = torch.load(tmp_path / "latest.pt", weights_only=True)
     assert state["iteration"] == 1
+    assert summary["final"]["load_avg"] >= 0.0  # each row says whether another job shared the cores
     resumed = train(replace(config, iterations=3, resume=str(tmp_path / "latest.pt")), progress=False)
     assert resumed["final"]["iteration"] == 2
     # TensorBoard has the losses and every reward term per iteration, the resumed run's after the first's.
