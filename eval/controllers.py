@@ -52,6 +52,9 @@ class ControllerKind:
     help: str = ""
     check: Callable[[dict[str, str]], None] | None = None  # refuses bad option values before any work
     check_file: Callable[[str], None] | None = None  # refuses a file it cannot run (kinds without a checkpoint)
+    # Its action is a function of the observation alone (False: it keeps a state of its own episode,
+    # so it cannot label or be scored on steps it did not walk itself)
+    observation_only: bool = True
 
 
 REGISTRY: dict[str, ControllerKind] = {}
@@ -227,7 +230,12 @@ def _build_stand(path: str | None, options: dict[str, str], seed: int) -> Contro
 DIFFUSION_OPTIONS = ("sampler", "steps", "deterministic", "fixed_noise", "execute", "ensemble")
 register("stand", ControllerKind(_build_stand, help="hold the default pose (the no-controller baseline)"))
 register("rl", ControllerKind(_build_rl, "rl", "rl", help="the PPO teacher"))
-register("mpc", ControllerKind(_build_mpc, help="the optimal-control teacher; mpc:CONFIG.json for other gains"))
+register(
+    "mpc",
+    ControllerKind(
+        _build_mpc, help="the optimal-control teacher; mpc:CONFIG.json for other gains", observation_only=False
+    ),
+)
 _ONNX_HELP = "a policy exported by `birodiff export` (onnx:FILE), run by onnxruntime"
 register("onnx", ControllerKind(_build_onnx, help=_ONNX_HELP, check_file=_check_onnx_file))
 for _name, _default, _text in (

@@ -1,4 +1,4 @@
-"""Closed-loop evaluation: eval, report, robustness."""
+"""Evaluation: eval, report, robustness (closed loop) and fit-report (open loop, on a dataset's labels)."""
 
 from __future__ import annotations
 
@@ -87,6 +87,28 @@ def _robustness(args) -> int:
     return 0
 
 
+def _fit_report(args) -> int:
+    from pathlib import Path
+
+    from biro_model.atomic import write_json, write_text
+    from eval.imitation import ImitationConfig, imitation_report, table_markdown
+
+    config = ImitationConfig(
+        episodes_per_cell=args.episodes, start_s=args.start_s, worst=args.worst, seed=args.seed
+    )  # checked before any work
+    if args.out:
+        fresh_output(args.out, args.overwrite)
+    report = imitation_report(args.controller, args.data, config)
+    report["command"] = "birodiff " + " ".join(sys.argv[1:])
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        write_json(out / "fit.json", report)
+        write_text(out / "fit.md", table_markdown(report))
+    print(json_text(report, indent=2) if args.json else table_markdown(report), end="" if not args.json else "\n")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("eval", help="closed-loop evaluation of controllers on terrains and speeds")
     p.add_argument(
@@ -149,3 +171,32 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="results folder (results.json, table.md, plots)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_robustness)
+
+    from eval.imitation import ImitationConfig
+
+    ic = ImitationConfig()
+    p = sub.add_parser(
+        "fit-report",
+        help="open-loop action error of a policy on a dataset's labels, per source, cell, joint and episode phase",
+    )
+    p.add_argument(
+        "--controller",
+        required=True,
+        help="a controller that reads the observation alone: diffusion[:CKPT], bc, rl[:CKPT], onnx:FILE, stand",
+    )
+    p.add_argument("--data", required=True, help="the demo dataset (.h5) whose labels it is scored on")
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=ic.episodes_per_cell,
+        help="episodes per (source, terrain, speed) cell, drawn with --seed (0: all)",
+    )
+    p.add_argument(
+        "--start-s", type=float, default=ic.start_s, help="the start phase: the first seconds of an episode from rest"
+    )
+    p.add_argument("--worst", type=int, default=ic.worst, help="worst steps listed")
+    p.add_argument("--seed", type=int, default=ic.seed)
+    p.add_argument("--out", help="also write fit.json and fit.md into this folder")
+    p.add_argument("--overwrite", action="store_true", help="write into an existing non-empty --out")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_fit_report)
