@@ -128,3 +128,17 @@ def test_first_swing_must_be_a_foot():
 
     with pytest.raises(ConfigError, match="first_swing"):
         MPCConfig(first_swing="both")
+
+
+def test_mpc_demos_first_swing_flag_sets_the_recorded_start_foot(tmp_path):
+    from biro_model.data.io import DatasetReader
+    from biro_model.data.merge import first_swing
+    from eval.cli import main
+
+    out = tmp_path / "mpc.h5"
+    argv = ["mpc-demos", "--terrains", "flat", "--speeds", "0.3", "--steps", "100", "--episode-s", "1.5"]
+    assert main([*argv, "--envs", "2", "--workers", "1", "--first-swing", "right", "--out", str(out), "--json"]) == 0
+    with DatasetReader(out) as data:
+        counts = first_swing(data.read("foot_contact"), data.read("time"), data.episodes())
+        assert counts["right"] == len(data.episodes()) > 0
+        assert data.metadata["source"]["config"]["first_swing"] == "right"  # the recording says how it was made

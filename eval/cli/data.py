@@ -136,6 +136,7 @@ def _print_record_report(report: dict, as_json: bool) -> None:
 
 
 def _mpc_demos(args) -> int:
+    from dataclasses import replace
     from functools import partial
 
     from biro_model.data.recorder import record_demos
@@ -143,6 +144,8 @@ def _mpc_demos(args) -> int:
     from mpc_teacher.controller import demo_source, make_mpc
 
     config = load_config(args.config) if args.config else MPCConfig()
+    if args.first_swing:
+        config = replace(config, first_swing=args.first_swing)
     report = record_demos(
         partial(make_mpc, config=config),
         _record_config(args),
@@ -222,5 +225,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("mpc-demos", help="record demonstrations of the optimal-control teacher")
     add_backend(p, 2, "cells recorded in parallel processes")
     p.add_argument("--config", help="MPCConfig JSON (e.g. mpc-tune's best.json); default: the shipped gains")
+    p.add_argument(
+        "--first-swing",
+        choices=("left", "right"),
+        help="the foot the MPC lifts first from rest (over the config's); give the RL teacher's, which "
+        "`merge` prints, so both teachers start one way from the same observation",
+    )
     demo_args(p)
     p.set_defaults(run=_mpc_demos)
