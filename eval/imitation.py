@@ -115,7 +115,7 @@ def imitation_report(controller_spec: str, data: str | Path, config: ImitationCo
     for lo in range(0, len(obs), config.batch):
         hi = min(lo + config.batch, len(obs))
         controller.reset(np.arange(hi - lo))  # each row is its own robot: no chunk carries over
-        actions[lo:hi] = controller.act(obs[lo:hi])
+        actions[lo:hi] = controller.act(obs[lo:hi], {})  # no env info: the observation alone
     error = actions - label  # (T, 6) rad
 
     starts_at_rest = np.array([time[owner_of == k][0] <= 1e-9 for k in range(len(episodes))])

@@ -253,7 +253,8 @@ def test_first_swing_foot_from_rest_and_the_start_mode_warning():
     per_source = {"rl": {"first_swing": {"left": 0, "right": 9, "none": 0}}}
     assert start_mode_warning(per_source) is None
     per_source["mpc"] = {"first_swing": {"left": 9, "right": 0, "none": 1}}
-    assert "mpc left, rl right" in start_mode_warning(dict(sorted(per_source.items())))
+    warning = start_mode_warning(dict(sorted(per_source.items())))
+    assert "mpc left, rl right" in warning and warning.endswith("`mpc-demos --first-swing right`")
 
 
 def test_a_cell_the_controller_cannot_fill_is_reported_short(tmp_path):

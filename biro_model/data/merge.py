@@ -276,7 +276,8 @@ def first_swing(contact: np.ndarray, time: np.ndarray, episodes: list[Episode], 
 
 def start_mode_warning(per_source: dict) -> str | None:
     """A warning when sources lift different feet first from rest: for one observation at rest the
-    learner then sees two actions (two modes), which measured as policies that fall at start."""
+    learner then sees two actions (two modes), which measured as policies that fall at start and a
+    student that walks on from a start it did not learn (docs/2026-12-17-curriculum-student.md)."""
     majority = {
         src: max(FEET, key=lambda f: s["first_swing"][f])
         for src, s in per_source.items()
@@ -284,7 +285,12 @@ def start_mode_warning(per_source: dict) -> str | None:
     }
     if len(set(majority.values())) > 1:
         found = ", ".join(f"{src} {foot}" for src, foot in majority.items())
-        return f"warning: the sources lift different feet first from rest ({found}): two modes at start"
+        warning = f"warning: the sources lift different feet first from rest ({found}): two modes at start"
+        others = {foot for src, foot in majority.items() if src != "mpc"}
+        if "mpc" in majority and len(others) == 1 and majority["mpc"] not in others:
+            # the MPC's start foot is a setting: record its demos again to agree with the others
+            warning += f"; record the MPC's demos with `mpc-demos --first-swing {others.pop()}`"
+        return warning
     return None
 
 

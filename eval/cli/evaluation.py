@@ -171,7 +171,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="results folder (results.json, table.md, plots)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_robustness)
+    _register_fit_report(sub)
 
+
+def _register_fit_report(sub: argparse._SubParsersAction) -> None:
     from eval.imitation import ImitationConfig
 
     ic = ImitationConfig()
