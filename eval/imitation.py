@@ -49,20 +49,20 @@ class ImitationConfig:
             raise ConfigError(f"ImitationConfig.batch: expected >= 1, found {self.batch}")
 
 
-def _draw(episodes: list[Episode], config: ImitationConfig) -> list[Episode]:
-    """The episodes of each (source, terrain, speed) cell to score, in file order."""
+def _draw(episodes: list[Episode], config: ImitationConfig) -> dict[tuple, list[Episode]]:
+    """(source, terrain, speed) -> the cell's episodes to score, in file order."""
     cells: dict[tuple, list[Episode]] = defaultdict(list)
     for ep in episodes:
         if ep.length > 0:
             cells[(ep.source, ep.terrain, ep.speed)].append(ep)
     rng = np.random.default_rng(config.seed)
-    chosen: list[Episode] = []
-    for key in sorted(cells, key=lambda k: (k[0], k[1], k[2])):
+    chosen: dict[tuple, list[Episode]] = {}
+    for key in sorted(cells):
         group = cells[key]
         if config.episodes_per_cell and len(group) > config.episodes_per_cell:
             picked = np.sort(rng.choice(len(group), config.episodes_per_cell, replace=False))
             group = [group[i] for i in picked]
-        chosen.extend(group)
+        chosen[key] = group
     return chosen
 
 
@@ -97,7 +97,8 @@ def imitation_report(controller_spec: str, data: str | Path, config: ImitationCo
         )
     with DatasetReader(data) as reader:
         joint_names = list(reader.metadata["robot"]["joint_names"])
-        episodes = _draw(reader.episodes(), config)
+        by_cell = _draw(reader.episodes(), config)
+        episodes = [ep for group in by_cell.values() for ep in group]
         if not episodes:
             raise ConfigError(f"{data}: no episodes to score")
         observations, labels, times, owner = [], [], [], []
@@ -118,14 +119,13 @@ def imitation_report(controller_spec: str, data: str | Path, config: ImitationCo
         actions[lo:hi] = controller.act(obs[lo:hi], {})  # no env info: the observation alone
     error = actions - label  # (T, 6) rad
 
-    starts_at_rest = np.array([time[owner_of == k][0] <= 1e-9 for k in range(len(episodes))])
+    starts_at_rest = np.array([t[0] <= 1e-9 for t in times])  # (episodes,) recorded from time 0
     in_start = starts_at_rest[owner_of] & (time <= config.start_s)
-    cells = []
-    by_cell: dict[tuple, list[int]] = defaultdict(list)
-    for k, ep in enumerate(episodes):
-        by_cell[(ep.source, ep.terrain, ep.speed)].append(k)
-    for (source, terrain, speed), members in by_cell.items():
-        rows = np.isin(owner_of, members)
+    cells, first = [], 0
+    for (source, terrain, speed), group in by_cell.items():
+        # ``episodes`` lists the cells one after another: this cell's are first .. first + len(group)
+        rows = (owner_of >= first) & (owner_of < first + len(group))
+        first += len(group)
         start, walk = error[rows & in_start], error[rows & ~in_start]
         total = float(np.sum(error[rows] ** 2))
         cells.append(
@@ -133,7 +133,7 @@ def imitation_report(controller_spec: str, data: str | Path, config: ImitationCo
                 "source": source,
                 "terrain": terrain,
                 "speed": float(speed),
-                "episodes": len(members),
+                "episodes": len(group),
                 "start": _stats(start),
                 "walk": _stats(walk),
                 "start_share": float(np.sum(start**2) / total) if total > 0 else 0.0,

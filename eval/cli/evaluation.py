@@ -105,7 +105,7 @@ def _fit_report(args) -> int:
         out.mkdir(parents=True, exist_ok=True)
         write_json(out / "fit.json", report)
         write_text(out / "fit.md", table_markdown(report))
-    print(json_text(report, indent=2) if args.json else table_markdown(report), end="" if not args.json else "\n")
+    print(json_text(report, indent=2) if args.json else table_markdown(report).rstrip("\n"))
     return 0
 
 
