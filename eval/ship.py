@@ -152,12 +152,15 @@ def ship_rl(run_checkpoint: str | Path, out: str | Path, command: str) -> Path:
     if not src.exists():
         raise ConfigError(f"{src}: no such RL checkpoint")
     state = torch.load(src, weights_only=True)
+    # The full state (actor, critic, optimiser: resumable), its recorded config with every absolute
+    # path made portable (rl-train records its --out as given), so the shipped file names no machine.
+    config = portable_record(json.loads(state["config_json"]))
+    state["config_json"] = json.dumps(config)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / "policy.pt") as tmp:
-        shutil.copyfile(src, tmp)
+        torch.save(state, tmp)
     _copy_curve(src.parent, out)
-    config = json.loads(state["config_json"])
     manifest = {
         "artefact": portable_path(out / "policy.pt"),
         "kind": "rl",

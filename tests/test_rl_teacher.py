@@ -161,6 +161,19 @@ def test_two_iteration_training_smoke(tmp_path):
     train(replace(config, iterations=4, resume=str(tmp_path / "latest.pt"), out_dir=str(elsewhere)), progress=False)
     with (elsewhere / "curve.csv").open() as f:
         assert [int(r["iteration"]) for r in csv.DictReader(f)] == [0, 1, 2, 3]
+    # Shipped, it names no machine's path (rl-train recorded its absolute --out) and still resumes.
+    from eval.ship import ship_rl
+
+    shipped = ship_rl(tmp_path / "latest.pt", tmp_path / "shipped", "birodiff rl-train ...")
+    recorded = (shipped / "manifest.json").read_text() + torch.load(shipped / "policy.pt", weights_only=True)[
+        "config_json"
+    ]
+    assert str(tmp_path) not in recorded
+    again = train(
+        replace(config, iterations=4, resume=str(shipped / "policy.pt"), out_dir=str(tmp_path / "again")),
+        progress=False,
+    )
+    assert again["final"]["iteration"] == 3
 
 
 @pytest.mark.closed_loop
