@@ -40,32 +40,30 @@ test-fast: $(STAMP)
 
 # The RL teacher from random weights under the current code: rl-train's defaults (flat ground and
 # 5.7/10.2/14 deg slopes, Bolt's field randomisation grown in over the first 500 of 1100 PPO
-# iterations of 1024 robots; 80 min on the 2-core AMD EPYC of 2026-12-17), packed as a shipped folder
-# with the command that rebuilds it. The final checkpoint is the result: none is chosen, so nothing
-# unseen (rough, steps, discrete) enters a choice. It is packed into TEACHER_OUT (runs/teacher_shipped),
-# not over checkpoints/rl: measured on 2026-12-17 it walks every cell the shipped teacher walks (better
-# on rough ground and discrete blocks, worse on rough slopes at 1 m/s), but the student of its demos
-# walks far worse than the shipped student (docs/2026-12-17-teacher-curriculum.md);
-# `make teacher TEACHER_OUT=checkpoints/rl` replaces the shipped one.
+# iterations of 1024 robots; 80 min on the 2-core AMD EPYC of 2026-12-17), packed as the shipped
+# checkpoints/rl with the command that rebuilds it. The final checkpoint is the result: none is
+# chosen, so nothing unseen (rough, steps, discrete) enters a choice
+# (docs/2026-12-17-teacher-curriculum.md). TEACHER_OUT=runs/teacher_shipped keeps the shipped one.
 TEACHER_RUN ?= runs/teacher
-TEACHER_OUT ?= runs/teacher_shipped
+TEACHER_OUT ?= checkpoints/rl
 TEACHER_SEED ?= 0
 teacher: $(STAMP)
 	$(BIN)/birodiff rl-train --seed $(TEACHER_SEED) --out $(TEACHER_RUN)
 	$(BIN)/birodiff ship --kind rl --run $(TEACHER_RUN)/latest.pt --out $(TEACHER_OUT) --overwrite \
 	  --command-line "make teacher (birodiff rl-train --seed $(TEACHER_SEED) --out $(TEACHER_RUN))"
 
-# The recipe of the shipped checkpoints (measured here on 2026-12-16: data 3.5 min; trainings merged
-# 10.4 min, rl-only 5.7, bc 10.6; mpc-only 4.9 on 2026-12-14):
-# demos of both teachers in the training cells (Table I: flat and 5.7/10.2 deg slopes at 0.3 and
-# 1.0 m/s, both teachers in every cell), merged with checks, then the four trainings.
+# The recipe of the shipped checkpoints: demos of both teachers in the training cells (Table I:
+# flat and 5.7/10.2 deg slopes at 0.3 and 1.0 m/s, both teachers in every cell), the MPC's starting
+# from rest with the right foot as the RL teacher's do (docs/2026-12-17-curriculum-student.md),
+# merged with checks, then the four trainings (measured on the 2-core AMD EPYC of 2026-12-17: data
+# 10 min; the merged training 29 min).
 DATA ?= runs/data
 RUNS ?= runs/train
 CELLS := --episode-s 5 --steps 25000 --seed
 data: $(STAMP)
 	$(BIN)/birodiff rl-demos --terrains flat,slope:deg=5.7,slope:deg=10.2 --speeds 0.3,1.0 \
 	  --action-noise 0.05 --envs 16 $(CELLS) 10 --out $(DATA)/rl.h5 --overwrite
-	$(BIN)/birodiff mpc-demos --terrains flat,slope:deg=5.7,slope:deg=10.2 --speeds 0.3,1.0 \
+	$(BIN)/birodiff mpc-demos --first-swing right --terrains flat,slope:deg=5.7,slope:deg=10.2 --speeds 0.3,1.0 \
 	  --action-noise 0.03 --envs 8 $(CELLS) 0 --out $(DATA)/mpc.h5 --overwrite
 	$(BIN)/birodiff merge $(DATA)/rl.h5 $(DATA)/mpc.h5 -o $(DATA)/merged.h5 --overwrite
 
