@@ -56,7 +56,7 @@ teacher: $(STAMP)
 # flat and 5.7/10.2 deg slopes at 0.3 and 1.0 m/s, both teachers in every cell), the MPC's starting
 # from rest with the right foot as the RL teacher's do (docs/2026-12-17-curriculum-student.md),
 # merged with checks, then the four trainings (measured on the 2-core AMD EPYC of 2026-12-17: data
-# 10 min; the merged training 29 min).
+# 5 min; trainings merged 29 min, rl-only 14, mpc-only 13, bc 20).
 DATA ?= runs/data
 RUNS ?= runs/train
 CELLS := --episode-s 5 --steps 25000 --seed
