@@ -97,8 +97,8 @@ dagger: data
 
 # The results table of the README (docs/results/): the six controllers on the paper's evaluation set,
 # and the GIFs (make gifs).
-# EPISODES=10 is the issue's full default set; the shipped table used 5.
-EPISODES ?= 5
+# 10 episodes x 60 s per cell (seeds 0-9); 36 min on the 2-core AMD EPYC of 2026-12-17.
+EPISODES ?= 10
 CONTROLLERS := --controller diffusion --controller diffusion_dagger --controller diffusion_rl --controller diffusion_mpc --controller bc \
   --controller rl --controller mpc
 TABLE_OUT ?= docs/results/table
