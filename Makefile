@@ -106,7 +106,7 @@ table: $(STAMP)
 	$(BIN)/birodiff eval $(CONTROLLERS) --terrains flat,slope:deg=5.7,slope:deg=10.2,$(TERRAINS_UNSEEN) \
 	  --speeds 0.3,1.0 --episodes $(EPISODES) --duration 60 --sweep slope:deg=12..24:2 --out $(TABLE_OUT) --overwrite
 gifs: $(STAMP)
-	$(BIN)/birodiff eval --controller diffusion --terrains $(TERRAINS) --speeds 1.0 --episodes 1 \
+	$(BIN)/birodiff eval --controller diffusion_dagger --terrains $(TERRAINS) --speeds 1.0 --episodes 1 \
 	  --duration 6 --video gif --out docs/results/gifs --overwrite
 TERRAINS_UNSEEN := rough,rough_slope,steps,discrete
 
