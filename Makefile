@@ -43,7 +43,7 @@ test-fast: $(STAMP)
 # iterations of 1024 robots; 80 min on the 2-core AMD EPYC of 2026-12-17), packed as the shipped
 # checkpoints/rl with the command that rebuilds it. The final checkpoint is the result: none is
 # chosen, so nothing unseen (rough, steps, discrete) enters a choice
-# (docs/2026-12-17-teacher-curriculum.md). TEACHER_OUT=runs/teacher_shipped keeps the shipped one.
+# (docs/2026-12-17-teacher-curriculum.md). TEACHER_OUT=DIR packs it elsewhere, leaving checkpoints/rl.
 TEACHER_RUN ?= runs/teacher
 TEACHER_OUT ?= checkpoints/rl
 TEACHER_SEED ?= 0
@@ -95,7 +95,7 @@ dagger: data
 	$(BIN)/birodiff robustness --controller rl --controller diffusion --controller diffusion_dagger \
 	  --episodes 10 --duration 30 --workers 2 --out runs/robustness --overwrite
 
-# The results table of the README (docs/results/): the six controllers on the paper's evaluation set,
+# The results table of the README (docs/results/): the seven controllers on the paper's evaluation set,
 # and the GIFs (make gifs).
 # 10 episodes x 60 s per cell (seeds 0-9); 36 min on the 2-core AMD EPYC of 2026-12-17.
 EPISODES ?= 10
