@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import subprocess
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -34,3 +35,13 @@ def package_version() -> str:
         return version("birodiff")
     except PackageNotFoundError:
         return "unknown"
+
+
+def file_fingerprint(path: str | Path, limit: int = 64 << 20) -> str:
+    """sha256 of the first 64 MiB and the size: identifies a dataset or a checkpoint cheaply,
+    wherever the file lies."""
+    path = Path(path)
+    digest = hashlib.sha256()
+    with path.open("rb") as f:
+        digest.update(f.read(limit))
+    return f"{digest.hexdigest()[:16]}-{path.stat().st_size}"

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import copy
 import ctypes
-import hashlib
 import math
 import time
 from dataclasses import asdict, dataclass, field
@@ -27,20 +26,12 @@ from biro_model.data.loader import DemoLoader
 from biro_model.devices import autocast, check_precision, resolve_device
 from biro_model.errors import ConfigError
 from biro_model.perturbations import Perturbations
-from biro_model.provenance import code_revision
+from biro_model.provenance import code_revision, file_fingerprint
 from diffusion import checkpoint
 from diffusion.config import DiffusionConfig, TrainConfig
 from diffusion.model import BCNet, DiffusionNet
 from diffusion.normalizer import Normalizer
 from diffusion.schedule import make_schedule
-
-
-def file_digest(path: Path, limit: int = 64 << 20) -> str:
-    """sha256 of the first 64 MiB and the size: identifies a dataset cheaply."""
-    digest = hashlib.sha256()
-    with path.open("rb") as f:
-        digest.update(f.read(limit))
-    return f"{digest.hexdigest()[:16]}-{path.stat().st_size}"
 
 
 def _arrays_digest(path: Path) -> str:
@@ -274,7 +265,7 @@ def _record(data: Path, digest: str, kind: str, cfg: TrainConfig, train_set, val
     """What a checkpoint records of its run (the start of its ``info``)."""
     return {
         "data": str(data),
-        "data_digest": file_digest(data),
+        "data_digest": file_fingerprint(data),
         "data_arrays_digest": digest,
         "kind": kind,
         "train_config": asdict(cfg),

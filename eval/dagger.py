@@ -38,7 +38,7 @@ from biro_model.data.io import DatasetReader
 from biro_model.data.recorder import Mixing, RecordConfig, record_demos
 from biro_model.errors import ConfigError
 from biro_model.perturbations import parse_perturbations
-from biro_model.provenance import code_revision
+from biro_model.provenance import code_revision, file_fingerprint
 from biro_model.shipped import portable_path
 from biro_model.walk_batch import WalkConfig
 from diffusion import checkpoint
@@ -85,6 +85,9 @@ def _sized(make: Callable[[], Controller], n: int, rate) -> Controller:
     return make()
 
 
+PATH_SETTINGS = ("student", "teacher", "demos")  # recorded for the reader; compared by ``inputs``
+
+
 class DaggerRun:
     """The state of one run folder: which stages are done, read from and written to dagger.json."""
 
@@ -92,13 +95,22 @@ class DaggerRun:
         self.out, self.path = out, out / "dagger.json"
         if self.path.exists():
             state = json.loads(self.path.read_text())
-            # More rounds continue the same run; any other setting makes it another run.
-            changed = sorted(k for k in settings if k != "rounds" and state["settings"].get(k) != settings[k])
+            # More rounds continue the same run; any other setting makes it another run. The input
+            # files are compared by content (``inputs``), so the same files given by another path
+            # (another working directory, a copied folder) continue it too.
+            by_content = "inputs" in state["settings"]  # older runs recorded the paths only
+            ignored = {"rounds", *(PATH_SETTINGS if by_content else ("inputs",))}
+            changed = sorted(k for k in settings if k not in ignored and state["settings"].get(k) != settings[k])
+            if "inputs" in changed:  # name the file whose content differs
+                before = state["settings"]["inputs"]
+                changed.remove("inputs")
+                changed += [f"the {k} file's content" for k in PATH_SETTINGS if before.get(k) != settings["inputs"][k]]
             if changed:
                 raise ConfigError(
                     f"{self.path}: a DAgger run with other settings ({', '.join(changed)}); choose another --out"
                 )
             state["settings"]["rounds"] = settings["rounds"]
+            state["settings"].update({k: settings[k] for k in (*PATH_SETTINGS, "inputs")})  # as now given
             self.state = state
         else:
             self.state = {"settings": settings, "done": {}, "rounds": []}
@@ -230,7 +242,9 @@ def dagger(
     student_kind = checkpoint.load(student)[0]  # diffusion, or the BC baseline
     out = Path(out)
     recorded = {"student": portable_path(student), "teacher": portable_path(teacher)}  # no machine paths
-    settings = {**recorded, "demos": [portable_path(d) for d in demos], **asdict(config)}
+    inputs = {"student": file_fingerprint(student), "teacher": file_fingerprint(teacher)}
+    inputs["demos"] = [file_fingerprint(d) for d in demos]
+    settings = {**recorded, "demos": [portable_path(d) for d in demos], "inputs": inputs, **asdict(config)}
     run = DaggerRun(out, json.loads(json.dumps(settings)))  # tuples as lists, as read back
     walk = WalkConfig(perturb=parse_perturbations(config.perturb))
     current = str(student)

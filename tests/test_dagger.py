@@ -1,6 +1,7 @@
 """DAgger: the student acts, the teacher labels from the clean observation, the run resumes."""
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -111,5 +112,16 @@ def test_dagger_round_labels_aggregates_fine_tunes_and_resumes(tmp_path):
     stamp = (round_dir / "labels.h5").stat().st_mtime_ns
     again = dagger(str(student / "latest.pt"), TEACHER, [str(demos)], out, config, progress=False, log=lines.append)
     assert (round_dir / "labels.h5").stat().st_mtime_ns == stamp and again["student"] == summary["student"]
+    # The same files by another path (a copy elsewhere) continue the run: compared by content.
+    moved = tmp_path / "moved"
+    moved.mkdir()
+    shutil.copy(demos, moved / "demos.h5")
+    shutil.copy(student / "latest.pt", moved / "student.pt")
+    again = dagger(str(moved / "student.pt"), TEACHER, [str(moved / "demos.h5")], out, config, progress=False)
+    assert (round_dir / "labels.h5").stat().st_mtime_ns == stamp and again["student"] == summary["student"]
     with pytest.raises(ConfigError, match="other settings"):
         dagger(str(student / "latest.pt"), TEACHER, [str(demos)], out, DaggerConfig(rounds=2), progress=False)
+    # Another student under the same name is another run, and the error names it.
+    shutil.copy(round_dir / "train" / "latest.pt", moved / "student.pt")
+    with pytest.raises(ConfigError, match="the student file's content"):
+        dagger(str(moved / "student.pt"), TEACHER, [str(moved / "demos.h5")], out, config, progress=False)
