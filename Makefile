@@ -95,6 +95,15 @@ dagger: data
 	$(BIN)/birodiff robustness --controller rl --controller diffusion --controller diffusion_dagger \
 	  --episodes 10 --duration 30 --workers 2 --out runs/robustness --overwrite
 
+# The three-seed study of that recipe (make checkpoints' merged-data training, then make dagger's
+# rounds, each with --seed s; seed 0 is the shipped pair): both stages of every seed on the paper's
+# evaluation set, 10 x 60 s per cell after the start-up check, and per cell the minimum and mean over
+# seeds (runs/seed_study/seeds.md). A killed study continues where it stopped.
+SEEDS ?= 0,1,2
+seed-study: data
+	$(BIN)/birodiff seed-study --data $(DATA)/merged.h5 --seeds $(SEEDS) --epochs 150 --lr 1e-3 --dagger \
+	  --out runs/seed_study
+
 # The results table of the README (docs/results/): the seven controllers on the paper's evaluation set,
 # and the GIFs (make gifs).
 # 10 episodes x 60 s per cell (seeds 0-9); 36 min on the 2-core AMD EPYC of 2026-12-17.
@@ -110,4 +119,4 @@ gifs: $(STAMP)
 	  --duration 6 --video gif --out docs/results/gifs --overwrite
 TERRAINS_UNSEEN := rough,rough_slope,steps,discrete
 
-.PHONY: install demo test test-fast teacher dagger data checkpoints table gifs
+.PHONY: install demo test test-fast teacher dagger data checkpoints seed-study table gifs

@@ -243,7 +243,11 @@ def dagger(
     out = Path(out)
     recorded = {"student": portable_path(student), "teacher": portable_path(teacher)}  # no machine paths
     inputs = {"student": file_fingerprint(student), "teacher": file_fingerprint(teacher)}
-    inputs["demos"] = [file_fingerprint(d) for d in demos]
+    # Demos by their arrays: `make data` run again writes the same arrays with new timestamps.
+    inputs["demos"] = []
+    for path in demos:
+        with DatasetReader(path) as reader:
+            inputs["demos"].append(reader.arrays_digest())
     settings = {**recorded, "demos": [portable_path(d) for d in demos], "inputs": inputs, **asdict(config)}
     run = DaggerRun(out, json.loads(json.dumps(settings)))  # tuples as lists, as read back
     walk = WalkConfig(perturb=parse_perturbations(config.perturb))

@@ -6,8 +6,11 @@ Trainings are tasks of the backend (this process, local processes, or Ray): a ta
 dataset by value on Ray (one object in the store, written once per worker process), trains, and
 returns its checkpoints and curve as bytes, which the driver writes under ``OUT/seed_<s>/``; nothing
 assumes a shared filesystem. A seed whose ``OUT/seed_<s>/done.json`` exists is not trained again:
-the same command continues a killed study. The evaluation then runs every seed's ``best.pt`` on the
-backend as ``birodiff eval`` would.
+the same command continues a killed study. With DAgger (the robustness recipe), each seed's student
+then goes through ``birodiff dagger`` with the same seed into ``OUT/seed_<s>/dagger/`` (resumed like
+any DAgger run), and both stages are evaluated: the student before and after its rounds. The
+evaluation runs every stage's checkpoint on the backend as ``birodiff eval`` would, each after the
+start-up check.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from biro_model.atomic import write_bytes, write_json, write_text
 from biro_model.errors import ConfigError
 from biro_model.parallel import Backend, materialise, run_tasks
 from diffusion.config import DiffusionConfig, TrainConfig
+from eval.dagger import DaggerConfig
 from eval.evaluate import EvalConfig, evaluate
 
 RUN_FILES = ("best.pt", "latest.pt", "curve.csv", "curve.png")
@@ -100,46 +104,70 @@ def train_seeds(
     return {s: summaries[s] for s in seeds}
 
 
-def seed_table(results: dict, seeds: tuple[int, ...]) -> dict:
-    """Per cell: each seed's success rate and mean survival, and their minimum and mean over seeds."""
+STAGES = ("student", "dagger")  # the recipe's checkpoints: trained on the demos, then after DAgger
+
+
+def stage_checkpoint(out: Path, seed: int, stage: str, rounds: int = 0) -> Path:
+    """Where a stage of one seed lies in a study folder."""
+    folder = out / f"seed_{seed}"
+    if stage == "student":
+        return folder / "best.pt"
+    return folder / "dagger" / "rounds" / str(rounds) / "train" / "latest.pt"
+
+
+def seed_table(results: dict, names: dict[str, dict[int, str]]) -> dict:
+    """Per stage and cell: each seed's success rate and mean survival, and their minimum and mean over
+    seeds. ``names``: stage -> {seed: the controller's name in ``results``}."""
     rows = []
-    by_cell: dict[tuple[str, float], dict[int, dict]] = {}
-    for cell in results["cells"]:
-        seed = int(cell["controller"].rsplit("seed_", 1)[1].split("/")[0])
-        by_cell.setdefault((cell["terrain"], cell["speed"]), {})[seed] = cell
-    for (terrain, speed), cells in by_cell.items():
-        success = [cells[s]["success_rate"] for s in seeds]
-        survival = [cells[s]["survival_mean_s"] for s in seeds]
-        rows.append(
-            {
-                "terrain": terrain,
-                "speed": speed,
-                "success_per_seed": success,
-                "success_min": float(np.min(success)),
-                "success_mean": float(np.mean(success)),
-                "survival_mean_per_seed": survival,
-                "survival_mean_min": float(np.min(survival)),
-                "survival_mean_mean": float(np.mean(survival)),
-            }
-        )
-    return {"seeds": list(seeds), "cells": rows}
+    for stage, by_seed in names.items():
+        seeds = list(by_seed)
+        by_cell: dict[tuple[str, float], dict[int, dict]] = {}
+        seed_of = {name: s for s, name in by_seed.items()}
+        for cell in results["cells"]:
+            if cell["controller"] in seed_of:
+                by_cell.setdefault((cell["terrain"], cell["speed"]), {})[seed_of[cell["controller"]]] = cell
+        for (terrain, speed), cells in by_cell.items():
+            success = [cells[s]["success_rate"] for s in seeds]
+            survival = [cells[s]["survival_mean_s"] for s in seeds]
+            rows.append(
+                {
+                    "stage": stage,
+                    "terrain": terrain,
+                    "speed": speed,
+                    "success_per_seed": success,
+                    "success_min": float(np.min(success)),
+                    "success_mean": float(np.mean(success)),
+                    "survival_mean_per_seed": survival,
+                    "survival_mean_min": float(np.min(survival)),
+                    "survival_mean_mean": float(np.mean(survival)),
+                }
+            )
+    seeds = sorted({s for by_seed in names.values() for s in by_seed})
+    return {"seeds": seeds, "stages": list(names), "cells": rows}
 
 
-def table_markdown(table: dict, config: EvalConfig) -> str:
+def table_markdown(table: dict, config: EvalConfig, startup: dict | None = None) -> str:
     seeds = table["seeds"]
     lines = [
         f"Seed study: {len(seeds)} training seeds ({', '.join(map(str, seeds))}), each {config.episodes} episodes "
         f"x {config.duration:g} s per cell (episode seeds {config.seed}..{config.seed + config.episodes - 1}).",
         "",
-        "| terrain | speed | success per seed | success min / mean | survival mean (s) per seed | min / mean |",
-        "|---|---|---|---|---|---|",
+    ]
+    if startup:
+        from eval.startup import describe
+
+        lines += [f"- {stage}, seed {seed}: {describe(result)}" for (stage, seed), result in startup.items()]
+        lines.append("")
+    lines += [
+        "| stage | terrain | speed | success per seed | success min / mean | survival mean (s) per seed | min / mean |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in table["cells"]:
         per = " / ".join(f"{v:.0%}" for v in r["success_per_seed"])
         surv = " / ".join(f"{v:.1f}" for v in r["survival_mean_per_seed"])
         lines.append(
-            f"| {r['terrain']} | {r['speed']:g} | {per} | {r['success_min']:.0%} / {r['success_mean']:.0%} | "
-            f"{surv} | {r['survival_mean_min']:.1f} / {r['survival_mean_mean']:.1f} |"
+            f"| {r['stage']} | {r['terrain']} | {r['speed']:g} | {per} | {r['success_min']:.0%} / "
+            f"{r['success_mean']:.0%} | {surv} | {r['survival_mean_min']:.1f} / {r['survival_mean_mean']:.1f} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -154,27 +182,47 @@ def seed_study(
     model_cfg: DiffusionConfig | None = None,
     backend: Backend | None = None,
     progress: bool = True,
+    dagger_cfg: DaggerConfig | None = None,
+    teacher: str | None = None,
 ) -> dict:
-    """Train every seed, evaluate each seed's best checkpoint, and tabulate per cell over seeds.
-    Writes ``out/seed_<s>/``, ``out/eval/`` (results.json, table.md, plots), ``out/seeds.json``
-    and ``out/seeds.md``."""
+    """Train every seed, run each seed's DAgger rounds when ``dagger_cfg`` is given (labelled by the
+    RL teacher checkpoint ``teacher``), evaluate every stage after its start-up check, and tabulate
+    per stage and cell over seeds. Writes ``out/seed_<s>/``, ``out/eval/`` (results.json, table.md,
+    plots), ``out/seeds.json`` and ``out/seeds.md``."""
     from eval.controllers import parse_controller
+    from eval.dagger import dagger
     from eval.report import write_outputs
+    from eval.startup import startup_check
 
     out = Path(out)
+    if dagger_cfg is not None and teacher is None:
+        raise ConfigError("seed-study: DAgger needs the labelling teacher's checkpoint")
     trainings = train_seeds(data, out, seeds, train_cfg, kind, model_cfg, backend, progress)
-    controllers = dict(parse_controller(f"{kind}:{out / f'seed_{s}' / 'best.pt'}", eval_cfg.seed) for s in seeds)
+    daggers = {}
+    for s in seeds if dagger_cfg is not None else ():
+        student = stage_checkpoint(out, s, "student")
+        daggers[s] = dagger(
+            str(student), str(teacher), [str(data)], out / f"seed_{s}" / "dagger", replace(dagger_cfg, seed=s), progress
+        )
+    stages = STAGES if dagger_cfg is not None else STAGES[:1]
+    rounds = dagger_cfg.rounds if dagger_cfg is not None else 0
+    specs = {st: {s: f"{kind}:{stage_checkpoint(out, s, st, rounds)}" for s in seeds} for st in stages}
+    controllers = dict(parse_controller(spec, eval_cfg.seed) for by_seed in specs.values() for spec in by_seed.values())
+    startup = {(st, s): startup_check(controllers[spec]) for st in stages for s, spec in specs[st].items()}
     results = evaluate(controllers, eval_cfg, progress=progress, backend=backend)
     write_outputs(results, out / "eval")
-    table = seed_table(results, seeds)
+    table = seed_table(results, specs)
     record = {
         **table,
+        "startup_check": [{"stage": st, "seed": s, **result} for (st, s), result in startup.items()],
         "data": str(data),
         "train": asdict(train_cfg),
+        "dagger": asdict(dagger_cfg) if dagger_cfg is not None else None,
         "eval": {k: v for k, v in vars(eval_cfg).items() if k != "perturb"},
         "trainings": trainings,
+        "daggers": daggers,
         "backend": (backend or Backend()).describe(),
     }
     write_json(out / "seeds.json", record)
-    write_text(out / "seeds.md", table_markdown(table, eval_cfg))
+    write_text(out / "seeds.md", table_markdown(table, eval_cfg, startup))
     return record

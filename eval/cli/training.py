@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from biro_model.atomic import json_text
 from biro_model.errors import ConfigError
@@ -84,6 +85,7 @@ def _train_seeds(args, config) -> int:
 
 def _seed_study(args) -> int:
     from diffusion.config import DiffusionConfig
+    from eval.dagger import DaggerConfig
     from eval.evaluate import TERRAIN_SETS, EvalConfig
     from eval.seed_study import parse_seeds, seed_study
 
@@ -98,14 +100,33 @@ def _seed_study(args) -> int:
     )
     backend = backend_of(args)
     model = DiffusionConfig(horizon=args.horizon, execute=args.execute)
-    record = seed_study(args.data, args.out, seeds, config, evaluation, args.kind, model, backend, not args.json)
+    dagger_cfg = DaggerConfig(rounds=args.rounds) if args.dagger else None
+    teacher = _labelling_teacher(args.teacher) if args.dagger else None
+    if not Path(args.data).is_file():
+        raise ConfigError(f"--data {args.data}: no such file")
+    record = seed_study(
+        args.data, args.out, seeds, config, evaluation, args.kind, model, backend, not args.json, dagger_cfg, teacher
+    )
     if args.json:
         print(json_text({k: record[k] for k in ("seeds", "cells", "backend")}, indent=2))
     else:
-        from pathlib import Path
-
         print((Path(args.out) / "seeds.md").read_text())
     return 0
+
+
+def _labelling_teacher(spec: str) -> str:
+    """--teacher rl[:CKPT] -> the checkpoint that labels DAgger's states (rl: the shipped one)."""
+    from eval.controllers import DEFAULTS
+
+    kind, _, path = spec.partition(":")
+    if kind != "rl":
+        raise ConfigError(
+            f"--teacher {spec!r}: only the RL teacher (rl[:CKPT]) labels states it did not produce "
+            "(the MPC teacher's action depends on the gait state of the episode it walked itself)"
+        )
+    if path and not Path(path).is_file():
+        raise ConfigError(f"--teacher {spec!r}: {path}: no such file")
+    return path or str(DEFAULTS["rl"])
 
 
 def _dagger(args) -> int:
@@ -114,12 +135,7 @@ def _dagger(args) -> int:
     from eval.controllers import DEFAULTS
     from eval.dagger import DaggerConfig, dagger
 
-    kind, _, path = args.teacher.partition(":")
-    if kind != "rl":
-        raise ConfigError(
-            f"--teacher {args.teacher!r}: only the RL teacher (rl[:CKPT]) labels states it did not produce "
-            "(the MPC teacher's action depends on the gait state of the episode it walked itself)"
-        )
+    teacher = _labelling_teacher(args.teacher)
     defaults = DaggerConfig()
     config = DaggerConfig(
         rounds=args.rounds,
@@ -136,7 +152,7 @@ def _dagger(args) -> int:
     )
     summary = dagger(
         args.student or str(DEFAULTS["diffusion"]),
-        path or str(DEFAULTS["rl"]),
+        teacher,
         args.demos,
         args.out,
         config,
@@ -272,6 +288,14 @@ def _register_seed_study(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=int, default=10, help="per cell and seed")
     p.add_argument("--duration", type=float, default=ev.duration, help="s per episode")
     p.add_argument("--eval-seed", type=int, default=ev.seed, help="the first episode seed of every cell")
+    p.add_argument(
+        "--dagger",
+        action="store_true",
+        help="the robustness recipe: each seed's student then goes through DAgger (birodiff dagger's defaults, "
+        "the same seed); both stages are evaluated",
+    )
+    p.add_argument("--teacher", default="rl", help="with --dagger: the labelling teacher, rl[:CKPT] (rl: shipped)")
+    p.add_argument("--rounds", type=int, default=3, help="with --dagger: DAgger rounds (%(default)s)")
     add_backend(p, 1, "trainings, then evaluation cells, in parallel processes")
     p.add_argument("--out", required=True, help="study folder (seed_<s>/, eval/, seeds.json, seeds.md)")
     p.add_argument("--json", action="store_true")

@@ -1,0 +1,89 @@
+"""The seed study of a recipe: per stage (the student, the student after DAgger) and cell, each
+seed's figures and their minimum and mean over seeds; the whole study resumes."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from biro_model.data.synthetic import synthetic_dataset
+from diffusion.config import DiffusionConfig, TrainConfig
+from eval.controllers import DEFAULTS
+from eval.dagger import DaggerConfig
+from eval.evaluate import EvalConfig
+from eval.seed_study import seed_study, seed_table
+
+TINY = DiffusionConfig(latent_hidden=16, latent_dim=8, denoiser_hidden=32, denoiser_layers=2, time_embedding=16)
+
+
+def _cell(controller, terrain, success, survival):
+    return {
+        "controller": controller,
+        "terrain": terrain,
+        "speed": 1.0,
+        "success_rate": success,
+        "survival_mean_s": survival,
+    }
+
+
+def test_seed_table_groups_cells_by_stage_and_seed():
+    results = {
+        "cells": [
+            _cell("a0", "flat", 1.0, 60.0),
+            _cell("a1", "flat", 0.5, 40.0),
+            _cell("b0", "flat", 0.0, 10.0),
+            _cell("b1", "flat", 1.0, 60.0),
+            _cell("other", "flat", 0.2, 5.0),  # a controller of no stage is left out
+        ]
+    }
+    table = seed_table(results, {"student": {0: "a0", 1: "a1"}, "dagger": {0: "b0", 1: "b1"}})
+    assert table["seeds"] == [0, 1] and table["stages"] == ["student", "dagger"]
+    student, dagger = table["cells"]
+    assert student["stage"] == "student" and student["success_per_seed"] == [1.0, 0.5]
+    assert student["success_min"] == 0.5 and student["success_mean"] == 0.75
+    assert student["survival_mean_min"] == 40.0 and student["survival_mean_mean"] == 50.0
+    assert dagger["stage"] == "dagger" and dagger["success_per_seed"] == [0.0, 1.0] and dagger["success_min"] == 0.0
+
+
+@pytest.mark.slow
+def test_seed_study_with_dagger_trains_labels_evaluates_and_resumes(tmp_path):
+    data = synthetic_dataset(tmp_path / "demos.h5", 3000, "rl", 0, episode_steps=300)
+    train_cfg = TrainConfig(epochs=1, batch_size=500, save_every=1)
+    dagger_cfg = DaggerConfig(
+        rounds=1,
+        terrains=("flat",),
+        speeds=(1.0,),
+        steps_per_cell=100,
+        episode_s=1.0,
+        num_envs=2,
+        perturb="obs_noise=1",
+        train=TrainConfig(epochs=1, batch_size=500, save_every=1, obs_noise=1.0),
+        report_episodes=1,
+        report_duration=0.5,
+    )
+    eval_cfg = EvalConfig(terrains=("flat",), speeds=(1.0,), episodes=1, duration=0.5)
+    out = tmp_path / "study"
+
+    def study():
+        return seed_study(
+            data, out, (0, 1), train_cfg, eval_cfg, model_cfg=TINY, progress=False, dagger_cfg=dagger_cfg,
+            teacher=str(DEFAULTS["rl"]),
+        )  # fmt: skip
+
+    record = study()
+    for seed in (0, 1):
+        folder = out / f"seed_{seed}"
+        assert (folder / "done.json").exists() and (folder / "dagger" / "rounds" / "1" / "train" / "latest.pt").exists()
+        assert json.loads((folder / "dagger" / "dagger.json").read_text())["settings"]["seed"] == seed
+    assert [(c["stage"], len(c["success_per_seed"])) for c in record["cells"]] == [("student", 2), ("dagger", 2)]
+    assert [(s["stage"], s["seed"]) for s in record["startup_check"]] == [
+        ("student", 0), ("student", 1), ("dagger", 0), ("dagger", 1)
+    ]  # fmt: skip
+    assert len({c["controller"] for c in json.loads((out / "eval" / "results.json").read_text())["cells"]}) == 4
+    assert "| dagger | flat |" in (out / "seeds.md").read_text()
+    # The same command again trains and labels nothing: every stage is done.
+    stamps = {p: p.stat().st_mtime_ns for p in out.glob("seed_*/**/*.pt")}
+    again = study()
+    assert {p: p.stat().st_mtime_ns for p in out.glob("seed_*/**/*.pt")} == stamps
+    assert again["cells"] == record["cells"]  # evaluation is deterministic per checkpoint and seed
