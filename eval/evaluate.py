@@ -33,6 +33,18 @@ TERRAIN_SETS = {
     "paper": ("flat", "slope:deg=5.7", "slope:deg=10.2", "rough", "rough_slope", "steps", "discrete"),
 }
 PAPER_SWEEP = "slope:deg=12..24:2"  # the hardest slope survived, with the "paper" set
+
+
+def sweeps_for(terrains: str, given: list[str] | None) -> tuple[str, ...]:
+    """The sweeps a command runs: those given, else the paper's slope sweep with the "paper" set;
+    each checked here, before any work."""
+    sweeps = tuple(given or ((PAPER_SWEEP,) if terrains == "paper" else ()))
+    for text in sweeps:
+        kind, key, values = parse_sweep(text)
+        parse_terrain(f"{kind}:{key}={values[0]:g}")  # an unknown terrain or key fails here
+    return sweeps
+
+
 MAX_SPEED = 1.5  # m/s: the command range evaluated (the teachers trained up to 1.2)
 
 

@@ -142,8 +142,30 @@ def seed_table(results: dict, names: dict[str, dict[int, str]]) -> dict:
                     "survival_mean_mean": float(np.mean(survival)),
                 }
             )
+    sweeps = []
+    for stage, by_seed in names.items():
+        by_sweep: dict[tuple[str, float], dict[int, float | None]] = {}
+        seed_of = {name: s for s, name in by_seed.items()}
+        for sweep in results.get("sweeps", []):
+            if sweep["controller"] in seed_of:
+                key = (sweep["sweep"], sweep["speed"])
+                by_sweep.setdefault(key, {})[seed_of[sweep["controller"]]] = sweep["hardest_survived"]
+        for (text, speed), tops in by_sweep.items():
+            per_seed = [tops[s] for s in by_seed]
+            # None: not even the sweep's first value was walked by every episode (counted as its floor).
+            walked = [v for v in per_seed if v is not None]
+            sweeps.append(
+                {
+                    "stage": stage,
+                    "sweep": text,
+                    "speed": speed,
+                    "hardest_per_seed": per_seed,
+                    "hardest_min": min(walked) if len(walked) == len(per_seed) else None,
+                    "hardest_mean": float(np.mean(walked)) if len(walked) == len(per_seed) else None,
+                }
+            )
     seeds = sorted({s for by_seed in names.values() for s in by_seed})
-    return {"seeds": seeds, "stages": list(names), "cells": rows}
+    return {"seeds": seeds, "stages": list(names), "cells": rows, "sweeps": sweeps}
 
 
 def table_markdown(table: dict, config: EvalConfig, startup: dict | None = None) -> str:
@@ -169,6 +191,18 @@ def table_markdown(table: dict, config: EvalConfig, startup: dict | None = None)
             f"| {r['stage']} | {r['terrain']} | {r['speed']:g} | {per} | {r['success_min']:.0%} / "
             f"{r['success_mean']:.0%} | {surv} | {r['survival_mean_min']:.1f} / {r['survival_mean_mean']:.1f} |"
         )
+    if table.get("sweeps"):
+        lines += [
+            "",
+            'Hardest value of each sweep walked by every episode ("fails": not even its first value):',
+            "",
+            "| stage | sweep | speed | per seed | min / mean |",
+            "|---|---|---|---|---|",
+        ]
+        for r in table["sweeps"]:
+            per = " / ".join("fails" if v is None else f"{v:g}" for v in r["hardest_per_seed"])
+            summary = "fails" if r["hardest_min"] is None else f"{r['hardest_min']:g} / {r['hardest_mean']:.1f}"
+            lines.append(f"| {r['stage']} | {r['sweep']} | {r['speed']:g} | {per} | {summary} |")
     return "\n".join(lines) + "\n"
 
 
@@ -184,10 +218,11 @@ def seed_study(
     progress: bool = True,
     dagger_cfg: DaggerConfig | None = None,
     teacher: str | None = None,
+    sweeps: tuple[str, ...] = (),
 ) -> dict:
     """Train every seed, run each seed's DAgger rounds when ``dagger_cfg`` is given (labelled by the
     RL teacher checkpoint ``teacher``), evaluate every stage after its start-up check, and tabulate
-    per stage and cell over seeds. Writes ``out/seed_<s>/``, ``out/eval/`` (results.json, table.md,
+    per stage and cell (and sweep) over seeds. Writes ``out/seed_<s>/``, ``out/eval/`` (results.json, table.md,
     plots), ``out/seeds.json`` and ``out/seeds.md``."""
     from eval.controllers import parse_controller
     from eval.dagger import dagger
@@ -209,7 +244,7 @@ def seed_study(
     specs = {st: {s: f"{kind}:{stage_checkpoint(out, s, st, rounds)}" for s in seeds} for st in stages}
     controllers = dict(parse_controller(spec, eval_cfg.seed) for by_seed in specs.values() for spec in by_seed.values())
     startup = {(st, s): startup_check(controllers[spec]) for st in stages for s, spec in specs[st].items()}
-    results = evaluate(controllers, eval_cfg, progress=progress, backend=backend)
+    results = evaluate(controllers, eval_cfg, progress=progress, sweeps=sweeps, backend=backend)
     write_outputs(results, out / "eval")
     table = seed_table(results, specs)
     record = {

@@ -35,7 +35,11 @@ def test_seed_table_groups_cells_by_stage_and_seed():
             _cell("b0", "flat", 0.0, 10.0),
             _cell("b1", "flat", 1.0, 60.0),
             _cell("other", "flat", 0.2, 5.0),  # a controller of no stage is left out
-        ]
+        ],
+        "sweeps": [
+            {"controller": name, "sweep": "slope:deg=12..24:2", "speed": 1.0, "hardest_survived": top}
+            for name, top in (("a0", 18.0), ("a1", 14.0), ("b0", None), ("b1", 24.0))
+        ],
     }
     table = seed_table(results, {"student": {0: "a0", 1: "a1"}, "dagger": {0: "b0", 1: "b1"}})
     assert table["seeds"] == [0, 1] and table["stages"] == ["student", "dagger"]
@@ -44,6 +48,11 @@ def test_seed_table_groups_cells_by_stage_and_seed():
     assert student["success_min"] == 0.5 and student["success_mean"] == 0.75
     assert student["survival_mean_min"] == 40.0 and student["survival_mean_mean"] == 50.0
     assert dagger["stage"] == "dagger" and dagger["success_per_seed"] == [0.0, 1.0] and dagger["success_min"] == 0.0
+    student_sweep, dagger_sweep = table["sweeps"]
+    assert student_sweep["hardest_per_seed"] == [18.0, 14.0]
+    assert student_sweep["hardest_min"] == 14.0 and student_sweep["hardest_mean"] == 16.0
+    # a seed that walked not even the first slope: no minimum or mean is claimed
+    assert dagger_sweep["hardest_per_seed"] == [None, 24.0] and dagger_sweep["hardest_min"] is None
 
 
 @pytest.mark.slow
@@ -68,7 +77,7 @@ def test_seed_study_with_dagger_trains_labels_evaluates_and_resumes(tmp_path):
     def study():
         return seed_study(
             data, out, (0, 1), train_cfg, eval_cfg, model_cfg=TINY, progress=False, dagger_cfg=dagger_cfg,
-            teacher=str(DEFAULTS["rl"]),
+            teacher=str(DEFAULTS["rl"]), sweeps=("slope:deg=0..2:2",),
         )  # fmt: skip
 
     record = study()
@@ -81,6 +90,7 @@ def test_seed_study_with_dagger_trains_labels_evaluates_and_resumes(tmp_path):
         ("student", 0), ("student", 1), ("dagger", 0), ("dagger", 1)
     ]  # fmt: skip
     assert len({c["controller"] for c in json.loads((out / "eval" / "results.json").read_text())["cells"]}) == 4
+    assert [(r["stage"], len(r["hardest_per_seed"])) for r in record["sweeps"]] == [("student", 2), ("dagger", 2)]
     assert "| dagger | flat |" in (out / "seeds.md").read_text()
     # The same command again trains and labels nothing: every stage is done.
     stamps = {p: p.stat().st_mtime_ns for p in out.glob("seed_*/**/*.pt")}

@@ -14,7 +14,7 @@ def _eval(args) -> int:
 
     from biro_model.perturbations import parse_perturbations
     from eval.controllers import parse_controller
-    from eval.evaluate import PAPER_SWEEP, TERRAIN_SETS, EvalConfig, evaluate
+    from eval.evaluate import TERRAIN_SETS, EvalConfig, evaluate, sweeps_for
 
     fresh_output(args.out, args.overwrite)
     controllers = dict(parse_controller(spec, args.seed) for spec in args.controller)
@@ -28,7 +28,7 @@ def _eval(args) -> int:
         perturb=parse_perturbations(args.perturb),
     )
     out = Path(args.out)
-    sweeps = tuple(args.sweep or ((PAPER_SWEEP,) if args.terrains == "paper" else ()))
+    sweeps = sweeps_for(args.terrains, args.sweep)
     results = evaluate(
         controllers,
         config,

@@ -86,7 +86,7 @@ def _train_seeds(args, config) -> int:
 def _seed_study(args) -> int:
     from diffusion.config import DiffusionConfig
     from eval.dagger import DaggerConfig
-    from eval.evaluate import TERRAIN_SETS, EvalConfig
+    from eval.evaluate import TERRAIN_SETS, EvalConfig, sweeps_for
     from eval.seed_study import parse_seeds, seed_study
 
     seeds = parse_seeds(args.seeds)
@@ -104,11 +104,13 @@ def _seed_study(args) -> int:
     teacher = _labelling_teacher(args.teacher) if args.dagger else None
     if not Path(args.data).is_file():
         raise ConfigError(f"--data {args.data}: no such file")
+    sweeps = sweeps_for(args.terrains, args.sweep)
     record = seed_study(
-        args.data, args.out, seeds, config, evaluation, args.kind, model, backend, not args.json, dagger_cfg, teacher
-    )
+        args.data, args.out, seeds, config, evaluation, args.kind, model, backend, not args.json, dagger_cfg, teacher,
+        sweeps,
+    )  # fmt: skip
     if args.json:
-        print(json_text({k: record[k] for k in ("seeds", "cells", "backend")}, indent=2))
+        print(json_text({k: record[k] for k in ("seeds", "cells", "sweeps", "backend")}, indent=2))
     else:
         print((Path(args.out) / "seeds.md").read_text())
     return 0
@@ -283,7 +285,10 @@ def _register_seed_study(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--execute", type=int, default=net.execute, help="actions of a chunk executed before resampling")
     p.add_argument("--device", default=defaults.device, help="auto (CUDA when present), cpu or cuda")
     p.add_argument("--precision", choices=["fp32", "bf16"], default=defaults.precision, help="fp32 or bf16 autocast")
-    p.add_argument("--terrains", default="paper", help="a terrain set (paper, training) or specs")
+    p.add_argument(
+        "--terrains", default="paper", help="a terrain set (paper, training) or specs; paper adds the slope sweep"
+    )
+    p.add_argument("--sweep", action="append", help="find the hardest value survived, e.g. slope:deg=12..24:2")
     p.add_argument("--speeds", default=",".join(f"{v:g}" for v in ev.speeds), help="m/s")
     p.add_argument("--episodes", type=int, default=10, help="per cell and seed")
     p.add_argument("--duration", type=float, default=ev.duration, help="s per episode")
