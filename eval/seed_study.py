@@ -10,7 +10,8 @@ the same command continues a killed study. With DAgger (the robustness recipe), 
 then goes through ``birodiff dagger`` with the same seed into ``OUT/seed_<s>/dagger/`` (resumed like
 any DAgger run), and both stages are evaluated: the student before and after its rounds. The
 evaluation runs every stage's checkpoint on the backend as ``birodiff eval`` would, each after the
-start-up check.
+start-up check, and keeps each stage's results beside its checkpoint, so a study run again or grown
+by a seed evaluates only what is new.
 """
 
 from __future__ import annotations
@@ -206,6 +207,32 @@ def table_markdown(table: dict, config: EvalConfig, startup: dict | None = None)
     return "\n".join(lines) + "\n"
 
 
+def _evaluate_stages(out: Path, specs, controllers, eval_cfg: EvalConfig, sweeps, backend, progress) -> dict:
+    """Every stage's evaluation, each kept in ``seed_<s>/eval_<stage>.json`` with what it was run on
+    (the checkpoint's fingerprint and the protocol): a study run again, or grown by a seed, evaluates
+    only what it has not (evaluation is deterministic per checkpoint and episode seed)."""
+    from biro_model.provenance import file_fingerprint
+
+    protocol = {"eval": {k: v for k, v in vars(eval_cfg).items() if k != "perturb"}, "sweeps": list(sweeps)}
+    protocol["perturb"] = vars(eval_cfg.perturb)
+    kept: dict[str, dict] = {}
+    for stage, by_seed in specs.items():
+        for seed, spec in by_seed.items():
+            key = {**protocol, "checkpoint": file_fingerprint(spec.partition(":")[2])}
+            path = out / f"seed_{seed}" / f"eval_{stage}.json"
+            if path.exists() and (saved := json.loads(path.read_text()))["key"] == json.loads(json.dumps(key)):
+                kept[spec] = saved["results"]
+                continue
+            todo = {spec: controllers[spec]}
+            kept[spec] = evaluate(todo, eval_cfg, progress=progress, sweeps=sweeps, backend=backend)
+            write_json(path, {"key": key, "results": kept[spec]})
+    every = list(kept.values())
+    return {
+        "config": every[0]["config"],
+        **{part: [row for r in every for row in r[part]] for part in ("cells", "episodes", "sweeps")},
+    }
+
+
 def seed_study(
     data: str | Path,
     out: str | Path,
@@ -244,7 +271,7 @@ def seed_study(
     specs = {st: {s: f"{kind}:{stage_checkpoint(out, s, st, rounds)}" for s in seeds} for st in stages}
     controllers = dict(parse_controller(spec, eval_cfg.seed) for by_seed in specs.values() for spec in by_seed.values())
     startup = {(st, s): startup_check(controllers[spec]) for st in stages for s, spec in specs[st].items()}
-    results = evaluate(controllers, eval_cfg, progress=progress, sweeps=sweeps, backend=backend)
+    results = _evaluate_stages(out, specs, controllers, eval_cfg, sweeps, backend, progress)
     write_outputs(results, out / "eval")
     table = seed_table(results, specs)
     record = {

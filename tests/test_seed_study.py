@@ -92,8 +92,11 @@ def test_seed_study_with_dagger_trains_labels_evaluates_and_resumes(tmp_path):
     assert len({c["controller"] for c in json.loads((out / "eval" / "results.json").read_text())["cells"]}) == 4
     assert [(r["stage"], len(r["hardest_per_seed"])) for r in record["sweeps"]] == [("student", 2), ("dagger", 2)]
     assert "| dagger | flat |" in (out / "seeds.md").read_text()
-    # The same command again trains and labels nothing: every stage is done.
-    stamps = {p: p.stat().st_mtime_ns for p in out.glob("seed_*/**/*.pt")}
+    # The same command again trains, labels and evaluates nothing: every stage is done and kept.
+    stamps = {p: p.stat().st_mtime_ns for p in [*out.glob("seed_*/**/*.pt"), *out.glob("seed_*/eval_*.json")]}
+    assert len([p for p in stamps if p.suffix == ".json"]) == 4
     again = study()
-    assert {p: p.stat().st_mtime_ns for p in out.glob("seed_*/**/*.pt")} == stamps
-    assert again["cells"] == record["cells"]  # evaluation is deterministic per checkpoint and seed
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps and again["cells"] == record["cells"]
+    # A stage whose kept evaluation is gone is evaluated again, with the same figures.
+    (out / "seed_0" / "eval_student.json").unlink()
+    assert study()["cells"] == record["cells"]
