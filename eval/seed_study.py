@@ -69,6 +69,25 @@ def parse_seeds(text: str) -> tuple[int, ...]:
     return seeds
 
 
+def _train_here(data, out: Path, seeds: list[int], train_cfg: TrainConfig, kind: str, model_cfg, progress) -> dict:
+    """Each seed trained in this process straight into ``out/seed_<s>/``, with its progress bar; a
+    seed killed mid-training continues from its last checkpoint (``latest.pt``), drawing the same
+    batches as an uninterrupted run."""
+    from diffusion.train import train
+
+    summaries = {}
+    for seed in seeds:
+        folder = out / f"seed_{seed}"
+        latest = folder / "latest.pt"
+        summary = train(
+            data, folder, replace(train_cfg, seed=seed), kind, model_cfg,
+            resume=str(latest) if latest.exists() else None, progress=progress,
+        )  # fmt: skip
+        summaries[seed] = {**summary, "out_dir": str(folder), "seed": seed}
+        write_json(folder / "done.json", summaries[seed])  # last: the seed counts as done
+    return summaries
+
+
 def train_seeds(
     data: str | Path,
     out: str | Path,
@@ -86,6 +105,9 @@ def train_seeds(
     out = Path(out)
     todo = [s for s in seeds if not (out / f"seed_{s}" / "done.json").exists()]
     summaries = {s: json.loads((out / f"seed_{s}" / "done.json").read_text()) for s in seeds if s not in todo}
+    if not backend.parallel and backend.ray is None:  # in this process: into the folder, resumable
+        summaries.update(_train_here(data, out, todo, train_cfg, kind, model_cfg, progress))
+        return {s: summaries[s] for s in seeds}
     by_value: str | tuple[str, bytes] = (Path(data).name, Path(data).read_bytes()) if backend.ray else str(data)
     parallel = min(backend.workers, len(todo)) if backend.ray is None else backend.workers
     threads = max(1, (os.cpu_count() or 1) // max(parallel, 1)) if backend.parallel else 0

@@ -100,3 +100,26 @@ def test_seed_study_with_dagger_trains_labels_evaluates_and_resumes(tmp_path):
     # A stage whose kept evaluation is gone is evaluated again, with the same figures.
     (out / "seed_0" / "eval_student.json").unlink()
     assert study()["cells"] == record["cells"]
+
+
+def test_seed_trainings_in_this_process_equal_worker_trainings_and_resume(tmp_path):
+    import torch
+
+    from biro_model.parallel import Backend
+    from eval.seed_study import train_seeds
+
+    data = synthetic_dataset(tmp_path / "d.h5", 3000, "rl", 0, episode_steps=300)
+    cfg = TrainConfig(epochs=2, batch_size=500, lr_warmup_steps=2, save_every=1)
+    here = train_seeds(data, tmp_path / "here", (0, 1), cfg, model_cfg=TINY, progress=False)
+    workers = train_seeds(
+        data, tmp_path / "workers", (0, 1), cfg, model_cfg=TINY, backend=Backend(workers=2), progress=False
+    )
+    for seed in (0, 1):
+        assert here[seed]["best_val_mse"] == workers[seed]["best_val_mse"]
+        a = torch.load(tmp_path / "here" / f"seed_{seed}" / "best.pt", weights_only=True)["model"]
+        b = torch.load(tmp_path / "workers" / f"seed_{seed}" / "best.pt", weights_only=True)["model"]
+        assert all(torch.equal(a[k], b[k]) for k in a)
+    # A seed whose training was cut off before done.json continues from its latest.pt.
+    (tmp_path / "here" / "seed_1" / "done.json").unlink()
+    again = train_seeds(data, tmp_path / "here", (0, 1), cfg, model_cfg=TINY, progress=False)
+    assert again[1]["best_val_mse"] == here[1]["best_val_mse"] and (tmp_path / "here" / "seed_1" / "done.json").exists()
