@@ -173,6 +173,8 @@ MISTAKES = {
     "seed_study_missing_data": (["seed-study", "--data", "nowhere.h5"], "no such file"),
     "seed_study_bad_seeds": (["seed-study", "--data", "D", "--seeds", "1,1"], "distinct seeds"),
     "seed_study_mpc_labels": (["seed-study", "--data", "D", "--dagger", "--teacher", "mpc"], "only the RL teacher"),
+    "seed_study_rounds_without_dagger": (["seed-study", "--data", "D", "--rounds", "2"], "only with --dagger"),
+    "seed_study_dagger_rounds_0": (["seed-study", "--data", "D", "--dagger", "--rounds", "0"], "rounds"),
     "steps_not_a_number": (["eval", "--controller", "diffusion?steps=abc"], "steps"),
     "unknown_option": (["eval", "--controller", "diffusion?temperature=2"], "unknown option"),
     "rl_checkpoint_as_diffusion": (["eval", "--controller", f"diffusion:{RL}"], "a rl checkpoint, expected diffusion"),

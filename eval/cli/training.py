@@ -100,8 +100,11 @@ def _seed_study(args) -> int:
     )
     backend = backend_of(args)
     model = DiffusionConfig(horizon=args.horizon, execute=args.execute)
-    dagger_cfg = DaggerConfig(rounds=args.rounds) if args.dagger else None
-    teacher = _labelling_teacher(args.teacher) if args.dagger else None
+    if not args.dagger and (args.rounds is not None or args.teacher is not None):
+        raise ConfigError("seed-study: --rounds and --teacher apply only with --dagger")
+    rounds = DaggerConfig().rounds if args.rounds is None else args.rounds
+    dagger_cfg = DaggerConfig(rounds=rounds) if args.dagger else None
+    teacher = _labelling_teacher(args.teacher or "rl") if args.dagger else None
     if not Path(args.data).is_file():
         raise ConfigError(f"--data {args.data}: no such file")
     sweeps = sweeps_for(args.terrains, args.sweep)
@@ -299,8 +302,8 @@ def _register_seed_study(sub: argparse._SubParsersAction) -> None:
         help="the robustness recipe: each seed's student then goes through DAgger (birodiff dagger's defaults, "
         "the same seed); both stages are evaluated",
     )
-    p.add_argument("--teacher", default="rl", help="with --dagger: the labelling teacher, rl[:CKPT] (rl: shipped)")
-    p.add_argument("--rounds", type=int, default=3, help="with --dagger: DAgger rounds (%(default)s)")
+    p.add_argument("--teacher", help="with --dagger: the labelling teacher, rl[:CKPT] (default rl: the shipped one)")
+    p.add_argument("--rounds", type=int, help="with --dagger: DAgger rounds (birodiff dagger's, 3)")
     add_backend(p, 1, "trainings, then evaluation cells, in parallel processes")
     p.add_argument("--out", required=True, help="study folder (seed_<s>/, eval/, seeds.json, seeds.md)")
     p.add_argument("--json", action="store_true")
