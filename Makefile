@@ -96,9 +96,11 @@ dagger: data
 	  --episodes 10 --duration 30 --workers 2 --out runs/robustness --overwrite
 
 # The three-seed study of that recipe (make checkpoints' merged-data training, then make dagger's
-# rounds, each with --seed s; seed 0 is the shipped pair): both stages of every seed on the paper's
-# evaluation set, 10 x 60 s per cell after the start-up check, and per cell the minimum and mean over
-# seeds (runs/seed_study/seeds.md). A killed study continues where it stopped.
+# rounds, each with --seed s; seed 0 is the shipped pair's recipe): both stages of every seed on the
+# paper's evaluation set with the slope sweep, 10 x 60 s per cell after the start-up check, and per
+# cell the minimum and mean over seeds (runs/seed_study/seeds.md). A killed study continues where it
+# stopped; one seed took about 75 min here (training 23-30, DAgger 35, evaluation 16;
+# docs/2026-12-18-recipe-seed-study.md).
 SEEDS ?= 0,1,2
 seed-study: data
 	$(BIN)/birodiff seed-study --data $(DATA)/merged.h5 --seeds $(SEEDS) --epochs 150 --lr 1e-3 --dagger \
