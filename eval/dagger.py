@@ -242,12 +242,12 @@ def dagger(
     student_kind = checkpoint.load(student)[0]  # diffusion, or the BC baseline
     out = Path(out)
     recorded = {"student": portable_path(student), "teacher": portable_path(teacher)}  # no machine paths
-    inputs = {"student": file_fingerprint(student), "teacher": file_fingerprint(teacher)}
     # Demos by their arrays: `make data` run again writes the same arrays with new timestamps.
-    inputs["demos"] = []
+    demo_digests = []
     for path in demos:
         with DatasetReader(path) as reader:
-            inputs["demos"].append(reader.arrays_digest())
+            demo_digests.append(reader.arrays_digest())
+    inputs = {"student": file_fingerprint(student), "teacher": file_fingerprint(teacher), "demos": demo_digests}
     settings = {**recorded, "demos": [portable_path(d) for d in demos], "inputs": inputs, **asdict(config)}
     run = DaggerRun(out, json.loads(json.dumps(settings)))  # tuples as lists, as read back
     walk = WalkConfig(perturb=parse_perturbations(config.perturb))

@@ -283,7 +283,9 @@ def seed_study(
         raise ConfigError("seed-study: DAgger needs the labelling teacher's checkpoint")
     trainings = train_seeds(data, out, seeds, train_cfg, kind, model_cfg, backend, progress)
     daggers = {}
-    for s in seeds if dagger_cfg is not None else ():
+    for s in seeds:
+        if dagger_cfg is None:
+            break
         student = stage_checkpoint(out, s, "student")
         daggers[s] = dagger(
             str(student), str(teacher), [str(data)], out / f"seed_{s}" / "dagger", replace(dagger_cfg, seed=s), progress
