@@ -75,22 +75,11 @@ def test_mixing_with_beta_one_equals_the_teacher_alone(tmp_path):
         np.testing.assert_array_equal(a, b)
 
 
-def test_dagger_round_labels_aggregates_fine_tunes_and_resumes(tmp_path):
+def test_dagger_round_labels_aggregates_fine_tunes_and_resumes(tmp_path, tiny_dagger):
     demos = synthetic_dataset(tmp_path / "demos.h5", 3000, "rl", 0, episode_steps=300)
     student = tmp_path / "student"
     train(demos, student, TrainConfig(epochs=1, batch_size=500, save_every=1), model_cfg=SMALL_CONTRACT, progress=False)
-    config = DaggerConfig(
-        rounds=1,
-        terrains=("flat",),
-        speeds=(1.0,),
-        steps_per_cell=100,
-        episode_s=1.0,
-        num_envs=2,
-        perturb="obs_noise=1",
-        train=TrainConfig(epochs=1, batch_size=500, save_every=1, obs_noise=1.0),
-        report_episodes=1,
-        report_duration=0.5,
-    )
+    config = tiny_dagger
     out = tmp_path / "dagger"
     lines = []
     summary = dagger(str(student / "latest.pt"), TEACHER, [str(demos)], out, config, progress=False, log=lines.append)

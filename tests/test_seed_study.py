@@ -4,13 +4,13 @@ seed's figures and their minimum and mean over seeds; the whole study resumes.""
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 
 from biro_model.data.synthetic import synthetic_dataset
 from diffusion.config import DiffusionConfig, TrainConfig
 from eval.controllers import DEFAULTS
-from eval.dagger import DaggerConfig
 from eval.evaluate import EvalConfig
 from eval.seed_study import seed_study, seed_table
 
@@ -56,21 +56,10 @@ def test_seed_table_groups_cells_by_stage_and_seed():
 
 
 @pytest.mark.slow
-def test_seed_study_with_dagger_trains_labels_evaluates_and_resumes(tmp_path):
+def test_seed_study_with_dagger_trains_labels_evaluates_and_resumes(tmp_path, tiny_dagger):
     data = synthetic_dataset(tmp_path / "demos.h5", 3000, "rl", 0, episode_steps=300)
     train_cfg = TrainConfig(epochs=1, batch_size=500, save_every=1)
-    dagger_cfg = DaggerConfig(
-        rounds=1,
-        terrains=("flat",),
-        speeds=(1.0,),
-        steps_per_cell=100,
-        episode_s=1.0,
-        num_envs=2,
-        perturb="obs_noise=1",
-        train=TrainConfig(epochs=1, batch_size=500, save_every=1, obs_noise=1.0),
-        report_episodes=1,
-        report_duration=0.5,
-    )
+    dagger_cfg = tiny_dagger
     eval_cfg = EvalConfig(terrains=("flat",), speeds=(1.0,), episodes=1, duration=0.5)
     out = tmp_path / "study"
 
@@ -110,7 +99,12 @@ def test_seed_trainings_in_this_process_equal_worker_trainings_and_resume(tmp_pa
 
     data = synthetic_dataset(tmp_path / "d.h5", 3000, "rl", 0, episode_steps=300)
     cfg = TrainConfig(epochs=2, batch_size=500, lr_warmup_steps=2, save_every=1)
-    here = train_seeds(data, tmp_path / "here", (0, 1), cfg, model_cfg=TINY, progress=False)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(max(1, (os.cpu_count() or 1) // 2))  # as each of the two workers: the same float sums
+    try:
+        here = train_seeds(data, tmp_path / "here", (0, 1), cfg, model_cfg=TINY, progress=False)
+    finally:
+        torch.set_num_threads(threads)
     workers = train_seeds(
         data, tmp_path / "workers", (0, 1), cfg, model_cfg=TINY, backend=Backend(workers=2), progress=False
     )
