@@ -99,7 +99,7 @@ dagger: data
 # rounds, each with --seed s; seed 0 is the shipped pair's recipe): both stages of every seed on the
 # paper's evaluation set with the slope sweep, 10 x 60 s per cell after the start-up check, and per
 # cell the minimum and mean over seeds (runs/seed_study/seeds.md). A killed study continues where it
-# stopped; one seed took about 75 min here (training 23-30, DAgger 35, evaluation 16;
+# stopped; one seed took 75-90 min here (training 23-30, DAgger 30-35, evaluation 16-30;
 # docs/2026-12-18-recipe-seed-study.md).
 SEEDS ?= 0,1,2
 seed-study: data
