@@ -2,11 +2,13 @@
 each evaluated on the same cells, and per cell the minimum and mean over seeds: what a claim on
 unseen terrain can rest on (one training is one draw).
 
-Trainings are tasks of the backend (this process, local processes, or Ray): a task receives the
-dataset by value on Ray (one object in the store, written once per worker process), trains, and
-returns its checkpoints and curve as bytes, which the driver writes under ``OUT/seed_<s>/``; nothing
-assumes a shared filesystem. A seed whose ``OUT/seed_<s>/done.json`` exists is not trained again:
-the same command continues a killed study. With DAgger (the robustness recipe), each seed's student
+Trainings are tasks of the backend (this process, local processes, or Ray). In this process and in
+local processes a seed trains straight into ``OUT/seed_<s>/`` and a killed training continues from
+its ``latest.pt``. On Ray nothing assumes a shared filesystem: a task receives the dataset by value
+(one object in the store, written once per worker process), trains in a temporary folder and
+returns its checkpoints and curve as bytes, which the driver writes under ``OUT/seed_<s>/`` (a seed
+cut off there trains again from the start). A seed whose ``OUT/seed_<s>/done.json`` exists is not
+trained again: the same command continues a killed study. With DAgger (the robustness recipe), each seed's student
 then goes through ``birodiff dagger`` with the same seed into ``OUT/seed_<s>/dagger/`` (resumed like
 any DAgger run), and both stages are evaluated: the student before and after its rounds. The
 evaluation runs every stage's checkpoint on the backend as ``birodiff eval`` would, each after the
@@ -34,27 +36,42 @@ from eval.evaluate import EvalConfig, evaluate
 RUN_FILES = ("best.pt", "latest.pt", "curve.csv", "curve.png")
 
 
+def _train_into(data, folder: Path, train_cfg: TrainConfig, kind: str, model_cfg, progress: bool) -> dict:
+    """One seed's training straight into ``folder``; a training killed there continues from its last
+    checkpoint (``latest.pt``), drawing the same batches as an uninterrupted run."""
+    from diffusion.train import train
+
+    latest = folder / "latest.pt"
+    resume = str(latest) if latest.exists() else None
+    return train(data, folder, train_cfg, kind, model_cfg, resume=resume, progress=progress)
+
+
 @dataclass(frozen=True)
 class _TrainSeed:
     """The task function: one seed's training. ``data`` is a path (shared filesystem) or the
-    dataset's (name, bytes) (Ray)."""
+    dataset's (name, bytes) (Ray). With ``out`` (local processes, which share this filesystem) the
+    task trains into ``out/seed_<s>/`` and resumes there; without it (Ray) in a temporary folder,
+    returning the run's files as bytes."""
 
     data: str | tuple[str, bytes]
     train: TrainConfig
     kind: str
     model: DiffusionConfig | None
     threads: int
+    out: str | None = None
 
     def __call__(self, seed: int) -> dict:
         import torch
 
-        from diffusion.train import train
-
         if self.threads:
             torch.set_num_threads(self.threads)
         data = self.data if isinstance(self.data, str) else str(materialise(*self.data))
+        cfg = replace(self.train, seed=seed)
+        if self.out is not None:
+            summary = _train_into(data, Path(self.out) / f"seed_{seed}", cfg, self.kind, self.model, False)
+            return {"seed": seed, "summary": summary, "files": {}}
         with tempfile.TemporaryDirectory() as folder:
-            summary = train(data, folder, replace(self.train, seed=seed), self.kind, self.model, progress=False)
+            summary = _train_into(data, Path(folder), cfg, self.kind, self.model, False)
             files = {name: (Path(folder) / name).read_bytes() for name in RUN_FILES if (Path(folder) / name).exists()}
         return {"seed": seed, "summary": summary, "files": files}
 
@@ -70,19 +87,11 @@ def parse_seeds(text: str) -> tuple[int, ...]:
 
 
 def _train_here(data, out: Path, seeds: list[int], train_cfg: TrainConfig, kind: str, model_cfg, progress) -> dict:
-    """Each seed trained in this process straight into ``out/seed_<s>/``, with its progress bar; a
-    seed killed mid-training continues from its last checkpoint (``latest.pt``), drawing the same
-    batches as an uninterrupted run."""
-    from diffusion.train import train
-
+    """Each seed trained in this process straight into ``out/seed_<s>/``, with its progress bar."""
     summaries = {}
     for seed in seeds:
         folder = out / f"seed_{seed}"
-        latest = folder / "latest.pt"
-        summary = train(
-            data, folder, replace(train_cfg, seed=seed), kind, model_cfg,
-            resume=str(latest) if latest.exists() else None, progress=progress,
-        )  # fmt: skip
+        summary = _train_into(data, folder, replace(train_cfg, seed=seed), kind, model_cfg, progress)
         summaries[seed] = {**summary, "out_dir": str(folder), "seed": seed}
         write_json(folder / "done.json", summaries[seed])  # last: the seed counts as done
     return summaries
@@ -111,7 +120,8 @@ def train_seeds(
     by_value: str | tuple[str, bytes] = (Path(data).name, Path(data).read_bytes()) if backend.ray else str(data)
     parallel = min(backend.workers, len(todo)) if backend.ray is None else backend.workers
     threads = max(1, (os.cpu_count() or 1) // max(parallel, 1)) if backend.parallel else 0
-    task = _TrainSeed(by_value, train_cfg, kind, model_cfg, threads)
+    shared = None if backend.ray else str(out)  # local processes train into the folder and resume there
+    task = _TrainSeed(by_value, train_cfg, kind, model_cfg, threads, shared)
     bar = tqdm(
         total=len(seeds), initial=len(seeds) - len(todo), desc="seed trainings", unit="seed", disable=not progress
     )

@@ -113,6 +113,16 @@ def test_seed_trainings_in_this_process_equal_worker_trainings_and_resume(tmp_pa
         a = torch.load(tmp_path / "here" / f"seed_{seed}" / "best.pt", weights_only=True)["model"]
         b = torch.load(tmp_path / "workers" / f"seed_{seed}" / "best.pt", weights_only=True)["model"]
         assert all(torch.equal(a[k], b[k]) for k in a)
+    # A worker's seed cut off before done.json continues from its latest.pt in place: a finished
+    # latest.pt leaves nothing to train, so best.pt is not written again (a retraining would).
+    best = tmp_path / "workers" / "seed_1" / "best.pt"
+    stamp = best.stat().st_mtime_ns
+    for seed in (0, 1):
+        (tmp_path / "workers" / f"seed_{seed}" / "done.json").unlink()
+    resumed = train_seeds(
+        data, tmp_path / "workers", (0, 1), cfg, model_cfg=TINY, backend=Backend(workers=2), progress=False
+    )
+    assert best.stat().st_mtime_ns == stamp and resumed[1]["best_val_mse"] == workers[1]["best_val_mse"]
     # A seed whose training was cut off before done.json continues from its latest.pt.
     (tmp_path / "here" / "seed_1" / "done.json").unlink()
     again = train_seeds(data, tmp_path / "here", (0, 1), cfg, model_cfg=TINY, progress=False)
