@@ -293,13 +293,11 @@ def seed_study(
         raise ConfigError("seed-study: DAgger needs the labelling teacher's checkpoint")
     trainings = train_seeds(data, out, seeds, train_cfg, kind, model_cfg, backend, progress)
     daggers = {}
-    for s in seeds:
-        if dagger_cfg is None:
-            break
-        student = stage_checkpoint(out, s, "student")
-        daggers[s] = dagger(
-            str(student), str(teacher), [str(data)], out / f"seed_{s}" / "dagger", replace(dagger_cfg, seed=s), progress
-        )
+    if dagger_cfg is not None:
+        for s in seeds:
+            student = stage_checkpoint(out, s, "student")
+            seeded = replace(dagger_cfg, seed=s)
+            daggers[s] = dagger(str(student), str(teacher), [str(data)], out / f"seed_{s}" / "dagger", seeded, progress)
     stages = STAGES if dagger_cfg is not None else STAGES[:1]
     rounds = dagger_cfg.rounds if dagger_cfg is not None else 0
     specs = {st: {s: f"{kind}:{stage_checkpoint(out, s, st, rounds)}" for s in seeds} for st in stages}
