@@ -19,9 +19,16 @@ student visited is exactly what it would do there. The MPC teacher cannot: its a
 its own gait state (stance foot, phase, planned step) built up over the episode it walked, which
 a state visited by another controller does not carry.
 
+Push rounds (``DaggerConfig.push``) follow the ``rounds``: numbered on after them, each walks the
+training terrains at 0.3 m/s only, pushed every 2 s with the env's observation noise, where the
+recipe's student still falls and its teacher does not (docs/2026-12-18-push-recovery.md); the
+teacher share continues the same decay, and everything else (labels, aggregate, fine-tune, report)
+is a round like the others.
+
 Every artefact is written atomically; ``dagger.json`` lists the finished stages, and a run
 started again with the same ``--out`` and options continues after the last finished one (a
-killed training resumes from its ``latest.pt``); with a larger ``--rounds`` it adds rounds.
+killed training resumes from its ``latest.pt``); with a larger ``--rounds`` or ``--push-rounds``
+it adds rounds (``--rounds`` no longer grows once a push round follows it).
 """
 
 from __future__ import annotations
@@ -48,6 +55,38 @@ from eval.robustness import PERTURBATIONS
 
 
 @dataclass(frozen=True)
+class PushRounds:
+    """Rounds after the recipe's: pushed at 0.3 m/s, the cells where the student still falls.
+
+    Pushes of up to 0.5 m/s per axis every 2 s (the robustness table pushes every 5 s) with the
+    env's observation noise; after the recipe's three rounds two of these took the shipped
+    student from 42 to 53 of 60 pushed episodes (its teacher 60; docs/2026-12-18-push-recovery.md).
+    """
+
+    rounds: int = 0
+    perturb: str = "obs_noise=1,push=0.5,push_every=2"
+    speeds: tuple[float, ...] = (0.3,)
+    steps_per_cell: int = 20_000  # labelled steps per cell and round
+
+    def __post_init__(self) -> None:
+        if self.rounds < 0 or self.steps_per_cell < 1 or not self.speeds:
+            raise ConfigError(
+                f"dagger push rounds: expected rounds >= 0, steps >= 1 and a speed, found {self.rounds}, "
+                f"{self.steps_per_cell}, {self.speeds}"
+            )
+        parse_perturbations(self.perturb)
+
+
+@dataclass(frozen=True)
+class RoundEnv:
+    """Where one round walks: its speeds, labelled steps per cell and perturbations."""
+
+    speeds: tuple[float, ...]
+    steps_per_cell: int
+    perturb: str
+
+
+@dataclass(frozen=True)
 class DaggerConfig:
     rounds: int = 3
     beta0: float = 0.5  # teacher share of the executed actions in round 1
@@ -66,6 +105,7 @@ class DaggerConfig:
     report_episodes: int = 3
     report_duration: float = 20.0
     seed: int = 0
+    push: PushRounds = field(default_factory=PushRounds)  # rounds ``rounds + 1`` onwards
 
     def __post_init__(self) -> None:
         if self.rounds < 1:
@@ -78,6 +118,16 @@ class DaggerConfig:
 
     def beta(self, round_: int) -> float:
         return self.beta0 * self.beta_decay ** (round_ - 1)
+
+    @property
+    def total_rounds(self) -> int:
+        return self.rounds + self.push.rounds
+
+    def env(self, round_: int) -> RoundEnv:
+        """Round ``round_``'s walk: the recipe's cells, or a push round's after ``rounds``."""
+        if round_ <= self.rounds:
+            return RoundEnv(self.speeds, self.steps_per_cell, self.perturb)
+        return RoundEnv(self.push.speeds, self.push.steps_per_cell, self.push.perturb)
 
 
 def _sized(make: Callable[[], Controller], n: int, rate) -> Controller:
@@ -100,7 +150,13 @@ class DaggerRun:
             # (another working directory, a copied folder) continue it too.
             by_content = "inputs" in state["settings"]  # older runs recorded the paths only
             ignored = {"rounds", *(PATH_SETTINGS if by_content else ("inputs",))}
+            before_push = state["settings"].setdefault("push", {**settings["push"], "rounds": 0})  # older runs: none
+            ignored.add("push")
             changed = sorted(k for k in settings if k not in ignored and state["settings"].get(k) != settings[k])
+            # A run without push rounds has not used its push settings: any may follow it.
+            if before_push["rounds"] and {**before_push, "rounds": 0} != {**settings["push"], "rounds": 0}:
+                changed.append("push")
+            self._check_rounds(state, settings)
             if "inputs" in changed:  # name the file whose content differs
                 before = state["settings"]["inputs"]
                 changed.remove("inputs")
@@ -110,10 +166,21 @@ class DaggerRun:
                     f"{self.path}: a DAgger run with other settings ({', '.join(changed)}); choose another --out"
                 )
             state["settings"]["rounds"] = settings["rounds"]
+            state["settings"]["push"]["rounds"] = settings["push"]["rounds"]
             state["settings"].update({k: settings[k] for k in (*PATH_SETTINGS, "inputs")})  # as now given
             self.state = state
         else:
             self.state = {"settings": settings, "done": {}, "rounds": []}
+
+    def _check_rounds(self, state: dict, settings: dict) -> None:
+        """The recipe's rounds may grow only while no push round has been walked after them."""
+        before = state["settings"]["rounds"]
+        walked = {int(stage.split("/")[0]) for stage in state["done"]}
+        if settings["rounds"] != before and any(r > before for r in walked) and state["settings"]["push"]["rounds"]:
+            raise ConfigError(
+                f"{self.path}: push rounds already follow round {before}; --rounds {settings['rounds']} "
+                f"would renumber them (expected --rounds {before}, or choose another --out)"
+            )
 
     def done(self, stage: str) -> bool:
         return stage in self.state["done"]
@@ -136,10 +203,11 @@ class _Round:
 
 def _label(rnd: _Round, teacher: str, config: DaggerConfig, walk: WalkConfig, progress: bool) -> dict:
     """Stage 1: the (mixed) student walks the training cells, the teacher labels every step."""
+    env = config.env(rnd.number)
     record = RecordConfig(
-        speeds=config.speeds,
+        speeds=env.speeds,
         terrains=config.terrains,
-        steps_per_cell=config.steps_per_cell,
+        steps_per_cell=env.steps_per_cell,
         episode_s=config.episode_s,
         num_envs=config.num_envs,
         seed=config.seed + 1000 * rnd.number,
@@ -153,6 +221,7 @@ def _label(rnd: _Round, teacher: str, config: DaggerConfig, walk: WalkConfig, pr
             "checkpoint": portable_path(rnd.student),
             "beta": rnd.beta,
             "round": rnd.number,
+            "push_round": rnd.number > config.rounds,
         },
         "code": code_revision(),
     }
@@ -204,9 +273,16 @@ def _report(rnd: _Round, student: str, config: DaggerConfig, walk: WalkConfig) -
     cells = [
         {"terrain": t, "speed": v, **cell_metrics(run_cell(make(), t, v, protocol))}
         for t in config.terrains
-        for v in config.speeds
+        for v in config.env(rnd.number).speeds
     ]
-    return {"round": rnd.number, "beta": rnd.beta, "student": student, "startup_check": startup, "cells": cells}
+    return {
+        "round": rnd.number,
+        "push_round": rnd.number > config.rounds,
+        "beta": rnd.beta,
+        "student": student,
+        "startup_check": startup,
+        "cells": cells,
+    }
 
 
 def _log_report(report: dict, log) -> None:
@@ -250,16 +326,16 @@ def dagger(
     inputs = {"student": file_fingerprint(student), "teacher": file_fingerprint(teacher), "demos": demo_digests}
     settings = {**recorded, "demos": [portable_path(d) for d in demos], "inputs": inputs, **asdict(config)}
     run = DaggerRun(out, json.loads(json.dumps(settings)))  # tuples as lists, as read back
-    walk = WalkConfig(perturb=parse_perturbations(config.perturb))
     current = str(student)
     labels: list[str] = []
-    for r in range(1, config.rounds + 1):
+    for r in range(1, config.total_rounds + 1):
         rnd = _Round(r, config.beta(r), out / "rounds" / str(r), current, student_kind)
+        walk = WalkConfig(perturb=parse_perturbations(config.env(r).perturb))
         if not run.done(f"{r}/labels"):
             labelled = _label(rnd, teacher, config, walk, progress)
             run.finish(f"{r}/labels", labelled)
             log(
-                f"round {r}: labelled {labelled['steps']} steps (beta {rnd.beta:.3g}, "
+                f"{'push ' * (r > config.rounds)}round {r}: labelled {labelled['steps']} steps (beta {rnd.beta:.3g}, "
                 f"{labelled['fallen_episodes']} fallen episodes kept)"
             )
         labels.append(str(rnd.folder / "labels.h5"))

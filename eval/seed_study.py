@@ -299,7 +299,7 @@ def seed_study(
             seeded = replace(dagger_cfg, seed=s)
             daggers[s] = dagger(str(student), str(teacher), [str(data)], out / f"seed_{s}" / "dagger", seeded, progress)
     stages = STAGES if dagger_cfg is not None else STAGES[:1]
-    rounds = dagger_cfg.rounds if dagger_cfg is not None else 0
+    rounds = dagger_cfg.total_rounds if dagger_cfg is not None else 0
     specs = {st: {s: f"{kind}:{stage_checkpoint(out, s, st, rounds)}" for s in seeds} for st in stages}
     controllers = dict(parse_controller(spec, eval_cfg.seed) for by_seed in specs.values() for spec in by_seed.values())
     startup = {(st, s): startup_check(controllers[spec]) for st in stages for s, spec in specs[st].items()}

@@ -114,3 +114,41 @@ def test_dagger_round_labels_aggregates_fine_tunes_and_resumes(tmp_path, tiny_da
     shutil.copy(round_dir / "train" / "latest.pt", moved / "student.pt")
     with pytest.raises(ConfigError, match="the student file's content"):
         dagger(str(moved / "student.pt"), TEACHER, [str(moved / "demos.h5")], out, config, progress=False)
+
+
+def test_push_rounds_follow_the_recipe_pushed_at_their_own_speeds(tmp_path, tiny_dagger):
+    from dataclasses import replace
+
+    from biro_model.shipped import portable_path
+    from eval.dagger import PushRounds
+
+    demos = synthetic_dataset(tmp_path / "demos.h5", 3000, "rl", 0, episode_steps=300)
+    student = tmp_path / "student"
+    train(demos, student, TrainConfig(epochs=1, batch_size=500, save_every=1), model_cfg=SMALL_CONTRACT, progress=False)
+    out, first = tmp_path / "dagger", str(student / "latest.pt")
+    dagger(first, TEACHER, [str(demos)], out, tiny_dagger, progress=False)  # the recipe's round
+    push = PushRounds(rounds=1, perturb="push=0.5,push_every=0.5", speeds=(0.3,), steps_per_cell=80)
+    config = replace(tiny_dagger, push=push)
+    assert config.total_rounds == 2 and config.env(2).speeds == (0.3,) and config.env(1).speeds == (1.0,)
+    stamp = (out / "rounds" / "1" / "labels.h5").stat().st_mtime_ns
+    summary = dagger(first, TEACHER, [str(demos)], out, config, progress=False)  # continues the same run
+    assert (out / "rounds" / "1" / "labels.h5").stat().st_mtime_ns == stamp
+    pushed = out / "rounds" / "2"
+    _states, _actions, episodes, meta = _read(pushed / "labels.h5")
+    actor = meta["source"]["actor"]
+    assert actor["push_round"] and actor["round"] == 2 and actor["beta"] == pytest.approx(0.25)
+    recipe_student = portable_path(str(out / "rounds" / "1" / "train" / "latest.pt"))
+    assert actor["checkpoint"] == recipe_student  # starts from the recipe's last student
+    assert {ep.speed for ep in episodes} == {0.3}
+    report = json.loads((pushed / "report.json").read_text())
+    assert report["push_round"] and [c["speed"] for c in report["cells"]] == [0.3]
+    _, _, merged, _ = _read(pushed / "aggregate.h5")
+    assert len(merged) > len(_read(out / "rounds" / "1" / "aggregate.h5")[2])  # every label so far
+    assert summary["student"] == str(pushed / "train" / "latest.pt")
+    # The recipe's rounds cannot grow under a push round that follows them, nor the push rounds change.
+    with pytest.raises(ConfigError, match="renumber"):
+        dagger(first, TEACHER, [str(demos)], out, replace(config, rounds=2), progress=False)
+    with pytest.raises(ConfigError, match=r"other settings \(push\)"):
+        dagger(first, TEACHER, [str(demos)], out, replace(config, push=replace(push, speeds=(1.0,))), progress=False)
+    with pytest.raises(ConfigError, match="push rounds"):
+        PushRounds(rounds=-1)

@@ -85,7 +85,7 @@ def _train_seeds(args, config) -> int:
 
 def _seed_study(args) -> int:
     from diffusion.config import DiffusionConfig
-    from eval.dagger import DaggerConfig
+    from eval.dagger import DaggerConfig, PushRounds
     from eval.evaluate import TERRAIN_SETS, EvalConfig, sweeps_for
     from eval.seed_study import parse_seeds, seed_study
 
@@ -100,10 +100,12 @@ def _seed_study(args) -> int:
     )
     backend = backend_of(args)
     model = DiffusionConfig(horizon=args.horizon, execute=args.execute)
-    if not args.dagger and (args.rounds is not None or args.teacher is not None):
-        raise ConfigError("seed-study: --rounds and --teacher apply only with --dagger")
-    rounds = DaggerConfig().rounds if args.rounds is None else args.rounds
-    dagger_cfg = DaggerConfig(rounds=rounds) if args.dagger else None
+    if not args.dagger and (args.rounds is not None or args.teacher is not None or args.push_rounds is not None):
+        raise ConfigError("seed-study: --rounds, --push-rounds and --teacher apply only with --dagger")
+    defaults = DaggerConfig()
+    rounds = defaults.rounds if args.rounds is None else args.rounds
+    push = PushRounds(rounds=defaults.push.rounds if args.push_rounds is None else args.push_rounds)
+    dagger_cfg = DaggerConfig(rounds=rounds, push=push) if args.dagger else None
     teacher = _labelling_teacher(args.teacher or "rl") if args.dagger else None
     if not Path(args.data).is_file():
         raise ConfigError(f"--data {args.data}: no such file")
@@ -138,10 +140,16 @@ def _dagger(args) -> int:
     from dataclasses import replace
 
     from eval.controllers import DEFAULTS
-    from eval.dagger import DaggerConfig, dagger
+    from eval.dagger import DaggerConfig, PushRounds, dagger
 
     teacher = _labelling_teacher(args.teacher)
     defaults = DaggerConfig()
+    push = PushRounds(
+        rounds=args.push_rounds,
+        perturb=args.push_perturb,
+        speeds=floats(args.push_speeds),
+        steps_per_cell=args.push_steps,
+    )
     config = DaggerConfig(
         rounds=args.rounds,
         beta0=args.beta0,
@@ -154,6 +162,7 @@ def _dagger(args) -> int:
         perturb=args.perturb,
         train=replace(defaults.train, epochs=args.epochs, lr=args.lr, obs_noise=args.obs_noise, lr_warmup_steps=10),
         seed=args.seed,
+        push=push,
     )
     summary = dagger(
         args.student or str(DEFAULTS["diffusion"]),
@@ -236,6 +245,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--epochs", type=int, default=dg.train.epochs, help="fine-tune epochs per round (%(default)s)")
     p.add_argument("--lr", type=float, default=dg.train.lr, help="fine-tune learning rate (%(default)s)")
     p.add_argument("--obs-noise", type=float, default=dg.train.obs_noise, help="training noise augmentation")
+    p.add_argument(
+        "--push-rounds",
+        type=int,
+        default=dg.push.rounds,
+        help="rounds after --rounds walked pushed at --push-speeds, where the student still falls (%(default)s)",
+    )
+    p.add_argument("--push-perturb", default=dg.push.perturb, help="the push rounds' perturbations (%(default)s)")
+    p.add_argument("--push-speeds", default=",".join(f"{v:g}" for v in dg.push.speeds), help="%(default)s")
+    p.add_argument("--push-steps", type=int, default=dg.push.steps_per_cell, help="labels per cell (%(default)s)")
     p.add_argument("--seed", type=int, default=dg.seed)
     p.add_argument("--out", required=True, help="run folder; the same --out and options continue a killed run")
     p.add_argument("--json", action="store_true")
@@ -304,6 +322,7 @@ def _register_seed_study(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--teacher", help="with --dagger: the labelling teacher, rl[:CKPT] (default rl: the shipped one)")
     p.add_argument("--rounds", type=int, help="with --dagger: DAgger rounds (birodiff dagger's, 3)")
+    p.add_argument("--push-rounds", type=int, help="with --dagger: push rounds after them (birodiff dagger's)")
     add_backend(p, 1, "trainings, then evaluation cells, in parallel processes")
     p.add_argument("--out", required=True, help="study folder (seed_<s>/, eval/, seeds.json, seeds.md)")
     p.add_argument("--json", action="store_true")
