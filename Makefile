@@ -80,37 +80,43 @@ checkpoints: data
 	$(call train_and_ship,diffusion_mpc,--data $(DATA)/mpc.h5)
 	$(call train_and_ship,bc_merged,--kind bc --data $(DATA)/merged.h5,--startup-max-falls 10)
 
-# The robustness recipe (docs/2026-12-16-dagger-recipe.md): three DAgger rounds from the shipped
-# merged-data student, each round walked under every perturbation of the env at once while the
-# shipped RL teacher labels every state visited, each aggregate fine-tuned with noisy observations
-# and clean labels (the `birodiff dagger` defaults); shipped as diffusion_dagger after the start-up
-# check, then the robustness table beside the teacher and the student it started from.
+# The robustness recipe (docs/2026-12-16-dagger-recipe.md, docs/2026-12-18-push-recovery.md): DAgger
+# rounds from the shipped merged-data student while the shipped RL teacher labels every state
+# visited, each aggregate fine-tuned with noisy observations and clean labels (the `birodiff dagger`
+# defaults): three under every perturbation of the env at once on the training cells, shipped as
+# diffusion_dagger, then two push rounds at 0.3 m/s (pushes every 2 s, observation noise), where it
+# still falls, shipped as diffusion_dagger_push; each after the start-up check. Then the robustness
+# table beside the teacher and the student they started from. The rounds took 50 min here (2-core
+# AMD EPYC, 2026-12-18: 31 for the three, 19 for the push rounds), the table about 25.
 SEED ?= 0
+DAGGER_CMD = birodiff dagger --student checkpoints/diffusion_merged/policy.pt --teacher rl --demos $(DATA)/merged.h5 \
+  --push-rounds 2 --seed $(SEED) --out runs/dagger_s$(SEED)
 dagger: data
-	$(BIN)/birodiff dagger --student checkpoints/diffusion_merged/policy.pt --teacher rl --demos $(DATA)/merged.h5 \
-	  --seed $(SEED) --out runs/dagger_s$(SEED)
+	$(BIN)/$(DAGGER_CMD)
 	$(BIN)/birodiff ship --run runs/dagger_s$(SEED)/rounds/3/train/latest.pt --out checkpoints/diffusion_dagger \
-	  --overwrite --command-line "make dagger (birodiff dagger --student checkpoints/diffusion_merged/policy.pt \
-	  --teacher rl --demos $(DATA)/merged.h5 --seed $(SEED) --out runs/dagger_s$(SEED))"
+	  --overwrite --command-line "make dagger ($(DAGGER_CMD); round 3)"
+	$(BIN)/birodiff ship --run runs/dagger_s$(SEED)/rounds/5/train/latest.pt --out checkpoints/diffusion_dagger_push \
+	  --overwrite --command-line "make dagger ($(DAGGER_CMD); round 5)"
 	$(BIN)/birodiff robustness --controller rl --controller diffusion --controller diffusion_dagger \
-	  --episodes 10 --duration 30 --workers 2 --out runs/robustness --overwrite
+	  --controller diffusion_dagger_push --episodes 10 --duration 30 --workers 2 --out runs/robustness --overwrite
 
 # The three-seed study of that recipe (make checkpoints' merged-data training, then make dagger's
 # rounds, each with --seed s; seed 0 is the shipped pair's recipe): both stages of every seed on the
 # paper's evaluation set with the slope sweep, 10 x 60 s per cell after the start-up check, and per
 # cell the minimum and mean over seeds (runs/seed_study/seeds.md). A killed study continues where it
-# stopped; one seed took 75-90 min here (training 23-30, DAgger 30-35, evaluation 16-30;
-# docs/2026-12-18-recipe-seed-study.md).
+# stopped; one seed of the three-round recipe took 75-90 min here (training 23-30, DAgger 30-35,
+# evaluation 16-30; docs/2026-12-18-recipe-seed-study.md). It studies diffusion_dagger's three rounds;
+# SEED_STUDY_FLAGS=--push-rounds=2 studies diffusion_dagger_push's five instead (about 20 min more per seed).
 SEEDS ?= 0,1,2
 seed-study: data
 	$(BIN)/birodiff seed-study --data $(DATA)/merged.h5 --seeds $(SEEDS) --epochs 150 --lr 1e-3 --dagger \
-	  --out runs/seed_study
+	  $(SEED_STUDY_FLAGS) --out runs/seed_study
 
-# The results table of the README (docs/results/): the seven controllers on the paper's evaluation set,
+# The results table of the README (docs/results/): the eight controllers on the paper's evaluation set,
 # and the GIFs (make gifs).
 # 10 episodes x 60 s per cell (seeds 0-9); 36 min on the 2-core AMD EPYC of 2026-12-17.
 EPISODES ?= 10
-CONTROLLERS := --controller diffusion --controller diffusion_dagger --controller diffusion_rl --controller diffusion_mpc --controller bc \
+CONTROLLERS := --controller diffusion --controller diffusion_dagger --controller diffusion_dagger_push --controller diffusion_rl --controller diffusion_mpc --controller bc \
   --controller rl --controller mpc
 TABLE_OUT ?= docs/results/table
 table: $(STAMP)

@@ -243,6 +243,7 @@ for _name, _default, _text in (
     ("diffusion_rl", "diffusion_rl", "the student trained on RL demos only"),
     ("diffusion_mpc", "diffusion_mpc", "the student trained on MPC demos only"),
     ("diffusion_dagger", "diffusion_dagger", "the merged-data student after DAgger under every perturbation"),
+    ("diffusion_dagger_push", "diffusion_dagger_push", "diffusion_dagger after two more DAgger rounds under pushes"),
 ):
     register(_name, ControllerKind(_build_diffusion, "diffusion", _default, DIFFUSION_OPTIONS, _text, _check_diffusion))
 register("bc", ControllerKind(_build_diffusion, "bc", "bc_merged", help="the BC baseline (MSE MLP) on merged demos"))

@@ -59,11 +59,12 @@ class PushRounds:
     """Rounds after the recipe's: pushed at 0.3 m/s, the cells where the student still falls.
 
     Pushes of up to 0.5 m/s per axis every 2 s (the robustness table pushes every 5 s) with the
-    env's observation noise; after the recipe's three rounds two of these took the shipped
-    student from 42 to 53 of 60 pushed episodes (its teacher 60; docs/2026-12-18-push-recovery.md).
+    env's observation noise; after the recipe's three rounds two of these took the student from
+    42-43 to 53 of 60 pushed episodes in two runs (its teacher 60), and cost or gained a few
+    episodes on unseen terrain (docs/2026-12-18-push-recovery.md).
     """
 
-    rounds: int = 0
+    rounds: int = 0  # `make dagger` walks 2 (diffusion_dagger_push)
     perturb: str = "obs_noise=1,push=0.5,push_every=2"
     speeds: tuple[float, ...] = (0.3,)
     steps_per_cell: int = 20_000  # labelled steps per cell and round

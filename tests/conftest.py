@@ -7,9 +7,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 @pytest.fixture
 def tiny_dagger():
-    """One DAgger round of seconds: flat ground at 1 m/s, two robots, a one-epoch fine-tune."""
+    """One DAgger round of seconds: flat ground at 1 m/s, two robots, a one-epoch fine-tune, no push round."""
     from diffusion.config import TrainConfig
-    from eval.dagger import DaggerConfig
+    from eval.dagger import DaggerConfig, PushRounds
 
     return DaggerConfig(
         rounds=1,
@@ -22,4 +22,5 @@ def tiny_dagger():
         train=TrainConfig(epochs=1, batch_size=500, save_every=1, obs_noise=1.0),
         report_episodes=1,
         report_duration=0.5,
+        push=PushRounds(rounds=0),
     )

@@ -128,6 +128,8 @@ def test_every_cli_default_is_its_config_dataclass_default():
             "epochs": dg.train.epochs,
             "lr": dg.train.lr,
             "seed": dg.seed,
+            "push_rounds": dg.push.rounds,
+            "push_steps": dg.push.steps_per_cell,
         },
         ("eval", "--controller", "rl", "--out", "o"): {
             "episodes": EvalConfig().episodes,

@@ -180,7 +180,15 @@ def test_every_shipped_name_resolves_to_its_checkpoint_of_the_expected_kind():
     from eval.controllers import REGISTRY, resolve
 
     shipped = [name for name, kind in REGISTRY.items() if kind.checkpoint_kind is not None]
-    assert {"diffusion", "diffusion_rl", "diffusion_mpc", "diffusion_dagger", "bc", "rl"} <= set(shipped)
+    assert {
+        "diffusion",
+        "diffusion_rl",
+        "diffusion_mpc",
+        "diffusion_dagger",
+        "diffusion_dagger_push",
+        "bc",
+        "rl",
+    } <= set(shipped)
     for name in shipped:
         _, kind, path, _ = resolve(name)
         assert path is not None and path.endswith(f"{kind.default or name}/policy.pt"), (name, path)
