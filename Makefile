@@ -86,8 +86,8 @@ checkpoints: data
 # defaults): three under every perturbation of the env at once on the training cells, shipped as
 # diffusion_dagger, then two push rounds at 0.3 m/s (pushes every 2 s, observation noise), where it
 # still falls, shipped as diffusion_dagger_push; each after the start-up check. Then the robustness
-# table beside the teacher and the student they started from. The rounds took 50 min here (2-core
-# AMD EPYC, 2026-12-18: 31 for the three, 19 for the push rounds), the table about 25.
+# table beside the teacher and the student they started from. The rounds took 47 min here (2-core
+# AMD EPYC, 2026-12-18: 31 for the three, 16 for the push rounds), the table about 25.
 SEED ?= 0
 DAGGER_CMD = birodiff dagger --student checkpoints/diffusion_merged/policy.pt --teacher rl --demos $(DATA)/merged.h5 \
   --push-rounds 2 --seed $(SEED) --out runs/dagger_s$(SEED)
