@@ -87,7 +87,8 @@ checkpoints: data
 # diffusion_dagger, then two push rounds at 0.3 m/s (pushes every 2 s, observation noise), where it
 # still falls, shipped as diffusion_dagger_push; each after the start-up check. Then the robustness
 # table beside the teacher and the student they started from. The rounds took 47 min here (2-core
-# AMD EPYC, 2026-12-18: 31 for the three, 16 for the push rounds), the table about 25.
+# AMD EPYC, 2026-12-18: 31 for the three, 16 for the push rounds); the table with three controllers
+# took about 20 min, with four it is not timed.
 SEED ?= 0
 DAGGER_CMD = birodiff dagger --student checkpoints/diffusion_merged/policy.pt --teacher rl --demos $(DATA)/merged.h5 \
   --push-rounds 2 --seed $(SEED) --out runs/dagger_s$(SEED)
@@ -106,7 +107,7 @@ dagger: data
 # cell the minimum and mean over seeds (runs/seed_study/seeds.md). A killed study continues where it
 # stopped; one seed of the three-round recipe took 75-90 min here (training 23-30, DAgger 30-35,
 # evaluation 16-30; docs/2026-12-18-recipe-seed-study.md). It studies diffusion_dagger's three rounds;
-# SEED_STUDY_FLAGS=--push-rounds=2 studies diffusion_dagger_push's five instead (about 20 min more per seed).
+# SEED_STUDY_FLAGS=--push-rounds=2 studies diffusion_dagger_push's five instead (the push rounds took 16 min).
 SEEDS ?= 0,1,2
 seed-study: data
 	$(BIN)/birodiff seed-study --data $(DATA)/merged.h5 --seeds $(SEEDS) --epochs 150 --lr 1e-3 --dagger \
@@ -114,7 +115,8 @@ seed-study: data
 
 # The results table of the README (docs/results/): the eight controllers on the paper's evaluation set,
 # and the GIFs (make gifs).
-# 10 episodes x 60 s per cell (seeds 0-9); 36 min on the 2-core AMD EPYC of 2026-12-17.
+# 10 episodes x 60 s per cell (seeds 0-9); 36 min for the seven before diffusion_dagger_push on the 2-core
+# AMD EPYC of 2026-12-17 (eight: not timed).
 EPISODES ?= 10
 CONTROLLERS := --controller diffusion --controller diffusion_dagger --controller diffusion_dagger_push --controller diffusion_rl --controller diffusion_mpc --controller bc \
   --controller rl --controller mpc

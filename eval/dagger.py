@@ -85,6 +85,7 @@ class RoundEnv:
     speeds: tuple[float, ...]
     steps_per_cell: int
     perturb: str
+    push: bool  # a push round, after the recipe's
 
 
 @dataclass(frozen=True)
@@ -127,8 +128,8 @@ class DaggerConfig:
     def env(self, round_: int) -> RoundEnv:
         """Round ``round_``'s walk: the recipe's cells, or a push round's after ``rounds``."""
         if round_ <= self.rounds:
-            return RoundEnv(self.speeds, self.steps_per_cell, self.perturb)
-        return RoundEnv(self.push.speeds, self.push.steps_per_cell, self.push.perturb)
+            return RoundEnv(self.speeds, self.steps_per_cell, self.perturb, push=False)
+        return RoundEnv(self.push.speeds, self.push.steps_per_cell, self.push.perturb, push=True)
 
 
 def _sized(make: Callable[[], Controller], n: int, rate) -> Controller:
@@ -193,22 +194,22 @@ class DaggerRun:
 
 @dataclass(frozen=True)
 class _Round:
-    """One round's inputs: its number, teacher share, folder, and the student it starts from."""
+    """One round's inputs: its number, teacher share, folder, the student it starts from, its walk."""
 
     number: int
     beta: float
     folder: Path
     student: str
     student_kind: str
+    env: RoundEnv
 
 
 def _label(rnd: _Round, teacher: str, config: DaggerConfig, walk: WalkConfig, progress: bool) -> dict:
     """Stage 1: the (mixed) student walks the training cells, the teacher labels every step."""
-    env = config.env(rnd.number)
     record = RecordConfig(
-        speeds=env.speeds,
+        speeds=rnd.env.speeds,
         terrains=config.terrains,
-        steps_per_cell=env.steps_per_cell,
+        steps_per_cell=rnd.env.steps_per_cell,
         episode_s=config.episode_s,
         num_envs=config.num_envs,
         seed=config.seed + 1000 * rnd.number,
@@ -222,7 +223,7 @@ def _label(rnd: _Round, teacher: str, config: DaggerConfig, walk: WalkConfig, pr
             "checkpoint": portable_path(rnd.student),
             "beta": rnd.beta,
             "round": rnd.number,
-            "push_round": rnd.number > config.rounds,
+            "push_round": rnd.env.push,
         },
         "code": code_revision(),
     }
@@ -274,11 +275,11 @@ def _report(rnd: _Round, student: str, config: DaggerConfig, walk: WalkConfig) -
     cells = [
         {"terrain": t, "speed": v, **cell_metrics(run_cell(make(), t, v, protocol))}
         for t in config.terrains
-        for v in config.env(rnd.number).speeds
+        for v in rnd.env.speeds
     ]
     return {
         "round": rnd.number,
-        "push_round": rnd.number > config.rounds,
+        "push_round": rnd.env.push,
         "beta": rnd.beta,
         "student": student,
         "startup_check": startup,
@@ -330,13 +331,13 @@ def dagger(
     current = str(student)
     labels: list[str] = []
     for r in range(1, config.total_rounds + 1):
-        rnd = _Round(r, config.beta(r), out / "rounds" / str(r), current, student_kind)
-        walk = WalkConfig(perturb=parse_perturbations(config.env(r).perturb))
+        rnd = _Round(r, config.beta(r), out / "rounds" / str(r), current, student_kind, config.env(r))
+        walk = WalkConfig(perturb=parse_perturbations(rnd.env.perturb))
         if not run.done(f"{r}/labels"):
             labelled = _label(rnd, teacher, config, walk, progress)
             run.finish(f"{r}/labels", labelled)
             log(
-                f"{'push ' * (r > config.rounds)}round {r}: labelled {labelled['steps']} steps (beta {rnd.beta:.3g}, "
+                f"{'push ' * rnd.env.push}round {r}: labelled {labelled['steps']} steps (beta {rnd.beta:.3g}, "
                 f"{labelled['fallen_episodes']} fallen episodes kept)"
             )
         labels.append(str(rnd.folder / "labels.h5"))
