@@ -129,4 +129,30 @@ gifs: $(STAMP)
 	  --duration 6 --video gif --out docs/results/gifs --overwrite
 TERRAINS_UNSEEN := rough,rough_slope,steps,discrete
 
-.PHONY: install demo test test-fast teacher dagger data checkpoints seed-study table gifs
+# The action-chunk study (docs/2026-12-16-action-chunks.md): one training per (H, k) of CHUNKS on the
+# merged data with make checkpoints' budget (seed 0), make dagger's three rounds from those of
+# DAGGER_CHUNKS, then every stage and the shipped single-step students with DDPM-60 and DDIM-10 on the
+# paper's evaluation set (10 x 60 s per cell, slope sweep), the pushes and all perturbations beside the
+# teacher, and the sampler's cost per control step. A killed study continues: a done training
+# (seed_0/done.json) is kept, a DAgger run resumes.
+CHUNKS ?= 4x1 4x2 8x4 16x8
+DAGGER_CHUNKS ?= 4x1 4x2
+CHUNK_RUNS ?= runs/chunks
+hk_dir = h$(subst x,_k,$(1))
+CHUNK_CKPTS = diffusion diffusion_dagger $(foreach hk,$(CHUNKS),diffusion:$(CHUNK_RUNS)/$(call hk_dir,$(hk))/seed_0/best.pt) \
+  $(foreach hk,$(DAGGER_CHUNKS),diffusion:$(CHUNK_RUNS)/dagger_$(call hk_dir,$(hk))/rounds/3/train/latest.pt)
+CHUNK_SPECS = $(foreach c,$(CHUNK_CKPTS),--controller $(c) --controller "$(c)?sampler=ddim&steps=10")
+chunks: data
+	for hk in $(CHUNKS); do h=$${hk%x*}; k=$${hk#*x}; \
+	  $(BIN)/birodiff train --data $(DATA)/merged.h5 --epochs 150 --lr 1e-3 --seeds 0 --horizon $$h --execute $$k \
+	    --out $(CHUNK_RUNS)/h$${h}_k$$k || exit 1; done
+	for hk in $(DAGGER_CHUNKS); do h=$${hk%x*}; k=$${hk#*x}; \
+	  $(BIN)/birodiff dagger --student $(CHUNK_RUNS)/h$${h}_k$$k/seed_0/best.pt --teacher rl --demos $(DATA)/merged.h5 \
+	    --seed 0 --out $(CHUNK_RUNS)/dagger_h$${h}_k$$k || exit 1; done
+	$(BIN)/birodiff eval $(CHUNK_SPECS) --terrains paper --episodes 10 --duration 60 --workers 2 \
+	  --out $(CHUNK_RUNS)/eval --overwrite
+	$(BIN)/birodiff robustness --controller rl $(CHUNK_SPECS) --perturbations none,push,all --episodes 10 \
+	  --duration 30 --workers 2 --out $(CHUNK_RUNS)/robustness --overwrite
+	$(BIN)/birodiff bench sampler --json > $(CHUNK_RUNS)/sampler.json.tmp && mv $(CHUNK_RUNS)/sampler.json.tmp $(CHUNK_RUNS)/sampler.json
+
+.PHONY: install demo test test-fast teacher dagger data checkpoints seed-study table gifs chunks
