@@ -133,15 +133,20 @@ TERRAINS_UNSEEN := rough,rough_slope,steps,discrete
 # merged data with make checkpoints' budget (seed 0), make dagger's three rounds from those of
 # DAGGER_CHUNKS, then every stage and the shipped single-step students with DDPM-60 and DDIM-10 on the
 # paper's evaluation set (10 x 60 s per cell, slope sweep), the pushes and all perturbations beside the
-# teacher, and the sampler's cost per control step. A killed study continues: a done training
-# (seed_0/done.json) is kept, a DAgger run resumes.
-CHUNKS ?= 4x1 4x2 8x4 16x8
-DAGGER_CHUNKS ?= 4x1 4x2
+# teacher, and the sampler's cost per control step. A training does not depend on k, so (4, 1) is the
+# (4, 2) network resampled every step (`?execute=1`), run for its student and its DAgger student. A
+# killed study continues: a done training (seed_0/done.json) is kept, a DAgger run resumes.
+CHUNKS ?= 4x2 8x4 16x8
+DAGGER_CHUNKS ?= 4x2
 CHUNK_RUNS ?= runs/chunks
 hk_dir = h$(subst x,_k,$(1))
-CHUNK_CKPTS = diffusion diffusion_dagger $(foreach hk,$(CHUNKS),diffusion:$(CHUNK_RUNS)/$(call hk_dir,$(hk))/seed_0/best.pt) \
-  $(foreach hk,$(DAGGER_CHUNKS),diffusion:$(CHUNK_RUNS)/dagger_$(call hk_dir,$(hk))/rounds/3/train/latest.pt)
-CHUNK_SPECS = $(foreach c,$(CHUNK_CKPTS),--controller $(c) --controller "$(c)?sampler=ddim&steps=10")
+CHUNK_STAGES = $(foreach hk,$(CHUNKS),$(CHUNK_RUNS)/$(call hk_dir,$(hk))/seed_0/best.pt) \
+  $(foreach hk,$(DAGGER_CHUNKS),$(CHUNK_RUNS)/dagger_$(call hk_dir,$(hk))/rounds/3/train/latest.pt)
+RESAMPLED = $(CHUNK_RUNS)/h4_k2/seed_0/best.pt $(CHUNK_RUNS)/dagger_h4_k2/rounds/3/train/latest.pt
+both_samplers = --controller "$(1)$(2)" --controller "$(1)$(if $(2),$(2)&,?)sampler=ddim&steps=10"
+CHUNK_SPECS = $(call both_samplers,diffusion) $(call both_samplers,diffusion_dagger) \
+  $(foreach c,$(CHUNK_STAGES),$(call both_samplers,diffusion:$(c))) \
+  $(foreach c,$(filter $(RESAMPLED),$(CHUNK_STAGES)),$(call both_samplers,diffusion:$(c),?execute=1))
 chunks: data
 	for hk in $(CHUNKS); do h=$${hk%x*}; k=$${hk#*x}; \
 	  $(BIN)/birodiff train --data $(DATA)/merged.h5 --epochs 150 --lr 1e-3 --seeds 0 --horizon $$h --execute $$k \
