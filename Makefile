@@ -130,8 +130,8 @@ gifs: $(STAMP)
 TERRAINS_UNSEEN := rough,rough_slope,steps,discrete
 
 # The action-chunk study (docs/2026-12-16-action-chunks.md): one training per (H, k) of CHUNKS on the
-# merged data with make checkpoints' budget (seed 0), make dagger's three rounds from those of
-# DAGGER_CHUNKS, then every stage and the shipped single-step students with DDPM-60 and DDIM-10 on the
+# merged data with make checkpoints' budget (seed 0), the recipe's three DAgger rounds (`birodiff
+# dagger`'s defaults, no push rounds) from those of DAGGER_CHUNKS, then every stage and the shipped single-step students with DDPM-60 and DDIM-10 on the
 # paper's evaluation set (10 x 60 s per cell, slope sweep), the pushes and all perturbations beside the
 # teacher, and the sampler's cost per control step. A training does not depend on k, so (4, 1) is the
 # (4, 2) network resampled every step (`?execute=1`), run for its student and its DAgger student. A
