@@ -1,5 +1,5 @@
 """Batched kinematics of N robots from the Pinocchio model: what rewards, critics and teachers need
-beyond the contract (foot positions, centre of mass), from the one model both teachers use."""
+beyond the contract (foot positions), from the one model both teachers use."""
 
 from __future__ import annotations
 
@@ -15,15 +15,15 @@ class BatchKinematics:
     def __init__(self, robot: RobotConfig | None = None):
         self.robot = build_pinocchio(robot or RobotConfig())
 
-    def feet_and_com(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """MuJoCo qpos (N, 13) -> world foot positions (N, 2, 3) and centres of mass (N, 3)."""
-        model, data, frames = self.robot.model, self.robot.data, self.robot.foot_frame_ids
+    def feet(self, qpos: np.ndarray) -> np.ndarray:
+        """MuJoCo qpos (N, 13) -> world foot positions (N, 2, 3): the joint placements, then the two
+        foot frames' only (no velocities, no other frame, no centre of mass), one robot at a time."""
+        model, data = self.robot.model, self.robot.data
+        left, right = self.robot.foot_frame_ids
         q_all, _ = mujoco_to_pinocchio(qpos, np.zeros((len(qpos), model.nv)))
         feet = np.empty((len(qpos), 2, 3))
-        com = np.empty((len(qpos), 3))
         for i, q in enumerate(q_all):
-            com[i] = pin.centerOfMass(model, data, q)  # runs forward kinematics
-            pin.updateFramePlacements(model, data)
-            feet[i, 0] = data.oMf[frames[0]].translation
-            feet[i, 1] = data.oMf[frames[1]].translation
-        return feet, com
+            pin.forwardKinematics(model, data, q)
+            feet[i, 0] = pin.updateFramePlacement(model, data, left).translation
+            feet[i, 1] = pin.updateFramePlacement(model, data, right).translation
+        return feet

@@ -47,7 +47,7 @@ class BoltVecEnv(VecEnv):
         self.default_joint_pos = first.default_joint_pos
         self.joint_lower, self.joint_upper = first.joint_lower, first.joint_upper
         self.rng = np.random.default_rng(seed + 10**6)
-        # Foot positions and CoM for rewards and the critic come from the Pinocchio model.
+        # Foot positions for rewards and the critic come from the Pinocchio model.
         self.kinematics = BatchKinematics(first.config.robot)
         n = self.num_envs
         self.raw_action = np.zeros((n, ACTION_DIM))
@@ -73,11 +73,19 @@ class BoltVecEnv(VecEnv):
             yield group, slice(start, start + group.num_envs)
             start += group.num_envs
 
-    def _gather_info(self, infos: list[dict] | None = None) -> dict:
+    def _gather_info(self, infos: list[dict] | None = None, moved: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
+        """The groups' info, concatenated, with Pinocchio's foot positions. ``moved`` = (feet (N, 2, 3)
+        at the same states but for the robots ``ids``, ids): only those robots' kinematics run again
+        (after a step, the reset robots; the others have not moved since)."""
         infos = infos or [g.info() for g in self.groups]
         skip = ("final_observation", "done_ids")
         info = {k: np.concatenate([i[k] for i in infos]) for k in infos[0] if k not in skip}
-        info["foot_pos"], info["com"] = self.kinematics.feet_and_com(info["qpos"])
+        if moved is None:
+            info["foot_pos"] = self.kinematics.feet(info["qpos"])
+        else:
+            feet, ids = moved
+            info["foot_pos"] = feet.copy()
+            info["foot_pos"][ids] = self.kinematics.feet(info["qpos"][ids])
         info["foot_clearance"] = info["foot_pos"][:, :, 2] - self._terrain_under(info["foot_pos"])
         return info
 
@@ -201,7 +209,7 @@ class BoltVecEnv(VecEnv):
             self.raw_action[done_ids] = 0.0
             self._resample(done_ids)
         # Post-reset kinematics of the robots that were reset in this step.
-        fresh = self._gather_info()
+        fresh = self._gather_info(moved=(info["foot_pos"], done_ids))
         self.prev_foot_pos = fresh["foot_pos"].copy()
         self.prev_terrain = fresh["terrain_height"].copy()
         self.command_timer -= self.dt

@@ -223,7 +223,6 @@ def test_reward_kinematics_come_from_pinocchio_and_match_the_physics():
         mujoco.mj_kinematics(scene.model, data)
         sites = [data.site_xpos[scene.model.site(f"{f}_site").id] for f in scene.robot.foot_frames]
         np.testing.assert_allclose(env._info["foot_pos"][i], sites, atol=1e-9)
-    assert env._info["com"].shape == (8, 3)
 
 
 def test_same_seed_gives_the_same_teacher(tmp_path):
