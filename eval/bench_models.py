@@ -253,23 +253,20 @@ def _bf16_comparison(bf16_rate: float, fp32_rate: float, seed: int, epochs: int,
 def bench_rl(iterations: int = 3, num_envs: int = 1024, seed: int = 0) -> dict:
     """PPO samples/s: env stepping (with the policy's inference), the update, and both together."""
     from rl_teacher.config import PPOConfig, RLEnvConfig
-    from rl_teacher.train import TrainConfig, build_algorithm
+    from rl_teacher.train import TrainConfig, build_algorithm, collect_rollout
     from rl_teacher.vec_env import BoltVecEnv
 
     torch.manual_seed(seed)
     env = BoltVecEnv(RLEnvConfig(num_envs=num_envs), seed=seed)
+    env.set_randomisation_strength(1.0)  # the training's cost once the randomisation is in full
     ppo = PPOConfig()
     alg = build_algorithm(env, ppo)
+    alg.train_mode()
     obs = env.get_observations()
     collect, update = [], []
     for _ in range(iterations):
         t0 = time.perf_counter()
-        with torch.inference_mode():
-            for _ in range(ppo.num_steps_per_env):
-                actions = alg.act(obs)
-                obs, reward, dones, extras = env.step(actions)
-                alg.process_env_step(obs, reward, dones, extras)
-            alg.compute_returns(obs)
+        obs, _, _ = collect_rollout(alg, env, obs, ppo.num_steps_per_env)
         t1 = time.perf_counter()
         alg.update()
         update.append(time.perf_counter() - t1)

@@ -85,7 +85,7 @@ def _restore(alg: PPO, config: TrainConfig, curve_path: Path) -> tuple[int, floa
     return start_it, wall_before, rows
 
 
-def _collect(alg: PPO, env: BoltVecEnv, obs, steps: int):
+def collect_rollout(alg: PPO, env: BoltVecEnv, obs, steps: int):
     """One rollout of ``steps`` per robot into PPO's storage, and its returns -> (last observation,
     mean reward per step, the env's logged terms, each a list over steps)."""
     logs: dict[str, list[float]] = {}
@@ -123,7 +123,7 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
         t0 = time.time()
         strength = config.env.randomisation_strength(it)
         env.set_randomisation_strength(strength)
-        obs, reward, logs = _collect(alg, env, obs, steps)
+        obs, reward, logs = collect_rollout(alg, env, obs, steps)
         t1 = time.time()
         losses = alg.update()
         t2 = time.time()

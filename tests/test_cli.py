@@ -53,6 +53,19 @@ def test_bench_env_smoke(capsys):
     assert result["physics_steps_per_control_step"] == 4
 
 
+def test_bench_rl_times_the_training_iteration_and_projects_make_teacher(capsys):
+    """bench rl times rl-train's own rollout and update, and projects rl-train's default iterations."""
+    from rl_teacher.train import TrainConfig
+
+    assert main(["bench", "rl", "--envs", "8", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["num_envs"] == 8 and result["samples_per_iteration"] == 8 * 24
+    assert result["iteration_s"] > 0
+    minutes = result["iteration_s"] * TrainConfig().iterations / 60
+    assert abs(result["projected_teacher_min"] - minutes) < 1e-9
+    assert result["target_met"] == (minutes <= result["target_teacher_min"])
+
+
 def test_rl_train_terrain_mix_is_checked_before_any_training(tmp_path, capsys):
     out = tmp_path / "rl"
     for mix, message in [

@@ -270,9 +270,9 @@ def test_an_interrupted_training_resumes_to_the_uninterrupted_weights(tmp_path):
     os.kill(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     lines = [line for line in err.splitlines() if "train diffusion" not in line and line.strip()]
-    assert proc.returncode == 130 and len(lines) == 1 and "--resume OUT/latest.pt" in lines[0], err
+    assert proc.returncode == 130 and len(lines) == 1 and "--resume OUT/latest.pt" in lines[0], (proc.returncode, err)
     kept = json.loads(torch.load(cut / "latest.pt", weights_only=True)["info_json"])
-    assert 1 <= kept["epoch"] < 40 and "Traceback" not in err  # stopped part-way, its last save whole
+    assert 1 <= kept["epoch"] < 40 and "Traceback" not in err, (kept["epoch"], err)  # stopped part-way, last save whole
     subprocess.run([*argv, "--out", str(cut), "--resume", str(cut / "latest.pt"), "--json"], check=True)
     a = torch.load(tmp_path / "whole" / "latest.pt", weights_only=True)
     b = torch.load(cut / "latest.pt", weights_only=True)
