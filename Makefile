@@ -39,11 +39,12 @@ test-fast: $(STAMP)
 	$(BIN)/pytest -m "not slow and not closed_loop"
 
 # The RL teacher from random weights under the current code: rl-train's defaults (flat ground and
-# 5.7/10.2/14 deg slopes, Bolt's field randomisation grown in over the first 500 of 1100 PPO
-# iterations of 1024 robots; 80 min on the 2-core AMD EPYC of 2026-12-17), packed as the shipped
-# checkpoints/rl with the command that rebuilds it. The final checkpoint is the result: none is
-# chosen, so nothing unseen (rough, steps, discrete) enters a choice
-# (docs/2026-12-17-teacher-curriculum.md). TEACHER_OUT=DIR packs it elsewhere, leaving checkpoints/rl.
+# 5.7/10.2/14 deg slopes, Bolt's field randomisation grown in over the first 300 of 700 PPO
+# iterations of 1024 robots; 39 min on the 2-core AMD EPYC of 2026-12-18), packed as checkpoints/rl
+# with the command that rebuilds it. The final checkpoint is the result: none is chosen, so nothing
+# unseen (rough, steps, discrete) enters a choice (docs/2026-12-18-teacher-40-minutes.md; the shipped
+# teacher is still the 1100-iteration one of docs/2026-12-17-teacher-curriculum.md, whose manifest
+# names its flags). TEACHER_OUT=DIR packs it elsewhere, leaving checkpoints/rl.
 TEACHER_RUN ?= runs/teacher
 TEACHER_OUT ?= checkpoints/rl
 TEACHER_SEED ?= 0
