@@ -211,9 +211,11 @@ def test_shipped_checkpoint_climbs_steps_at_1_m_s():
 
 
 def test_reward_kinematics_come_from_pinocchio_and_match_the_physics():
+    """Every robot's feet, the robots reset in the last step included (their kinematics run again)."""
     env = BoltVecEnv(SMALL, seed=0)
-    for _ in range(5):
-        env.step(torch.randn(8, 6) * 0.3)
+    for _ in range(15):  # episodes of 0.3 s: every robot is reset at step 15
+        _, _, done, _ = env.step(torch.randn(8, 6) * 0.3)
+    assert done.all()
     import mujoco
 
     scene = env.groups[0].scene
