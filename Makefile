@@ -39,8 +39,8 @@ test-fast: $(STAMP)
 	$(BIN)/pytest -m "not slow and not closed_loop"
 
 # The RL teacher from random weights under the current code: rl-train's defaults (flat ground and
-# 5.7/10.2/14 deg slopes, Bolt's field randomisation grown in over the first 300 of 700 PPO
-# iterations of 1024 robots; 39 min on the 2-core AMD EPYC of 2026-12-18), packed as checkpoints/rl
+# 5.7/10.2/14 deg slopes, Bolt's field randomisation grown in over the first 200 of 700 PPO
+# iterations of 1024 robots; 35 min on the 2-core AMD EPYC of 2026-12-18), packed as checkpoints/rl
 # with the command that rebuilds it. The final checkpoint is the result: none is chosen, so nothing
 # unseen (rough, steps, discrete) enters a choice (docs/2026-12-18-teacher-40-minutes.md; the shipped
 # teacher is still the 1100-iteration one of docs/2026-12-17-teacher-curriculum.md, whose manifest

@@ -99,9 +99,9 @@ class RLEnvConfig:
     perturb: Perturbations = field(default_factory=lambda: TEACHER_RANDOMISATION)
     # A randomisation curriculum: the perturbations grow linearly from none to ``perturb`` over the
     # first ``randomisation_ramp`` PPO iterations (0: in full from the first), so the gait is learnt
-    # before it is made robust (docs/2026-12-17-teacher-curriculum.md; 300 of make teacher's 700
-    # iterations: docs/2026-12-18-teacher-40-minutes.md).
-    randomisation_ramp: int = 300
+    # before it is made robust (docs/2026-12-17-teacher-curriculum.md; 200 of make teacher's 700
+    # iterations, chosen over 300 on the training cells: docs/2026-12-18-teacher-40-minutes.md).
+    randomisation_ramp: int = 200
     commands: CommandRanges = field(default_factory=CommandRanges)
     rewards: RewardScales = field(default_factory=RewardScales)
     reward_params: RewardParams = field(default_factory=RewardParams)

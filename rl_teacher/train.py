@@ -32,7 +32,7 @@ from rl_teacher.vec_env import BoltVecEnv
 
 @dataclass
 class TrainConfig:
-    iterations: int = 700  # make teacher: 39 min on a 2-core AMD EPYC (docs/2026-12-18-teacher-40-minutes.md)
+    iterations: int = 700  # make teacher: 35 min on a 2-core AMD EPYC (docs/2026-12-18-teacher-40-minutes.md)
     seed: int = 0
     out_dir: str = "runs/rl"
     tensorboard: str | None = None  # a folder for TensorBoard scalars of every curve row (off: None)
