@@ -16,8 +16,8 @@ class BatchKinematics:
         self.robot = build_pinocchio(robot or RobotConfig())
 
     def feet(self, qpos: np.ndarray) -> np.ndarray:
-        """MuJoCo qpos (N, 13) -> world foot positions (N, 2, 3): the joint placements, then the two
-        foot frames' only (no velocities, no other frame, no centre of mass), one robot at a time."""
+        """MuJoCo qpos (N, 13) -> world foot positions (N, 2, 3), one robot at a time: the joint
+        placements, then the placements of the two foot frames alone (no velocities, no other frame)."""
         model, data = self.robot.model, self.robot.data
         left, right = self.robot.foot_frame_ids
         q_all, _ = mujoco_to_pinocchio(qpos, np.zeros((len(qpos), model.nv)))

@@ -74,9 +74,9 @@ class BoltVecEnv(VecEnv):
             start += group.num_envs
 
     def _gather_info(self, infos: list[dict] | None = None, moved: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
-        """The groups' info, concatenated, with Pinocchio's foot positions. ``moved`` = (feet (N, 2, 3)
-        at the same states but for the robots ``ids``, ids): only those robots' kinematics run again
-        (after a step, the reset robots; the others have not moved since)."""
+        """The groups' info, concatenated, with Pinocchio's foot positions. ``moved`` = (feet (N, 2, 3),
+        ids): feet still right for every robot but ``ids``, whose kinematics alone run again (after a
+        step: the step's feet, and the robots reset since)."""
         infos = infos or [g.info() for g in self.groups]
         skip = ("final_observation", "done_ids")
         info = {k: np.concatenate([i[k] for i in infos]) for k in infos[0] if k not in skip}
