@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 
 from biro_model.data.io import DatasetError
@@ -81,6 +82,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         if args.debug:
             raise
+        if argv is None:  # run as the program (not called from Python): one interrupt ends the job,
+            # and a second Ctrl-C, or one still pending while the interpreter shuts down, must not
+            # turn exit code 130 into a traceback or death by SIGINT
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
         hint = RESUME.get(args.command, "nothing half-written was left in place")
         print(f"birodiff {args.command}: interrupted; {hint}", file=sys.stderr)
         return 130
