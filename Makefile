@@ -42,9 +42,9 @@ test-fast: $(STAMP)
 # 5.7/10.2/14 deg slopes, Bolt's field randomisation grown in over the first 200 of 700 PPO
 # iterations of 1024 robots; 35 min on the 2-core AMD EPYC of 2026-12-18), packed as checkpoints/rl
 # with the command that rebuilds it. The final checkpoint is the result: none is chosen, so nothing
-# unseen (rough, steps, discrete) enters a choice (docs/2026-12-18-teacher-40-minutes.md; the shipped
-# teacher is still the 1100-iteration one of docs/2026-12-17-teacher-curriculum.md, whose manifest
-# names its flags). TEACHER_OUT=DIR packs it elsewhere, leaving checkpoints/rl.
+# unseen (rough, steps, discrete) enters a choice (docs/2026-12-18-teacher-40-minutes.md). The
+# shipped teacher is this command's (docs/2026-12-18-new-teacher-shipped.md); every student of
+# make checkpoints and make dagger learnt from it. TEACHER_OUT=DIR packs it elsewhere, leaving checkpoints/rl.
 TEACHER_RUN ?= runs/teacher
 TEACHER_OUT ?= checkpoints/rl
 TEACHER_SEED ?= 0
@@ -56,8 +56,8 @@ teacher: $(STAMP)
 # The recipe of the shipped checkpoints: demos of both teachers in the training cells (Table I:
 # flat and 5.7/10.2 deg slopes at 0.3 and 1.0 m/s, both teachers in every cell), the MPC's starting
 # from rest with the right foot as the RL teacher's do (docs/2026-12-17-curriculum-student.md),
-# merged with checks, then the four trainings (measured on the 2-core AMD EPYC of 2026-12-17: data
-# 5 min; trainings merged 29 min, rl-only 14, mpc-only 13, bc 20).
+# merged with checks, then the four trainings (measured on the 2-core AMD EPYC: data 5 min; trainings
+# merged 21 min, rl-only 8, bc 15 on 2026-12-18, mpc-only 13 on 2026-12-17).
 DATA ?= runs/data
 RUNS ?= runs/train
 CELLS := --episode-s 5 --steps 25000 --seed
@@ -88,8 +88,7 @@ checkpoints: data
 # diffusion_dagger, then two push rounds at 0.3 m/s (pushes every 2 s, observation noise), where it
 # still falls, shipped as diffusion_dagger_push; each after the start-up check. Then the robustness
 # table beside the teacher and the student they started from. The rounds took 47 min here (2-core
-# AMD EPYC, 2026-12-18: 31 for the three, 16 for the push rounds); the table with three controllers
-# took about 20 min, with four it is not timed.
+# AMD EPYC, 2026-12-18: 31 for the three, 16 for the push rounds); the table of four controllers 23 min.
 SEED ?= 0
 DAGGER_CMD = birodiff dagger --student checkpoints/diffusion_merged/policy.pt --teacher rl --demos $(DATA)/merged.h5 \
   --push-rounds 2 --seed $(SEED) --out runs/dagger_s$(SEED)
@@ -116,8 +115,8 @@ seed-study: data
 
 # The results table of the README (docs/results/): the eight controllers on the paper's evaluation set,
 # and the GIFs (make gifs).
-# 10 episodes x 60 s per cell (seeds 0-9); 36 min for the seven before diffusion_dagger_push on the 2-core
-# AMD EPYC of 2026-12-17 (eight: not timed).
+# 10 episodes x 60 s per cell (seeds 0-9); 44 min for the eight on the 2-core AMD EPYC of 2026-12-18
+# (as two runs: the six that depend on the RL teacher 32 min, diffusion_mpc and mpc 12).
 EPISODES ?= 10
 CONTROLLERS := --controller diffusion --controller diffusion_dagger --controller diffusion_dagger_push --controller diffusion_rl --controller diffusion_mpc --controller bc \
   --controller rl --controller mpc
