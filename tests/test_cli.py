@@ -263,3 +263,29 @@ def test_every_option_has_a_help_line_that_shows_its_default():
                 gaps.append(f"{name} {'/'.join(action.option_strings) or action.dest}")
         command.format_help()  # every %(default)s renders
     assert not gaps, gaps
+
+
+def test_ctrl_c_ends_the_program_with_130_and_ignores_a_second_one(monkeypatch, capsys):
+    """Run as the program, a caught Ctrl-C leaves SIGINT ignored, so a second one (or one pending
+    at shutdown) cannot end the process by signal; called from Python, the handler is left alone."""
+    import argparse
+    import signal
+
+    import eval.cli as cli
+
+    def interrupted(args):
+        raise KeyboardInterrupt
+
+    parser = argparse.ArgumentParser()
+    parser.set_defaults(run=interrupted, command="train", debug=False)
+    monkeypatch.setattr(cli, "build_parser", lambda: parser)
+    monkeypatch.setattr(sys, "argv", ["birodiff"])
+    previous = signal.getsignal(signal.SIGINT)
+    try:
+        assert cli.main() == 130
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        assert "interrupted; checkpoints up to the last save are kept" in capsys.readouterr().err
+        signal.signal(signal.SIGINT, previous)
+        assert cli.main([]) == 130 and signal.getsignal(signal.SIGINT) is previous
+    finally:
+        signal.signal(signal.SIGINT, previous)
