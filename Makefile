@@ -23,9 +23,9 @@ install: $(STAMP)
 TERRAINS := flat,slope:deg=10.2,rough,rough_slope,steps,discrete
 demo: $(STAMP)
 	$(BIN)/birodiff model-check
-	$(BIN)/birodiff eval --controller diffusion --controller rl --controller mpc --controller bc \
-	  --terrains $(TERRAINS) --speeds 0.3,1.0 --episodes 2 --duration 10 --out $(OUT) --overwrite
-	$(BIN)/birodiff eval --controller diffusion --terrains $(TERRAINS) --speeds 1.0 --episodes 1 \
+	$(BIN)/birodiff eval --controller diffusion_dagger --controller diffusion --controller rl --controller mpc \
+	  --controller bc --terrains $(TERRAINS) --speeds 0.3,1.0 --episodes 2 --duration 10 --out $(OUT) --overwrite
+	$(BIN)/birodiff eval --controller diffusion_dagger --terrains $(TERRAINS) --speeds 1.0 --episodes 1 \
 	  --duration 10 --video gif --out $(OUT)/gifs --overwrite
 
 test: $(STAMP)
