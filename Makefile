@@ -56,8 +56,8 @@ teacher: $(STAMP)
 # The recipe of the shipped checkpoints: demos of both teachers in the training cells (Table I:
 # flat and 5.7/10.2 deg slopes at 0.3 and 1.0 m/s, both teachers in every cell), the MPC's starting
 # from rest with the right foot as the RL teacher's do (docs/2026-12-17-curriculum-student.md),
-# merged with checks, then the four trainings (measured on the 2-core AMD EPYC: data 5 min; trainings
-# merged 21 min, rl-only 8, bc 15 on 2026-12-18, mpc-only 13 on 2026-12-17).
+# merged with checks, then the four trainings (measured on the 2-core AMD EPYC: data 5 min and
+# mpc-only 13 on 2026-12-17; merged 21 min, rl-only 8, bc 15 on 2026-12-18).
 DATA ?= runs/data
 RUNS ?= runs/train
 CELLS := --episode-s 5 --steps 25000 --seed
