@@ -50,7 +50,7 @@ from biro_model.shipped import portable_path
 from biro_model.walk_batch import WalkConfig
 from diffusion import checkpoint
 from diffusion.config import TrainConfig
-from eval.controllers import parse_controller
+from eval.controllers import by_value, parse_controller, resolve
 from eval.robustness import PERTURBATIONS
 
 
@@ -137,6 +137,30 @@ def _sized(make: Callable[[], Controller], n: int, rate) -> Controller:
     return make()
 
 
+def relabelling(
+    teacher: str, actor: str, beta: float, seed: int, carry_files: bool = False, **about
+) -> tuple[Mixing, dict]:
+    """A recording where the controller ``actor`` (a spec) walks and the RL teacher checkpoint
+    ``teacher`` labels every state it visits from the clean observation, the teacher executing its
+    own action with probability ``beta``: -> (the recorder's mixing, the dataset's source, kind
+    ``rl_dagger``, with the labeller, the actor and ``about`` in it). A DAgger round's labels, and
+    ``rl-demos --actor``'s. ``carry_files``: the actor's factory carries its checkpoint (Ray)."""
+    _, kind, path, _ = resolve(actor)
+    source = {
+        "kind": "rl_dagger",
+        "labeller": {"kind": "rl", "checkpoint": portable_path(teacher)},
+        "actor": {
+            "kind": kind.checkpoint_kind or actor,
+            "checkpoint": portable_path(path) if path else None,
+            "beta": beta,
+            **about,
+        },
+        "code": code_revision(),
+    }
+    make = parse_controller(actor, seed)[1]
+    return Mixing(partial(_sized, by_value(make) if carry_files else make), beta), source
+
+
 PATH_SETTINGS = ("student", "teacher", "demos")  # recorded for the reader; compared by ``inputs``
 
 
@@ -215,19 +239,14 @@ def _label(rnd: _Round, teacher: str, config: DaggerConfig, walk: WalkConfig, pr
         seed=config.seed + 1000 * rnd.number,
         keep_fallen=True,
     )
-    source = {
-        "kind": "rl_dagger",
-        "labeller": {"kind": "rl", "checkpoint": portable_path(teacher)},
-        "actor": {
-            "kind": rnd.student_kind,
-            "checkpoint": portable_path(rnd.student),
-            "beta": rnd.beta,
-            "round": rnd.number,
-            "push_round": rnd.env.push,
-        },
-        "code": code_revision(),
-    }
-    acting = parse_controller(f"{rnd.student_kind}:{rnd.student}", config.seed + rnd.number)[1]
+    mixing, source = relabelling(
+        teacher,
+        f"{rnd.student_kind}:{rnd.student}",
+        rnd.beta,
+        config.seed + rnd.number,
+        round=rnd.number,
+        push_round=rnd.env.push,
+    )
     report = record_demos(
         partial(_sized, parse_controller(f"rl:{teacher}")[1]),
         record,
@@ -236,7 +255,7 @@ def _label(rnd: _Round, teacher: str, config: DaggerConfig, walk: WalkConfig, pr
         overwrite=True,
         progress=progress,
         walk=walk,
-        mixing=Mixing(partial(_sized, acting), rnd.beta),
+        mixing=mixing,
     )
     return {"steps": report["steps"], "fallen_episodes": sum(c["fallen_episodes"] for c in report["cells"])}
 

@@ -91,6 +91,35 @@ def test_rl_demos_record_their_perturbations(tmp_path, capsys):
     assert perturb["push"] == 0.3 and perturb["push_every"] == 1.0 and perturb["friction"] is None
 
 
+def test_rl_demos_with_an_actor_record_its_episodes_with_the_teachers_labels(tmp_path, capsys):
+    import numpy as np
+
+    from biro_model.data.io import DatasetReader
+    from eval.controllers import StandController
+    from rl_teacher.policy import DEFAULT_CHECKPOINT
+
+    cell = ["--terrains", "flat", "--speeds", "0.3", "--steps", "150", "--episode-s", "3", "--envs", "4"]
+    # The teacher as its own actor walks the teacher's own episodes: the plain recording's arrays.
+    plain, itself = tmp_path / "plain.h5", tmp_path / "itself.h5"
+    assert main(["rl-demos", *cell, "--out", str(plain), "--json"]) == 0
+    assert main(["rl-demos", *cell, "--actor", f"rl:{DEFAULT_CHECKPOINT}", "--out", str(itself), "--json"]) == 0
+    with DatasetReader(plain) as a, DatasetReader(itself) as b:
+        assert np.array_equal(a.read("states"), b.read("states"))
+        assert np.array_equal(a.read("actions"), b.read("actions"))
+        assert b.metadata["source"]["kind"] == "rl_dagger" and b.metadata["source"]["actor"]["kind"] == "rl"
+    capsys.readouterr()
+    # `stand` walks (and falls within about a second); the teacher's labels are steps, not its pose.
+    stood = tmp_path / "stand.h5"
+    assert main(["rl-demos", *cell, "--actor", "stand", "--out", str(stood), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["cells"][0]["fallen_episodes"] >= 4 and report["steps"] == 150  # every robot of a round fell
+    with DatasetReader(stood) as reader:
+        source = reader.metadata["source"]
+        assert source["actor"] == {"kind": "stand", "checkpoint": None, "beta": 0.0}
+        assert max(ep.length for ep in reader.episodes()) < 75  # under 1.5 s at 50 Hz: each fell
+        assert np.abs(reader.read("actions") - StandController().q0).max() > 0.2
+
+
 def test_demo_noise_backoff_out_of_range_is_refused(tmp_path, capsys):
     out = tmp_path / "demos.h5"
     assert main(["mpc-demos", "--noise-backoff", "1.5", "--out", str(out)]) == 2
@@ -202,6 +231,9 @@ MISTAKES = {
     "demos_noise_negative": (["rl-demos", "--action-noise", "-1"], "action_noise"),
     "demos_envs_0": (["rl-demos", "--envs", "0"], "num_envs"),
     "demos_steps_0": (["rl-demos", "--steps", "0"], "steps_per_cell"),
+    "demos_share_without_actor": (["rl-demos", "--teacher-share", "0.5"], "--teacher-share applies only with --actor"),
+    "demos_share_above_1": (["rl-demos", "--actor", "stand", "--teacher-share", "1.5"], "expected 0 <= beta <= 1"),
+    "demos_unknown_actor": (["rl-demos", "--actor", "walker"], "controller 'walker': expected one of"),
     "tune_population_2": (["mpc-tune", "--population", "2"], "--population"),
 }
 

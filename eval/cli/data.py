@@ -7,6 +7,7 @@ import sys
 
 from biro_model.atomic import json_text
 from biro_model.data.io import DatasetError
+from biro_model.errors import ConfigError
 from eval.cli.common import add_backend, backend_of, floats, specs
 
 
@@ -89,6 +90,7 @@ def _demo_walk(args):
 
 
 def _rl_demos(args) -> int:
+    from dataclasses import replace
     from functools import partial
 
     from biro_model.data.recorder import record_demos
@@ -100,12 +102,22 @@ def _rl_demos(args) -> int:
     RLController(checkpoint)  # fail early on a bad checkpoint
     if args.control_hz != 50.0:
         print(f"note: the RL teacher was trained at 50 Hz; recording at {args.control_hz} Hz as asked")
-    source = {"kind": "rl", "checkpoint": checkpoint, "code": code_revision()}
     backend = _recording_backend(args, "spawn")
+    record, mixing = _record_config(args), None
+    source = {"kind": "rl", "checkpoint": checkpoint, "code": code_revision()}
+    if args.actor is not None:
+        from eval.dagger import relabelling
+
+        # Another controller walks, the teacher labels: a DAgger round's data, episodes to the fall.
+        share = 0.0 if args.teacher_share is None else args.teacher_share
+        mixing, source = relabelling(checkpoint, args.actor, share, args.seed, carry_files=backend.ray)
+        record = replace(record, keep_fallen=True)
+    elif args.teacher_share is not None:
+        raise ConfigError("rl-demos: --teacher-share applies only with --actor")
     make = partial(rl_teacher_for, checkpoint)
     report = record_demos(
         by_value(make) if backend.ray else make,
-        _record_config(args),
+        record,
         args.out,
         source,
         overwrite=args.overwrite,
@@ -114,6 +126,7 @@ def _rl_demos(args) -> int:
         resume=args.resume,
         workers=args.workers,
         backend=backend,
+        mixing=mixing,
     )
     _print_record_report(report, args.json)
     return 0
@@ -218,6 +231,19 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("rl-demos", help="record demonstrations of the RL teacher")
     p.add_argument("--checkpoint", help="RL teacher checkpoint (default: the shipped one)")
+    p.add_argument(
+        "--actor",
+        metavar="CONTROLLER",
+        help="another controller walks and the teacher labels every state it visits (a DAgger round's "
+        "data; episodes kept up to a fall); `fit-report` on the file shows where that controller leaves "
+        "its teacher on its own episodes",
+    )
+    p.add_argument(
+        "--teacher-share",
+        type=float,
+        metavar="BETA",
+        help="with --actor: the teacher executes its own action at each step with probability BETA (default: 0)",
+    )
     add_backend(p, 1, "cells recorded in parallel processes (each steps its robots as one batch)")
     demo_args(p)
     p.set_defaults(run=_rl_demos)
