@@ -138,6 +138,65 @@ def train_seeds(
 
 
 STAGES = ("student", "dagger")  # the recipe's checkpoints: trained on the demos, then after DAgger
+# What makes two evaluations of a cell the same measurement (the cells themselves may differ: each
+# of the study's cells must be among those evaluated).
+PROTOCOL_KEYS = ("episodes", "duration", "seed", "warmup_s", "perturb")
+
+
+@dataclass(frozen=True)
+class KnownSeed:
+    """A seed of the recipe trained and evaluated elsewhere under the study's protocol (the shipped
+    checkpoints, in ``make table``'s results): its stages' figures are read from ``results`` (an
+    ``eval`` results.json) under their controller names, not trained or run again. Evaluation is
+    deterministic per checkpoint and episode seed, so they are what the study would measure."""
+
+    seed: int
+    results: str
+    names: dict[str, str]  # stage -> the controller's name in ``results``
+
+
+def parse_known(text: str) -> KnownSeed:
+    """``SEED:RESULTS.json:student=NAME,dagger=NAME`` -> KnownSeed."""
+    head, _, rest = text.partition(":")
+    path, _, pairs = rest.rpartition(":")
+    names = dict(pair.split("=", 1) for pair in pairs.split(",") if "=" in pair)
+    if not head.strip().lstrip("-").isdigit() or not path or not names or len(names) != len(pairs.split(",")):
+        raise ConfigError(f"--known {text!r}: expected SEED:RESULTS.json:student=NAME[,dagger=NAME]")
+    return KnownSeed(int(head), path, names)
+
+
+def known_results(known: KnownSeed, stages: tuple[str, ...], config: EvalConfig, sweeps: tuple[str, ...]) -> dict:
+    """A known seed's cells and sweeps (each controller renamed ``<name> (seed <s>)``), after checking
+    that they were measured under the study's protocol and cover its cells: a clear error otherwise."""
+    where = f"--known {known.seed}: {known.results}"
+    if sorted(known.names) != sorted(stages):
+        raise ConfigError(f"{where}: expected the stages {', '.join(stages)}, found {', '.join(sorted(known.names))}")
+    try:
+        results = json.loads(Path(known.results).read_text())
+        found = results["config"]
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        raise ConfigError(f"{where}: not an eval results.json ({error})") from None
+    expected = json.loads(json.dumps({k: v for k, v in vars(config).items() if k in PROTOCOL_KEYS}, default=vars))
+    for key in PROTOCOL_KEYS:
+        if found.get(key) != expected[key]:
+            raise ConfigError(f"{where}: evaluated with {key} = {found.get(key)}, the study's is {expected[key]}")
+    renamed = {name: f"{name} (seed {known.seed})" for name in known.names.values()}
+    cells = [
+        {**c, "controller": renamed[c["controller"]]} for c in results.get("cells", []) if c["controller"] in renamed
+    ]
+    tops = [
+        {**w, "controller": renamed[w["controller"]]}
+        for w in results.get("sweeps", [])
+        if w["controller"] in renamed and w["sweep"] in sweeps
+    ]
+    for stage, name in known.names.items():
+        have = {(c["terrain"], c["speed"]) for c in cells if c["controller"] == renamed[name]}
+        missing = [f"{t} @ {v:g}" for t in config.terrains for v in config.speeds if (t, v) not in have]
+        swept = {(w["sweep"], w["speed"]) for w in tops if w["controller"] == renamed[name]}
+        missing += [f"sweep {w} @ {v:g}" for w in sweeps for v in config.speeds if (w, v) not in swept]
+        if missing:
+            raise ConfigError(f"{where}: controller {name!r} ({stage}) lacks {', '.join(missing[:3])}")
+    return {"cells": cells, "sweeps": tops, "names": {st: renamed[n] for st, n in known.names.items()}}
 
 
 def stage_checkpoint(out: Path, seed: int, stage: str, rounds: int = 0) -> Path:
@@ -201,13 +260,20 @@ def seed_table(results: dict, names: dict[str, dict[int, str]]) -> dict:
     return {"seeds": seeds, "stages": list(names), "cells": rows, "sweeps": sweeps}
 
 
-def table_markdown(table: dict, config: EvalConfig, startup: dict | None = None) -> str:
+def table_markdown(
+    table: dict, config: EvalConfig, startup: dict | None = None, known: tuple[KnownSeed, ...] = ()
+) -> str:
     seeds = table["seeds"]
     lines = [
         f"Seed study: {len(seeds)} training seeds ({', '.join(map(str, seeds))}), each {config.episodes} episodes "
         f"x {config.duration:g} s per cell (episode seeds {config.seed}..{config.seed + config.episodes - 1}).",
         "",
     ]
+    for k in known:
+        stages = ", ".join(f"{stage} = {name}" for stage, name in k.names.items())
+        lines += [f"- seed {k.seed}, read from {k.results} (not run again): {stages}"]
+    if known:
+        lines.append("")
     if startup:
         from eval.startup import describe
 
@@ -278,11 +344,13 @@ def seed_study(
     dagger_cfg: DaggerConfig | None = None,
     teacher: str | None = None,
     sweeps: tuple[str, ...] = (),
+    known: tuple[KnownSeed, ...] = (),
 ) -> dict:
     """Train every seed, run each seed's DAgger rounds when ``dagger_cfg`` is given (labelled by the
     RL teacher checkpoint ``teacher``), evaluate every stage after its start-up check, and tabulate
-    per stage and cell (and sweep) over seeds. Writes ``out/seed_<s>/``, ``out/eval/`` (results.json, table.md,
-    plots), ``out/seeds.json`` and ``out/seeds.md``."""
+    per stage and cell (and sweep) over seeds, ``known`` seeds included (read, not run). Writes
+    ``out/seed_<s>/``, ``out/eval/`` (the study's own evaluations: results.json, table.md, plots),
+    ``out/seeds.json`` and ``out/seeds.md``."""
     from eval.controllers import parse_controller
     from eval.dagger import dagger
     from eval.report import write_outputs
@@ -291,6 +359,11 @@ def seed_study(
     out = Path(out)
     if dagger_cfg is not None and teacher is None:
         raise ConfigError("seed-study: DAgger needs the labelling teacher's checkpoint")
+    stages = STAGES if dagger_cfg is not None else STAGES[:1]
+    read = {k.seed: known_results(k, stages, eval_cfg, sweeps) for k in known}  # before any work
+    clash = sorted(set(read) & set(seeds))
+    if clash or len(read) != len(known):
+        raise ConfigError(f"seed-study: a --known seed is given twice or is among --seeds ({clash or 'twice'})")
     trainings = train_seeds(data, out, seeds, train_cfg, kind, model_cfg, backend, progress)
     daggers = {}
     if dagger_cfg is not None:
@@ -298,16 +371,18 @@ def seed_study(
             student = stage_checkpoint(out, s, "student")
             seeded = replace(dagger_cfg, seed=s)
             daggers[s] = dagger(str(student), str(teacher), [str(data)], out / f"seed_{s}" / "dagger", seeded, progress)
-    stages = STAGES if dagger_cfg is not None else STAGES[:1]
     rounds = dagger_cfg.total_rounds if dagger_cfg is not None else 0
     specs = {st: {s: f"{kind}:{stage_checkpoint(out, s, st, rounds)}" for s in seeds} for st in stages}
     controllers = dict(parse_controller(spec, eval_cfg.seed) for by_seed in specs.values() for spec in by_seed.values())
     startup = {(st, s): startup_check(controllers[spec]) for st in stages for s, spec in specs[st].items()}
     results = _evaluate_stages(out, specs, controllers, eval_cfg, sweeps, backend, progress)
     write_outputs(results, out / "eval")
-    table = seed_table(results, specs)
+    names = {st: {**by_seed, **{s: r["names"][st] for s, r in read.items()}} for st, by_seed in specs.items()}
+    every = {part: results[part] + [row for r in read.values() for row in r[part]] for part in ("cells", "sweeps")}
+    table = seed_table(every, names)
     record = {
         **table,
+        "known": [{**asdict(k), "controllers": read[k.seed]["names"]} for k in known],
         "startup_check": [{"stage": st, "seed": s, **result} for (st, s), result in startup.items()],
         "data": str(data),
         "train": asdict(train_cfg),
@@ -318,5 +393,5 @@ def seed_study(
         "backend": (backend or Backend()).describe(),
     }
     write_json(out / "seeds.json", record)
-    write_text(out / "seeds.md", table_markdown(table, eval_cfg, startup))
+    write_text(out / "seeds.md", table_markdown(table, eval_cfg, startup, known))
     return record

@@ -234,6 +234,8 @@ MISTAKES = {
     "demos_share_without_actor": (["rl-demos", "--teacher-share", "0.5"], "--teacher-share applies only with --actor"),
     "demos_share_above_1": (["rl-demos", "--actor", "stand", "--teacher-share", "1.5"], "expected 0 <= beta <= 1"),
     "demos_unknown_actor": (["rl-demos", "--actor", "walker"], "controller 'walker': expected one of"),
+    "study_known_malformed": (["seed-study", "--data", "D", "--known", "0:table.json"], "expected SEED:RESULTS.json"),
+    "study_known_missing": (["seed-study", "--data", "D", "--known", "0:none.json:student=a"], "not an eval results"),
     "tune_population_2": (["mpc-tune", "--population", "2"], "--population"),
 }
 

@@ -5,14 +5,16 @@ from __future__ import annotations
 
 import json
 import os
+import re
 
 import pytest
 
 from biro_model.data.synthetic import synthetic_dataset
+from biro_model.errors import ConfigError
 from diffusion.config import DiffusionConfig, TrainConfig
 from eval.controllers import DEFAULTS
 from eval.evaluate import EvalConfig
-from eval.seed_study import seed_study, seed_table
+from eval.seed_study import KnownSeed, known_results, parse_known, seed_study, seed_table
 
 TINY = DiffusionConfig(latent_hidden=16, latent_dim=8, denoiser_hidden=32, denoiser_layers=2, time_embedding=16)
 
@@ -55,6 +57,51 @@ def test_seed_table_groups_cells_by_stage_and_seed():
     assert dagger_sweep["hardest_per_seed"] == [None, 24.0] and dagger_sweep["hardest_min"] is None
 
 
+def _results_file(path, config: EvalConfig, cells: list[dict], sweeps: list[dict]):
+    protocol = {k: v for k, v in vars(config).items()}
+    path.write_text(json.dumps({"config": protocol, "cells": cells, "sweeps": sweeps}, default=vars))
+    return str(path)
+
+
+def test_a_known_seed_is_read_under_the_studys_protocol_or_refused(tmp_path):
+    config = EvalConfig(terrains=("flat", "rough"), speeds=(1.0,), episodes=10)
+    sweep = {"sweep": "slope:deg=12..24:2", "speed": 1.0, "hardest_survived": 20.0}
+    cells = [_cell(name, t, 1.0, 60.0) for name in ("shipped", "shipped_dagger") for t in ("flat", "rough")]
+    sweeps = [{**sweep, "controller": name} for name in ("shipped", "shipped_dagger")]
+    path = _results_file(tmp_path / "table.json", config, [*cells, _cell("rl", "flat", 1.0, 60.0)], sweeps)
+    known = parse_known(f"0:{path}:student=shipped,dagger=shipped_dagger")
+    assert known == KnownSeed(0, path, {"student": "shipped", "dagger": "shipped_dagger"})
+    read = known_results(known, ("student", "dagger"), config, ("slope:deg=12..24:2",))
+    assert read["names"] == {"student": "shipped (seed 0)", "dagger": "shipped_dagger (seed 0)"}
+    assert sorted({c["controller"] for c in read["cells"]}) == ["shipped (seed 0)", "shipped_dagger (seed 0)"]
+    assert len(read["cells"]) == 4 and [w["hardest_survived"] for w in read["sweeps"]] == [20.0, 20.0]
+    # Into the table beside a studied seed: the known seed's figures under its own number.
+    studied = [_cell(f"s1_{st}", t, 0.5, 30.0) for st in ("student", "dagger") for t in ("flat", "rough")]
+    names = {st: {1: f"s1_{st}", 0: read["names"][st]} for st in ("student", "dagger")}
+    table = seed_table({"cells": studied + read["cells"], "sweeps": []}, names)
+    assert table["seeds"] == [0, 1] and table["cells"][0]["success_per_seed"] == [0.5, 1.0]
+    mistakes = {
+        "another duration": (known, EvalConfig(terrains=("flat", "rough"), speeds=(1.0,), episodes=10, duration=30)),
+        "a cell it lacks": (known, EvalConfig(terrains=("flat", "steps"), speeds=(1.0,), episodes=10)),
+        "a stage it lacks": (parse_known(f"0:{path}:student=shipped"), config),
+        "no such controller": (parse_known(f"0:{path}:student=shipped,dagger=nobody"), config),
+    }
+    expected = {
+        "another duration": "evaluated with duration = 60.0, the study's is 30",
+        "a cell it lacks": "controller 'shipped' (student) lacks steps @ 1",
+        "a stage it lacks": "expected the stages student, dagger, found student",
+        "no such controller": "controller 'nobody' (dagger) lacks flat @ 1",
+    }
+    for case, (k, cfg) in mistakes.items():
+        with pytest.raises(ConfigError, match=re.escape(expected[case])):
+            known_results(k, ("student", "dagger"), cfg, ())
+    with pytest.raises(ConfigError, match=re.escape("not an eval results.json")):
+        known_results(parse_known(f"0:{tmp_path}/none.json:student=a,dagger=b"), ("student", "dagger"), config, ())
+    for text in ("x:f.json:student=a", "0:student=a", "0:f.json:", "0:f.json:student"):
+        with pytest.raises(ConfigError, match=re.escape("expected SEED:RESULTS.json")):
+            parse_known(text)
+
+
 @pytest.mark.slow
 def test_seed_study_with_dagger_trains_labels_evaluates_and_resumes(tmp_path, tiny_dagger):
     data = synthetic_dataset(tmp_path / "demos.h5", 3000, "rl", 0, episode_steps=300)
@@ -86,6 +133,19 @@ def test_seed_study_with_dagger_trains_labels_evaluates_and_resumes(tmp_path, ti
     assert len([p for p in stamps if p.suffix == ".json"]) == 4
     again = study()
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps and again["cells"] == record["cells"]
+    # A seed known from elsewhere (here seed 0's own evaluations under another number) joins the
+    # table, read and not run: nothing is trained, labelled or evaluated again.
+    names = {"student": "diffusion:" + str(out / "seed_0" / "best.pt")}
+    names["dagger"] = "diffusion:" + str(out / "seed_0" / "dagger" / "rounds" / "1" / "train" / "latest.pt")
+    known = KnownSeed(7, str(out / "eval" / "results.json"), names)
+    joined = seed_study(
+        data, out, (0, 1), train_cfg, eval_cfg, model_cfg=TINY, progress=False, dagger_cfg=dagger_cfg,
+        teacher=str(DEFAULTS["rl"]), sweeps=("slope:deg=0..2:2",), known=(known,),
+    )  # fmt: skip
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps and joined["seeds"] == [0, 1, 7]
+    for row, before in zip(joined["cells"], record["cells"], strict=True):
+        assert row["success_per_seed"] == [*before["success_per_seed"], before["success_per_seed"][0]]
+    assert "seed 7, read from" in (out / "seeds.md").read_text()
     # A stage whose kept evaluation is gone is evaluated again, with the same figures.
     (out / "seed_0" / "eval_student.json").unlink()
     assert study()["cells"] == record["cells"]

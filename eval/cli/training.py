@@ -87,9 +87,10 @@ def _seed_study(args) -> int:
     from diffusion.config import DiffusionConfig
     from eval.dagger import DaggerConfig, PushRounds
     from eval.evaluate import TERRAIN_SETS, EvalConfig, sweeps_for
-    from eval.seed_study import parse_seeds, seed_study
+    from eval.seed_study import parse_known, parse_seeds, seed_study
 
     seeds = parse_seeds(args.seeds)
+    known = tuple(parse_known(text) for text in args.known or ())
     config = _train_config(args)
     evaluation = EvalConfig(
         terrains=TERRAIN_SETS.get(args.terrains) or specs(args.terrains),
@@ -112,7 +113,7 @@ def _seed_study(args) -> int:
     sweeps = sweeps_for(args.terrains, args.sweep)
     record = seed_study(
         args.data, args.out, seeds, config, evaluation, args.kind, model, backend, not args.json, dagger_cfg, teacher,
-        sweeps,
+        sweeps, known,
     )  # fmt: skip
     if args.json:
         print(json_text({k: record[k] for k in ("seeds", "cells", "sweeps", "backend")}, indent=2))
@@ -323,6 +324,13 @@ def _register_seed_study(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--teacher", help="with --dagger: the labelling teacher, rl[:CKPT] (default rl: the shipped one)")
     p.add_argument("--rounds", type=int, help="with --dagger: DAgger rounds (birodiff dagger's, 3)")
     p.add_argument("--push-rounds", type=int, help="with --dagger: push rounds after them (birodiff dagger's)")
+    p.add_argument(
+        "--known",
+        action="append",
+        metavar="SEED:RESULTS.json:student=NAME[,dagger=NAME]",
+        help="a seed trained and evaluated elsewhere under this protocol (e.g. the shipped checkpoints in make "
+        "table's results): its stages' cells are read from that eval results.json into the table, not run again",
+    )
     add_backend(p, 1, "trainings, then evaluation cells, in parallel processes")
     p.add_argument("--out", required=True, help="study folder (seed_<s>/, eval/, seeds.json, seeds.md)")
     p.add_argument("--json", action="store_true")
