@@ -108,6 +108,8 @@ dagger: data
 # stopped; one seed of the three-round recipe took 75-90 min here (training 23-30, DAgger 30-35,
 # evaluation 16-30; docs/2026-12-18-recipe-seed-study.md). It studies diffusion_dagger's three rounds;
 # SEED_STUDY_FLAGS=--push-rounds=2 studies diffusion_dagger_push's five instead (the push rounds took 16 min).
+# SEEDS=1,2 SEED_STUDY_FLAGS="--push-rounds=2 --known 0:docs/results/table/results.json:student=diffusion,dagger=diffusion_dagger_push"
+# reads seed 0 (the shipped pair) from make table's results instead of training it again.
 SEEDS ?= 0,1,2
 seed-study: data
 	$(BIN)/birodiff seed-study --data $(DATA)/merged.h5 --seeds $(SEEDS) --epochs 150 --lr 1e-3 --dagger \
