@@ -212,7 +212,7 @@ def seed_table(results: dict, names: dict[str, dict[int, str]]) -> dict:
     seeds. ``names``: stage -> {seed: the controller's name in ``results``}."""
     rows = []
     for stage, by_seed in names.items():
-        seeds = list(by_seed)
+        seeds = sorted(by_seed)  # every per-seed list in seed order, as ``seeds`` below
         by_cell: dict[tuple[str, float], dict[int, dict]] = {}
         seed_of = {name: s for s, name in by_seed.items()}
         for cell in results["cells"]:
@@ -243,7 +243,7 @@ def seed_table(results: dict, names: dict[str, dict[int, str]]) -> dict:
                 key = (sweep["sweep"], sweep["speed"])
                 by_sweep.setdefault(key, {})[seed_of[sweep["controller"]]] = sweep["hardest_survived"]
         for (text, speed), tops in by_sweep.items():
-            per_seed = [tops[s] for s in by_seed]
+            per_seed = [tops[s] for s in sorted(by_seed)]
             # None: not even the sweep's first value was walked by every episode (counted as its floor).
             walked = [v for v in per_seed if v is not None]
             sweeps.append(

@@ -79,7 +79,7 @@ def test_a_known_seed_is_read_under_the_studys_protocol_or_refused(tmp_path):
     studied = [_cell(f"s1_{st}", t, 0.5, 30.0) for st in ("student", "dagger") for t in ("flat", "rough")]
     names = {st: {1: f"s1_{st}", 0: read["names"][st]} for st in ("student", "dagger")}
     table = seed_table({"cells": studied + read["cells"], "sweeps": []}, names)
-    assert table["seeds"] == [0, 1] and table["cells"][0]["success_per_seed"] == [0.5, 1.0]
+    assert table["seeds"] == [0, 1] and table["cells"][0]["success_per_seed"] == [1.0, 0.5]  # in seed order
     mistakes = {
         "another duration": (known, EvalConfig(terrains=("flat", "rough"), speeds=(1.0,), episodes=10, duration=30)),
         "a cell it lacks": (known, EvalConfig(terrains=("flat", "steps"), speeds=(1.0,), episodes=10)),
@@ -144,7 +144,7 @@ def test_seed_study_with_dagger_trains_labels_evaluates_and_resumes(tmp_path, ti
     )  # fmt: skip
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps and joined["seeds"] == [0, 1, 7]
     for row, before in zip(joined["cells"], record["cells"], strict=True):
-        assert row["success_per_seed"] == [*before["success_per_seed"], before["success_per_seed"][0]]
+        assert row["success_per_seed"] == [*before["success_per_seed"], before["success_per_seed"][0]]  # 0, 1, 7
     assert "seed 7, read from" in (out / "seeds.md").read_text()
     # A stage whose kept evaluation is gone is evaluated again, with the same figures.
     (out / "seed_0" / "eval_student.json").unlink()
