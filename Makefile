@@ -110,7 +110,7 @@ dagger: data
 # SEED_STUDY_FLAGS=--push-rounds=2 studies diffusion_dagger_push's five instead (the push rounds took 16 min).
 # SEEDS=1,2 SEED_STUDY_FLAGS="--push-rounds=2 --known 0:docs/results/table/results.json:student=diffusion,dagger=diffusion_dagger_push"
 # reads seed 0 (the shipped pair) from make table's results instead of training it again; on the
-# teacher of make teacher one such seed took about 75 min (training 21, five DAgger rounds 36-40,
+# teacher of make teacher one such seed took 75-85 min (training 21-29, five DAgger rounds 36-40,
 # evaluation 16 with --workers 2 added to the flags; docs/2026-12-18-seed-study-new-teacher.md).
 SEEDS ?= 0,1,2
 seed-study: data

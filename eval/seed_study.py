@@ -210,9 +210,10 @@ def stage_checkpoint(out: Path, seed: int, stage: str, rounds: int = 0) -> Path:
 def seed_table(results: dict, names: dict[str, dict[int, str]]) -> dict:
     """Per stage and cell: each seed's success rate and mean survival, and their minimum and mean over
     seeds. ``names``: stage -> {seed: the controller's name in ``results``}."""
+    names = {stage: dict(sorted(by_seed.items())) for stage, by_seed in names.items()}  # per-seed lists in seed order
     rows = []
     for stage, by_seed in names.items():
-        seeds = sorted(by_seed)  # every per-seed list in seed order, as ``seeds`` below
+        seeds = list(by_seed)
         by_cell: dict[tuple[str, float], dict[int, dict]] = {}
         seed_of = {name: s for s, name in by_seed.items()}
         for cell in results["cells"]:
@@ -243,7 +244,7 @@ def seed_table(results: dict, names: dict[str, dict[int, str]]) -> dict:
                 key = (sweep["sweep"], sweep["speed"])
                 by_sweep.setdefault(key, {})[seed_of[sweep["controller"]]] = sweep["hardest_survived"]
         for (text, speed), tops in by_sweep.items():
-            per_seed = [tops[s] for s in sorted(by_seed)]
+            per_seed = [tops[s] for s in by_seed]
             # None: not even the sweep's first value was walked by every episode (counted as its floor).
             walked = [v for v in per_seed if v is not None]
             sweeps.append(
