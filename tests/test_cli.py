@@ -87,8 +87,11 @@ def test_rl_demos_record_their_perturbations(tmp_path, capsys):
     args += ["--envs", "4", "--perturb", "push=0.3,push_every=1", "--out", str(out), "--json"]
     assert main(args) == 0
     assert json.loads(capsys.readouterr().out)["steps"] == 200
-    perturb = DatasetReader(out).metadata["perturb"]
+    metadata = DatasetReader(out).metadata
+    perturb = metadata["perturb"]
     assert perturb["push"] == 0.3 and perturb["push_every"] == 1.0 and perturb["friction"] is None
+    # The default teacher is recorded as a shipped checkpoint, never as this machine's absolute path.
+    assert metadata["source"]["checkpoint"] == "checkpoints/rl/policy.pt"
 
 
 def test_rl_demos_with_an_actor_record_its_episodes_with_the_teachers_labels(tmp_path, capsys):

@@ -95,6 +95,7 @@ def _rl_demos(args) -> int:
 
     from biro_model.data.recorder import record_demos
     from biro_model.provenance import code_revision
+    from biro_model.shipped import portable_path
     from eval.controllers import by_value
     from rl_teacher.policy import DEFAULT_CHECKPOINT, RLController
 
@@ -104,7 +105,7 @@ def _rl_demos(args) -> int:
         print(f"note: the RL teacher was trained at 50 Hz; recording at {args.control_hz} Hz as asked")
     backend = _recording_backend(args, "spawn")
     record, mixing = _record_config(args), None
-    source = {"kind": "rl", "checkpoint": checkpoint, "code": code_revision()}
+    source = {"kind": "rl", "checkpoint": portable_path(checkpoint), "code": code_revision()}
     if args.actor is not None:
         from eval.dagger import relabelling
 
