@@ -102,11 +102,12 @@ def _expected_value(key: str) -> str:
     return {"friction": "LO:HI numbers", "mass": "LO:HI kg", "delay": "N or LO:HI whole steps"}.get(key, "a number")
 
 
-def parse_perturbations(text: str | None) -> Perturbations:
-    """``"friction=0.5:1.25,push=1"`` -> Perturbations; an empty string is no perturbation."""
+def parse_perturbations(text: str | None, base: Perturbations | None = None) -> Perturbations:
+    """``"friction=0.5:1.25,push=1"`` -> Perturbations: the terms given set over ``base`` (none by
+    default); an empty string is ``base`` as it is."""
+    base = base or Perturbations()
     if not text:
-        return Perturbations()
+        return base
     names = {f.name for f in fields(Perturbations)}
-    return replace(
-        Perturbations(), **parse_key_values(text, f"perturbation {text!r}", names, _perturbation_value, _expected_value)
-    )
+    terms = parse_key_values(text, f"perturbation {text!r}", names, _perturbation_value, _expected_value)
+    return replace(base, **terms)

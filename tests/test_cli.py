@@ -66,6 +66,22 @@ def test_bench_rl_times_the_training_iteration_and_projects_make_teacher(capsys)
     assert result["target_met"] == (minutes <= result["target_teacher_min"])
 
 
+def test_rl_train_randomisation_sets_terms_over_the_teachers(tmp_path, capsys):
+    """--randomisation changes the terms it names and keeps the rest of the teacher's recipe."""
+    import torch
+
+    from rl_teacher.config import TEACHER_RANDOMISATION
+
+    out = tmp_path / "rl"
+    args = ["rl-train", "--iterations", "1", "--envs", "8", "--randomisation", "push_every=4,delay=1"]
+    assert main([*args, "--out", str(out), "--json"]) == 0
+    config = json.loads(torch.load(out / "latest.pt", weights_only=True)["config_json"])
+    perturb = config["env"]["perturb"]
+    assert perturb["push_every"] == 4.0 and perturb["delay"] == 1
+    assert tuple(perturb["friction"]) == TEACHER_RANDOMISATION.friction
+    assert perturb["push"] == TEACHER_RANDOMISATION.push and perturb["obs_noise"] == TEACHER_RANDOMISATION.obs_noise
+
+
 def test_rl_train_terrain_mix_is_checked_before_any_training(tmp_path, capsys):
     out = tmp_path / "rl"
     for mix, message in [
@@ -240,6 +256,8 @@ MISTAKES = {
     "study_known_malformed": (["seed-study", "--data", "D", "--known", "0:table.json"], "expected SEED:RESULTS.json"),
     "study_known_missing": (["seed-study", "--data", "D", "--known", "0:none.json:student=a"], "not an eval results"),
     "tune_population_2": (["mpc-tune", "--population", "2"], "--population"),
+    "rl_train_randomisation_unknown": (["rl-train", "--randomisation", "pushes=1"], "unknown key 'pushes'"),
+    "rl_train_randomisation_bad": (["rl-train", "--randomisation", "push_every=0"], "push_every > 0"),
 }
 
 

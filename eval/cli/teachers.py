@@ -12,11 +12,17 @@ def _rl_train(args) -> int:
     from dataclasses import replace
 
     from biro_model.devices import resolve_device
-    from rl_teacher.config import RLEnvConfig, with_floats
+    from biro_model.perturbations import parse_perturbations
+    from rl_teacher.config import TEACHER_RANDOMISATION, RLEnvConfig, with_floats
     from rl_teacher.train import TrainConfig, train
 
     resolve_device(args.device)  # a missing GPU fails before any work
-    env = replace(RLEnvConfig(), num_envs=args.envs, randomisation_ramp=args.randomisation_ramp)
+    env = replace(
+        RLEnvConfig(),
+        num_envs=args.envs,
+        randomisation_ramp=args.randomisation_ramp,
+        perturb=parse_perturbations(args.randomisation, TEACHER_RANDOMISATION),
+    )
     if args.terrain:
         env = replace(env, terrains=spec_values(args.terrain))
     env = replace(
@@ -106,6 +112,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="N",
         help="PPO iterations over which the domain randomisation grows from none to full "
         "(%(default)s; 0: full from the start)",
+    )
+    p.add_argument(
+        "--randomisation",
+        default="",
+        metavar="TERMS",
+        help="domain randomisation terms to set over the teacher's (rl_teacher/config.py), e.g. push_every=4 "
+        "or push=0,delay=0 (friction=LO:HI, mass=LO:HI kg, push m/s, push_every s, obs_noise, delay=N or LO:HI)",
     )
     p.add_argument("--reward", default="", help="reward scales to set, e.g. feet_clearance=-2 (rl_teacher/config.py)")
     p.add_argument("--reward-param", default="", help="reward parameters, e.g. foot_clearance_target=0.08")
