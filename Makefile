@@ -44,14 +44,17 @@ test-fast: $(STAMP)
 # with the command that rebuilds it. The final checkpoint is the result: none is chosen, so nothing
 # unseen (rough, steps, discrete) enters a choice (docs/2026-12-18-teacher-40-minutes.md). The
 # shipped teacher is this command's (docs/2026-12-18-new-teacher-shipped.md); every student of
-# make checkpoints and make dagger learnt from it. TEACHER_OUT=DIR packs it elsewhere, leaving checkpoints/rl.
+# make checkpoints and make dagger learnt from it. TEACHER_OUT=DIR packs it elsewhere, leaving checkpoints/rl;
+# TEACHER_FLAGS adds rl-train options, e.g. TEACHER_FLAGS="--randomisation push_every=4".
 TEACHER_RUN ?= runs/teacher
 TEACHER_OUT ?= checkpoints/rl
 TEACHER_SEED ?= 0
+TEACHER_FLAGS ?=
+TEACHER_ARGS = --seed $(TEACHER_SEED)$(if $(strip $(TEACHER_FLAGS)), $(strip $(TEACHER_FLAGS))) --out $(TEACHER_RUN)
 teacher: $(STAMP)
-	$(BIN)/birodiff rl-train --seed $(TEACHER_SEED) --out $(TEACHER_RUN)
+	$(BIN)/birodiff rl-train $(TEACHER_ARGS)
 	$(BIN)/birodiff ship --kind rl --run $(TEACHER_RUN)/latest.pt --out $(TEACHER_OUT) --overwrite \
-	  --command-line "make teacher (birodiff rl-train --seed $(TEACHER_SEED) --out $(TEACHER_RUN))"
+	  --command-line "make teacher (birodiff rl-train $(TEACHER_ARGS))"
 
 # The recipe of the shipped checkpoints: demos of both teachers in the training cells (Table I:
 # flat and 5.7/10.2 deg slopes at 0.3 and 1.0 m/s, both teachers in every cell), the MPC's starting
