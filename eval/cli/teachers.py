@@ -13,15 +13,16 @@ def _rl_train(args) -> int:
 
     from biro_model.devices import resolve_device
     from biro_model.perturbations import parse_perturbations
-    from rl_teacher.config import TEACHER_RANDOMISATION, RLEnvConfig, with_floats
+    from rl_teacher.config import RLEnvConfig, with_floats
     from rl_teacher.train import TrainConfig, train
 
     resolve_device(args.device)  # a missing GPU fails before any work
+    env = RLEnvConfig()
     env = replace(
-        RLEnvConfig(),
+        env,
         num_envs=args.envs,
         randomisation_ramp=args.randomisation_ramp,
-        perturb=parse_perturbations(args.randomisation, TEACHER_RANDOMISATION),
+        perturb=parse_perturbations(args.randomisation, env.perturb),  # the terms given, over the teacher's
     )
     if args.terrain:
         env = replace(env, terrains=spec_values(args.terrain))
