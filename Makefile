@@ -95,14 +95,31 @@ checkpoints: data
 SEED ?= 0
 DAGGER_CMD = birodiff dagger --student checkpoints/diffusion_merged/policy.pt --teacher rl --demos $(DATA)/merged.h5 \
   --push-rounds 2 --seed $(SEED) --out runs/dagger_s$(SEED)
+# Then two rounds from round 5's student and aggregate, in 3 s episodes from rest at both speeds with
+# the student alone acting: one under 2 control steps of action delay, where diffusion_dagger_push still
+# fell at the start of every cell, one under every perturbation at once (pushes every 1.5 s), 31 min
+# here; then 60 more epochs on the last aggregate (24 min), shipped as diffusion_dagger_delay
+# (docs/2026-12-20-rebuild-and-delay-rounds.md).
+ALL_PERTURB = obs_noise=1,push=0.5,push_every=1.5,delay=1:2,mass=-0.123:0.123,friction=0.4:1.5
+DAGGER_DELAY_CMD = birodiff dagger --student runs/dagger_s$(SEED)/rounds/5/train/latest.pt --teacher rl \
+  --demos runs/dagger_s$(SEED)/rounds/5/aggregate.h5 --rounds 1 --beta0 0 --perturb delay=2 --push-rounds 1 \
+  --push-perturb $(ALL_PERTURB) --push-speeds 0.3,1 --episode-s 3 --seed $(SEED) --out runs/dagger_delay_s$(SEED)
+CONSOLIDATE_CMD = birodiff train --init runs/dagger_delay_s$(SEED)/rounds/2/train/latest.pt \
+  --data runs/dagger_delay_s$(SEED)/rounds/2/aggregate.h5 --epochs 60 --lr 3e-4 --obs-noise 1 --seed $(SEED) \
+  --out runs/consolidate_s$(SEED)
 dagger: data
 	$(BIN)/$(DAGGER_CMD)
 	$(BIN)/birodiff ship --run runs/dagger_s$(SEED)/rounds/3/train/latest.pt --out checkpoints/diffusion_dagger \
 	  --overwrite --command-line "make dagger ($(DAGGER_CMD); round 3)"
 	$(BIN)/birodiff ship --run runs/dagger_s$(SEED)/rounds/5/train/latest.pt --out checkpoints/diffusion_dagger_push \
 	  --overwrite --command-line "make dagger ($(DAGGER_CMD); round 5)"
+	$(BIN)/$(DAGGER_DELAY_CMD)
+	$(BIN)/$(CONSOLIDATE_CMD) --overwrite
+	$(BIN)/birodiff ship --run runs/consolidate_s$(SEED)/latest.pt --out checkpoints/diffusion_dagger_delay --overwrite \
+	  --command-line "make dagger ($(DAGGER_CMD); then $(DAGGER_DELAY_CMD); then $(CONSOLIDATE_CMD))"
 	$(BIN)/birodiff robustness --controller rl --controller diffusion --controller diffusion_dagger \
-	  --controller diffusion_dagger_push --episodes 10 --duration 30 --workers 2 --out runs/robustness --overwrite
+	  --controller diffusion_dagger_push --controller diffusion_dagger_delay --episodes 10 --duration 30 --workers 2 \
+	  --out runs/robustness --overwrite
 
 # The three-seed study of that recipe (make checkpoints' merged-data training, then make dagger's
 # rounds, each with --seed s; seed 0 is the shipped pair's recipe): both stages of every seed on the

@@ -244,6 +244,11 @@ for _name, _default, _text in (
     ("diffusion_mpc", "diffusion_mpc", "the student trained on MPC demos only"),
     ("diffusion_dagger", "diffusion_dagger", "the merged-data student after DAgger under every perturbation"),
     ("diffusion_dagger_push", "diffusion_dagger_push", "diffusion_dagger after two more DAgger rounds under pushes"),
+    (
+        "diffusion_dagger_delay",
+        "diffusion_dagger_delay",
+        "diffusion_dagger_push after two DAgger rounds of delayed starts (delay, then every perturbation)",
+    ),
 ):
     register(_name, ControllerKind(_build_diffusion, "diffusion", _default, DIFFUSION_OPTIONS, _text, _check_diffusion))
 register("bc", ControllerKind(_build_diffusion, "bc", "bc_merged", help="the BC baseline (MSE MLP) on merged demos"))

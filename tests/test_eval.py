@@ -186,6 +186,7 @@ def test_every_shipped_name_resolves_to_its_checkpoint_of_the_expected_kind():
         "diffusion_mpc",
         "diffusion_dagger",
         "diffusion_dagger_push",
+        "diffusion_dagger_delay",
         "bc",
         "rl",
     } <= set(shipped)
