@@ -91,7 +91,8 @@ checkpoints: data
 # diffusion_dagger, then two push rounds at 0.3 m/s (pushes every 2 s, observation noise), where it
 # still falls, shipped as diffusion_dagger_push; each after the start-up check. Then the robustness
 # table beside the teacher and the student they started from. The rounds took 47 min here (2-core
-# AMD EPYC, 2026-12-18: 31 for the three, 16 for the push rounds); the table of four controllers 23 min.
+# AMD EPYC, 2026-12-18: 31 for the three, 16 for the push rounds; 61 with tests beside them on
+# 2026-12-20); the table of four controllers 23 min.
 SEED ?= 0
 DAGGER_CMD = birodiff dagger --student checkpoints/diffusion_merged/policy.pt --teacher rl --demos $(DATA)/merged.h5 \
   --push-rounds 2 --seed $(SEED) --out runs/dagger_s$(SEED)
@@ -137,12 +138,14 @@ seed-study: data
 	$(BIN)/birodiff seed-study --data $(DATA)/merged.h5 --seeds $(SEEDS) --epochs 150 --lr 1e-3 --dagger \
 	  $(SEED_STUDY_FLAGS) --out runs/seed_study
 
-# The results table of the README (docs/results/): the eight controllers on the paper's evaluation set,
+# The results table of the README (docs/results/): the nine controllers on the paper's evaluation set,
 # and the GIFs (make gifs).
-# 10 episodes x 60 s per cell (seeds 0-9); 44 min for the eight on the 2-core AMD EPYC of 2026-12-18
-# (as two runs: the six that depend on the RL teacher 32 min, diffusion_mpc and mpc 12).
+# 10 episodes x 60 s per cell (seeds 0-9); 44 min for eight on the 2-core AMD EPYC of 2026-12-18
+# (as two runs: the six that depend on the RL teacher 32 min, diffusion_mpc and mpc 12), and 12 min
+# for diffusion_dagger_delay alone on 2026-12-20.
 EPISODES ?= 10
-CONTROLLERS := --controller diffusion --controller diffusion_dagger --controller diffusion_dagger_push --controller diffusion_rl --controller diffusion_mpc --controller bc \
+CONTROLLERS := --controller diffusion --controller diffusion_dagger --controller diffusion_dagger_push \
+  --controller diffusion_dagger_delay --controller diffusion_rl --controller diffusion_mpc --controller bc \
   --controller rl --controller mpc
 TABLE_OUT ?= docs/results/table
 table: $(STAMP)
