@@ -10,7 +10,9 @@ returns its checkpoints and curve as bytes, which the driver writes under ``OUT/
 cut off there trains again from the start). A seed whose ``OUT/seed_<s>/done.json`` exists is not
 trained again: the same command continues a killed study. With DAgger (the robustness recipe), each seed's student
 then goes through ``birodiff dagger`` with the same seed into ``OUT/seed_<s>/dagger/`` (resumed like
-any DAgger run), and both stages are evaluated: the student before and after its rounds. The
+any DAgger run), and both stages are evaluated: the student before and after its rounds. With the
+delay stage (``eval/delay_stage.py``, ``diffusion_dagger_delay``'s) each seed's DAgger run then
+goes on into ``OUT/seed_<s>/delay/``, a third stage evaluated beside the other two. The
 evaluation runs every stage's checkpoint on the backend as ``birodiff eval`` would, each after the
 start-up check, and keeps each stage's results beside its checkpoint, so a study run again or grown
 by a seed evaluates only what is new.
@@ -31,7 +33,9 @@ from biro_model.errors import ConfigError
 from biro_model.parallel import Backend, materialise, run_tasks
 from diffusion.config import DiffusionConfig, TrainConfig
 from eval.dagger import DaggerConfig
+from eval.delay_stage import DelayStage
 from eval.evaluate import EvalConfig, evaluate
+from eval.known_seed import KnownSeed, known_results
 
 RUN_FILES = ("best.pt", "latest.pt", "curve.csv", "curve.png")
 
@@ -137,73 +141,19 @@ def train_seeds(
     return {s: summaries[s] for s in seeds}
 
 
-STAGES = ("student", "dagger")  # the recipe's checkpoints: trained on the demos, then after DAgger
-# What makes two evaluations of a cell the same measurement (the cells themselves may differ: each
-# of the study's cells must be among those evaluated).
-PROTOCOL_KEYS = ("episodes", "duration", "seed", "warmup_s", "perturb")
-
-
-@dataclass(frozen=True)
-class KnownSeed:
-    """A seed of the recipe trained and evaluated elsewhere under the study's protocol (the shipped
-    checkpoints, in ``make table``'s results): its stages' figures are read from ``results`` (an
-    ``eval`` results.json) under their controller names, not trained or run again. Evaluation is
-    deterministic per checkpoint and episode seed, so they are what the study would measure."""
-
-    seed: int
-    results: str
-    names: dict[str, str]  # stage -> the controller's name in ``results``
-
-
-def parse_known(text: str) -> KnownSeed:
-    """``SEED:RESULTS.json:student=NAME,dagger=NAME`` -> KnownSeed."""
-    head, _, rest = text.partition(":")
-    path, _, pairs = rest.rpartition(":")
-    names = dict(pair.split("=", 1) for pair in pairs.split(",") if "=" in pair)
-    if not head.strip().lstrip("-").isdigit() or not path or not names or len(names) != len(pairs.split(",")):
-        raise ConfigError(f"--known {text!r}: expected SEED:RESULTS.json:student=NAME[,dagger=NAME]")
-    return KnownSeed(int(head), path, names)
-
-
-def known_results(known: KnownSeed, stages: tuple[str, ...], config: EvalConfig, sweeps: tuple[str, ...]) -> dict:
-    """A known seed's cells and sweeps (each controller renamed ``<name> (seed <s>)``), after checking
-    that they were measured under the study's protocol and cover its cells: a clear error otherwise."""
-    where = f"--known {known.seed}: {known.results}"
-    if sorted(known.names) != sorted(stages):
-        raise ConfigError(f"{where}: expected the stages {', '.join(stages)}, found {', '.join(sorted(known.names))}")
-    try:
-        results = json.loads(Path(known.results).read_text())
-        found = results["config"]
-    except (OSError, ValueError, KeyError, TypeError) as error:
-        raise ConfigError(f"{where}: not an eval results.json ({error})") from None
-    expected = json.loads(json.dumps({k: v for k, v in vars(config).items() if k in PROTOCOL_KEYS}, default=vars))
-    for key in PROTOCOL_KEYS:
-        if found.get(key) != expected[key]:
-            raise ConfigError(f"{where}: evaluated with {key} = {found.get(key)}, the study's is {expected[key]}")
-    renamed = {name: f"{name} (seed {known.seed})" for name in known.names.values()}
-    cells = [
-        {**c, "controller": renamed[c["controller"]]} for c in results.get("cells", []) if c["controller"] in renamed
-    ]
-    tops = [
-        {**w, "controller": renamed[w["controller"]]}
-        for w in results.get("sweeps", [])
-        if w["controller"] in renamed and w["sweep"] in sweeps
-    ]
-    for stage, name in known.names.items():
-        have = {(c["terrain"], c["speed"]) for c in cells if c["controller"] == renamed[name]}
-        missing = [f"{t} @ {v:g}" for t in config.terrains for v in config.speeds if (t, v) not in have]
-        swept = {(w["sweep"], w["speed"]) for w in tops if w["controller"] == renamed[name]}
-        missing += [f"sweep {w} @ {v:g}" for w in sweeps for v in config.speeds if (w, v) not in swept]
-        if missing:
-            raise ConfigError(f"{where}: controller {name!r} ({stage}) lacks {', '.join(missing[:3])}")
-    return {"cells": cells, "sweeps": tops, "names": {st: renamed[n] for st, n in known.names.items()}}
+# The recipe's checkpoints: trained on the demos, after DAgger, after the delay stage.
+STAGES = ("student", "dagger", "delay")
 
 
 def stage_checkpoint(out: Path, seed: int, stage: str, rounds: int = 0) -> Path:
     """Where a stage of one seed lies in a study folder."""
+    from eval.delay_stage import consolidated
+
     folder = out / f"seed_{seed}"
     if stage == "student":
         return folder / "best.pt"
+    if stage == "delay":
+        return consolidated(folder / "delay")
     return folder / "dagger" / "rounds" / str(rounds) / "train" / "latest.pt"
 
 
@@ -346,21 +296,26 @@ def seed_study(
     teacher: str | None = None,
     sweeps: tuple[str, ...] = (),
     known: tuple[KnownSeed, ...] = (),
+    delay: DelayStage | None = None,
 ) -> dict:
     """Train every seed, run each seed's DAgger rounds when ``dagger_cfg`` is given (labelled by the
-    RL teacher checkpoint ``teacher``), evaluate every stage after its start-up check, and tabulate
+    RL teacher checkpoint ``teacher``) and then the delay stage when ``delay`` is, evaluate every
+    stage after its start-up check, and tabulate
     per stage and cell (and sweep) over seeds, ``known`` seeds included (read, not run). Writes
     ``out/seed_<s>/``, ``out/eval/`` (the study's own evaluations: results.json, table.md, plots),
     ``out/seeds.json`` and ``out/seeds.md``."""
     from eval.controllers import parse_controller
     from eval.dagger import dagger
+    from eval.delay_stage import run_delay_stage
     from eval.report import write_outputs
     from eval.startup import startup_check
 
     out = Path(out)
     if dagger_cfg is not None and teacher is None:
         raise ConfigError("seed-study: DAgger needs the labelling teacher's checkpoint")
-    stages = STAGES if dagger_cfg is not None else STAGES[:1]
+    if delay is not None and dagger_cfg is None:
+        raise ConfigError("seed-study: the delay stage follows the DAgger rounds: it needs --dagger")
+    stages = STAGES[: 1 + (dagger_cfg is not None) + (delay is not None)]
     read = {k.seed: known_results(k, stages, eval_cfg, sweeps) for k in known}  # before any work
     clash = sorted(set(read) & set(seeds))
     if clash or len(read) != len(known):
@@ -373,6 +328,11 @@ def seed_study(
             seeded = replace(dagger_cfg, seed=s)
             daggers[s] = dagger(str(student), str(teacher), [str(data)], out / f"seed_{s}" / "dagger", seeded, progress)
     rounds = dagger_cfg.total_rounds if dagger_cfg is not None else 0
+    delays = {}
+    if delay is not None:
+        for s in seeds:
+            folder = out / f"seed_{s}"
+            delays[s] = run_delay_stage(folder / "dagger", rounds, str(teacher), folder / "delay", delay, s, progress)
     specs = {st: {s: f"{kind}:{stage_checkpoint(out, s, st, rounds)}" for s in seeds} for st in stages}
     controllers = dict(parse_controller(spec, eval_cfg.seed) for by_seed in specs.values() for spec in by_seed.values())
     startup = {(st, s): startup_check(controllers[spec]) for st in stages for s, spec in specs[st].items()}
@@ -388,9 +348,11 @@ def seed_study(
         "data": str(data),
         "train": asdict(train_cfg),
         "dagger": asdict(dagger_cfg) if dagger_cfg is not None else None,
+        "delay": asdict(delay) if delay is not None else None,
         "eval": {k: v for k, v in vars(eval_cfg).items() if k != "perturb"},
         "trainings": trainings,
         "daggers": daggers,
+        "delays": delays,
         "backend": (backend or Backend()).describe(),
     }
     write_json(out / "seeds.json", record)

@@ -237,6 +237,7 @@ MISTAKES = {
     "seed_study_bad_seeds": (["seed-study", "--data", "D", "--seeds", "1,1"], "distinct seeds"),
     "seed_study_mpc_labels": (["seed-study", "--data", "D", "--dagger", "--teacher", "mpc"], "only the RL teacher"),
     "seed_study_rounds_without_dagger": (["seed-study", "--data", "D", "--rounds", "2"], "only with --dagger"),
+    "seed_study_delay_without_dagger": (["seed-study", "--data", "D", "--delay-stage"], "only with --dagger"),
     "seed_study_dagger_rounds_0": (["seed-study", "--data", "D", "--dagger", "--rounds", "0"], "rounds"),
     "steps_not_a_number": (["eval", "--controller", "diffusion?steps=abc"], "steps"),
     "unknown_option": (["eval", "--controller", "diffusion?temperature=2"], "unknown option"),

@@ -14,7 +14,8 @@ from biro_model.errors import ConfigError
 from diffusion.config import DiffusionConfig, TrainConfig
 from eval.controllers import DEFAULTS
 from eval.evaluate import EvalConfig
-from eval.seed_study import KnownSeed, known_results, parse_known, seed_study, seed_table
+from eval.known_seed import KnownSeed, known_results, parse_known
+from eval.seed_study import seed_study, seed_table
 
 TINY = DiffusionConfig(latent_hidden=16, latent_dim=8, denoiser_hidden=32, denoiser_layers=2, time_embedding=16)
 

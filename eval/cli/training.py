@@ -1,4 +1,4 @@
-"""The student: train, seed-study, dagger, ship, pipeline."""
+"""The student: train, seed-study, ship, pipeline."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ from pathlib import Path
 
 from biro_model.atomic import json_text
 from biro_model.errors import ConfigError
+from eval.cli import dagger as dagger_cli
 from eval.cli.common import add_backend, backend_of, floats, fresh_output, specs
 
 
@@ -86,8 +87,10 @@ def _train_seeds(args, config) -> int:
 def _seed_study(args) -> int:
     from diffusion.config import DiffusionConfig
     from eval.dagger import DaggerConfig, PushRounds
+    from eval.delay_stage import DelayStage
     from eval.evaluate import TERRAIN_SETS, EvalConfig, sweeps_for
-    from eval.seed_study import parse_known, parse_seeds, seed_study
+    from eval.known_seed import parse_known
+    from eval.seed_study import parse_seeds, seed_study
 
     seeds = parse_seeds(args.seeds)
     known = tuple(parse_known(text) for text in args.known or ())
@@ -101,83 +104,26 @@ def _seed_study(args) -> int:
     )
     backend = backend_of(args)
     model = DiffusionConfig(horizon=args.horizon, execute=args.execute)
-    if not args.dagger and (args.rounds is not None or args.teacher is not None or args.push_rounds is not None):
-        raise ConfigError("seed-study: --rounds, --push-rounds and --teacher apply only with --dagger")
+    if not args.dagger and (
+        args.rounds is not None or args.teacher is not None or args.push_rounds is not None or args.delay_stage
+    ):
+        raise ConfigError("seed-study: --rounds, --push-rounds, --delay-stage and --teacher apply only with --dagger")
     defaults = DaggerConfig()
     rounds = defaults.rounds if args.rounds is None else args.rounds
     push = PushRounds(rounds=defaults.push.rounds if args.push_rounds is None else args.push_rounds)
     dagger_cfg = DaggerConfig(rounds=rounds, push=push) if args.dagger else None
-    teacher = _labelling_teacher(args.teacher or "rl") if args.dagger else None
+    teacher = dagger_cli.labelling_teacher(args.teacher or "rl") if args.dagger else None
     if not Path(args.data).is_file():
         raise ConfigError(f"--data {args.data}: no such file")
     sweeps = sweeps_for(args.terrains, args.sweep)
     record = seed_study(
         args.data, args.out, seeds, config, evaluation, args.kind, model, backend, not args.json, dagger_cfg, teacher,
-        sweeps, known,
+        sweeps, known, DelayStage() if args.delay_stage else None,
     )  # fmt: skip
     if args.json:
         print(json_text({k: record[k] for k in ("seeds", "cells", "sweeps", "backend")}, indent=2))
     else:
         print((Path(args.out) / "seeds.md").read_text())
-    return 0
-
-
-def _labelling_teacher(spec: str) -> str:
-    """--teacher rl[:CKPT] -> the checkpoint that labels DAgger's states (rl: the shipped one)."""
-    from eval.controllers import DEFAULTS
-
-    kind, _, path = spec.partition(":")
-    if kind != "rl":
-        raise ConfigError(
-            f"--teacher {spec!r}: only the RL teacher (rl[:CKPT]) labels states it did not produce "
-            "(the MPC teacher's action depends on the gait state of the episode it walked itself)"
-        )
-    if path and not Path(path).is_file():
-        raise ConfigError(f"--teacher {spec!r}: {path}: no such file")
-    return path or str(DEFAULTS["rl"])
-
-
-def _dagger(args) -> int:
-    from dataclasses import replace
-
-    from eval.controllers import DEFAULTS
-    from eval.dagger import DaggerConfig, PushRounds, dagger
-
-    teacher = _labelling_teacher(args.teacher)
-    defaults = DaggerConfig()
-    push = PushRounds(
-        rounds=args.push_rounds,
-        perturb=args.push_perturb,
-        speeds=floats(args.push_speeds),
-        steps_per_cell=args.push_steps,
-    )
-    config = DaggerConfig(
-        rounds=args.rounds,
-        beta0=args.beta0,
-        beta_decay=args.beta_decay,
-        terrains=specs(args.terrains),
-        speeds=floats(args.speeds),
-        steps_per_cell=args.steps,
-        episode_s=args.episode_s,
-        num_envs=args.envs,
-        perturb=args.perturb,
-        train=replace(defaults.train, epochs=args.epochs, lr=args.lr, obs_noise=args.obs_noise, lr_warmup_steps=10),
-        seed=args.seed,
-        push=push,
-    )
-    summary = dagger(
-        args.student or str(DEFAULTS["diffusion"]),
-        teacher,
-        args.demos,
-        args.out,
-        config,
-        progress=not args.json,
-        log=(lambda *a, **k: None) if args.json else print,
-    )
-    if args.json:
-        print(json_text(summary, indent=2))
-    else:
-        print(f"done: {summary['out_dir']}; final student {summary['student']}")
     return 0
 
 
@@ -226,39 +172,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     _register_train(sub)
 
     _register_seed_study(sub)
-
-    from eval.dagger import DaggerConfig
-
-    dg = DaggerConfig()
-    p = sub.add_parser("dagger", help="DAgger rounds: the student walks, the RL teacher labels, the student fine-tunes")
-    p.add_argument("--student", help="diffusion checkpoint to start from (default: the shipped merged-data policy)")
-    p.add_argument("--teacher", default="rl", help="the labelling teacher, rl[:CKPT] (rl: the shipped one)")
-    p.add_argument("--demos", nargs="+", required=True, help="the student's original demo dataset(s), aggregated")
-    p.add_argument("--rounds", type=int, default=dg.rounds, help="%(default)s")
-    p.add_argument("--beta0", type=float, default=dg.beta0, help="teacher share of actions in round 1 (%(default)s)")
-    p.add_argument("--beta-decay", type=float, default=dg.beta_decay, help="beta factor per round (%(default)s)")
-    p.add_argument("--terrains", default=",".join(dg.terrains), help="cells walked each round (%(default)s)")
-    p.add_argument("--speeds", default=",".join(f"{v:g}" for v in dg.speeds), help="%(default)s")
-    p.add_argument("--steps", type=int, default=dg.steps_per_cell, help="labelled steps per cell and round")
-    p.add_argument("--episode-s", type=float, default=dg.episode_s, help="%(default)s")
-    p.add_argument("--envs", type=int, default=dg.num_envs, help="robots in parallel per cell (%(default)s)")
-    p.add_argument("--perturb", default=dg.perturb, help="perturbations of the rounds, e.g. obs_noise=1,push=0.5")
-    p.add_argument("--epochs", type=int, default=dg.train.epochs, help="fine-tune epochs per round (%(default)s)")
-    p.add_argument("--lr", type=float, default=dg.train.lr, help="fine-tune learning rate (%(default)s)")
-    p.add_argument("--obs-noise", type=float, default=dg.train.obs_noise, help="training noise augmentation")
-    p.add_argument(
-        "--push-rounds",
-        type=int,
-        default=dg.push.rounds,
-        help="rounds after --rounds walked pushed at --push-speeds, where the student still falls (%(default)s)",
-    )
-    p.add_argument("--push-perturb", default=dg.push.perturb, help="the push rounds' perturbations (%(default)s)")
-    p.add_argument("--push-speeds", default=",".join(f"{v:g}" for v in dg.push.speeds), help="%(default)s")
-    p.add_argument("--push-steps", type=int, default=dg.push.steps_per_cell, help="labels per cell (%(default)s)")
-    p.add_argument("--seed", type=int, default=dg.seed)
-    p.add_argument("--out", required=True, help="run folder; the same --out and options continue a killed run")
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(run=_dagger)
+    dagger_cli.register(sub)
 
     p = sub.add_parser("ship", help="make a shipped checkpoint folder (policy + manifest) from a run")
     p.add_argument("--run", dest="run_path", help="training folder (its best.pt) or a .pt (rl: model_N.pt)")
@@ -325,9 +239,15 @@ def _register_seed_study(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rounds", type=int, help="with --dagger: DAgger rounds (birodiff dagger's, 3)")
     p.add_argument("--push-rounds", type=int, help="with --dagger: push rounds after them (birodiff dagger's)")
     p.add_argument(
+        "--delay-stage",
+        action="store_true",
+        help="with --dagger: then make dagger's last stage (delayed-start rounds, 60 epochs on their aggregate: "
+        "diffusion_dagger_delay's), evaluated as a third stage",
+    )
+    p.add_argument(
         "--known",
         action="append",
-        metavar="SEED:RESULTS.json:student=NAME[,dagger=NAME]",
+        metavar="SEED:RESULTS.json:student=NAME[,dagger=NAME[,delay=NAME]]",
         help="a seed trained and evaluated elsewhere under this protocol (e.g. the shipped checkpoints in make "
         "table's results): its stages' cells are read from that eval results.json into the table, not run again",
     )

@@ -1,0 +1,115 @@
+"""DAgger: the rounds (``birodiff dagger``) and the labelling teacher they and the seed study name."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from biro_model.atomic import json_text
+from biro_model.errors import ConfigError
+from eval.cli.common import floats, specs
+
+if TYPE_CHECKING:
+    from eval.dagger import DaggerConfig
+
+
+def labelling_teacher(spec: str) -> str:
+    """--teacher rl[:CKPT] -> the checkpoint that labels DAgger's states (rl: the shipped one)."""
+    from eval.controllers import DEFAULTS
+
+    kind, _, path = spec.partition(":")
+    if kind != "rl":
+        raise ConfigError(
+            f"--teacher {spec!r}: only the RL teacher (rl[:CKPT]) labels states it did not produce "
+            "(the MPC teacher's action depends on the gait state of the episode it walked itself)"
+        )
+    if path and not Path(path).is_file():
+        raise ConfigError(f"--teacher {spec!r}: {path}: no such file")
+    return path or str(DEFAULTS["rl"])
+
+
+def dagger_config(args) -> DaggerConfig:
+    """`birodiff dagger`'s options as a DaggerConfig."""
+    from dataclasses import replace
+
+    from eval.dagger import DaggerConfig, PushRounds
+
+    defaults = DaggerConfig()
+    push = PushRounds(
+        rounds=args.push_rounds,
+        perturb=args.push_perturb,
+        speeds=floats(args.push_speeds),
+        steps_per_cell=args.push_steps,
+    )
+    return DaggerConfig(
+        rounds=args.rounds,
+        beta0=args.beta0,
+        beta_decay=args.beta_decay,
+        terrains=specs(args.terrains),
+        speeds=floats(args.speeds),
+        steps_per_cell=args.steps,
+        episode_s=args.episode_s,
+        num_envs=args.envs,
+        perturb=args.perturb,
+        train=replace(defaults.train, epochs=args.epochs, lr=args.lr, obs_noise=args.obs_noise, lr_warmup_steps=10),
+        seed=args.seed,
+        push=push,
+    )
+
+
+def _dagger(args) -> int:
+    from eval.controllers import DEFAULTS
+    from eval.dagger import dagger
+
+    teacher = labelling_teacher(args.teacher)
+    config = dagger_config(args)
+    summary = dagger(
+        args.student or str(DEFAULTS["diffusion"]),
+        teacher,
+        args.demos,
+        args.out,
+        config,
+        progress=not args.json,
+        log=(lambda *a, **k: None) if args.json else print,
+    )
+    if args.json:
+        print(json_text(summary, indent=2))
+    else:
+        print(f"done: {summary['out_dir']}; final student {summary['student']}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from eval.dagger import DaggerConfig
+
+    dg = DaggerConfig()
+    p = sub.add_parser("dagger", help="DAgger rounds: the student walks, the RL teacher labels, the student fine-tunes")
+    p.add_argument("--student", help="diffusion checkpoint to start from (default: the shipped merged-data policy)")
+    p.add_argument("--teacher", default="rl", help="the labelling teacher, rl[:CKPT] (rl: the shipped one)")
+    p.add_argument("--demos", nargs="+", required=True, help="the student's original demo dataset(s), aggregated")
+    p.add_argument("--rounds", type=int, default=dg.rounds, help="%(default)s")
+    p.add_argument("--beta0", type=float, default=dg.beta0, help="teacher share of actions in round 1 (%(default)s)")
+    p.add_argument("--beta-decay", type=float, default=dg.beta_decay, help="beta factor per round (%(default)s)")
+    p.add_argument("--terrains", default=",".join(dg.terrains), help="cells walked each round (%(default)s)")
+    p.add_argument("--speeds", default=",".join(f"{v:g}" for v in dg.speeds), help="%(default)s")
+    p.add_argument("--steps", type=int, default=dg.steps_per_cell, help="labelled steps per cell and round")
+    p.add_argument("--episode-s", type=float, default=dg.episode_s, help="%(default)s")
+    p.add_argument("--envs", type=int, default=dg.num_envs, help="robots in parallel per cell (%(default)s)")
+    p.add_argument("--perturb", default=dg.perturb, help="perturbations of the rounds, e.g. obs_noise=1,push=0.5")
+    p.add_argument("--epochs", type=int, default=dg.train.epochs, help="fine-tune epochs per round (%(default)s)")
+    p.add_argument("--lr", type=float, default=dg.train.lr, help="fine-tune learning rate (%(default)s)")
+    p.add_argument("--obs-noise", type=float, default=dg.train.obs_noise, help="training noise augmentation")
+    p.add_argument(
+        "--push-rounds",
+        type=int,
+        default=dg.push.rounds,
+        help="rounds after --rounds walked pushed at --push-speeds, where the student still falls (%(default)s)",
+    )
+    p.add_argument("--push-perturb", default=dg.push.perturb, help="the push rounds' perturbations (%(default)s)")
+    p.add_argument("--push-speeds", default=",".join(f"{v:g}" for v in dg.push.speeds), help="%(default)s")
+    p.add_argument("--push-steps", type=int, default=dg.push.steps_per_cell, help="labels per cell (%(default)s)")
+    p.add_argument("--seed", type=int, default=dg.seed)
+    p.add_argument("--out", required=True, help="run folder; the same --out and options continue a killed run")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_dagger)

@@ -1,0 +1,96 @@
+"""The stage after the DAgger recipe's rounds that gives ``diffusion_dagger_delay``.
+
+1. A second ``birodiff dagger`` run from the first run's last student and aggregate: short episodes
+   (3 s) from rest at both speeds, the student alone acting (beta 0), so that its rounds hold some
+   400 starts each where a recipe round of 10 s episodes holds about 120. One round under 2 control
+   steps of action delay, where the five-round student still fell at the start of every cell, then
+   one push round under every perturbation at once with pushes every 1.5 s.
+2. Consolidation: the last round's student trained for 60 more epochs on that round's aggregate,
+   with noisy observations and clean labels (``birodiff train --init``). A DAgger round's 30 epochs
+   end with the learning rate decayed to zero while the validation loss still falls.
+
+`make dagger` runs these as two commands (``DAGGER_DELAY_CMD`` and ``CONSOLIDATE_CMD``); a test holds
+them equal to ``DelayStage()``. ``birodiff seed-study --dagger --delay-stage`` runs it per seed.
+Measured in docs/2026-12-20-dagger-delay-shipped.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+from biro_model.atomic import write_json
+from diffusion.config import TrainConfig
+from eval.dagger import DaggerConfig, PushRounds, dagger
+
+# Every perturbation of the robustness table at once, pushed every 1.5 s in place of 5, with 1-2
+# steps of delay in place of 0-2.
+EVERY_PERTURBATION_FAST = "obs_noise=1,push=0.5,push_every=1.5,delay=1:2,mass=-0.123:0.123,friction=0.4:1.5"
+
+
+def _delayed_starts() -> DaggerConfig:
+    # Each round's fine-tune is `birodiff dagger`'s (30 epochs, lr 3e-4, observation noise 1).
+    return DaggerConfig(
+        rounds=1,
+        beta0=0.0,
+        perturb="delay=2",
+        episode_s=3.0,
+        push=PushRounds(rounds=1, perturb=EVERY_PERTURBATION_FAST, speeds=(0.3, 1.0)),
+    )
+
+
+@dataclass(frozen=True)
+class DelayStage:
+    dagger: DaggerConfig = field(default_factory=_delayed_starts)
+    consolidate: TrainConfig = field(default_factory=lambda: TrainConfig(epochs=60, lr=3e-4, obs_noise=1.0))
+
+
+def first_run_outputs(first: str | Path, rounds: int) -> tuple[Path, Path]:
+    """A DAgger run's last student and aggregate after ``rounds`` rounds."""
+    folder = Path(first) / "rounds" / str(rounds)
+    return folder / "train" / "latest.pt", folder / "aggregate.h5"
+
+
+def consolidated(out: str | Path) -> Path:
+    """The stage's final checkpoint in its folder."""
+    return Path(out) / "consolidate" / "latest.pt"
+
+
+def run_delay_stage(
+    first: str | Path,
+    rounds: int,
+    teacher: str,
+    out: str | Path,
+    stage: DelayStage | None = None,
+    seed: int = 0,
+    progress: bool = True,
+    log=print,
+) -> dict:
+    """Run (or continue) the stage from the DAgger run ``first`` after its ``rounds`` rounds, into
+    ``out``/dagger/ and ``out``/consolidate/; -> a summary with the final checkpoint. A killed run
+    continues: the DAgger rounds as ``birodiff dagger`` does, the consolidation from its
+    ``latest.pt``; a finished consolidation (``done.json``) is kept."""
+    from diffusion.train import train
+
+    stage = stage or DelayStage()
+    out = Path(out)
+    student, aggregate = first_run_outputs(first, rounds)
+    config = replace(stage.dagger, seed=seed)
+    rounds_summary = dagger(str(student), teacher, [str(aggregate)], out / "dagger", config, progress, log)
+    last = int(config.total_rounds)
+    delayed, delayed_aggregate = first_run_outputs(out / "dagger", last)
+    folder = out / "consolidate"
+    done = folder / "done.json"
+    if not done.exists():
+        latest = folder / "latest.pt"
+        resume = str(latest) if latest.exists() else None
+        summary = train(
+            delayed_aggregate,
+            folder,
+            replace(stage.consolidate, seed=seed),
+            resume=resume,
+            init=None if resume else str(delayed),
+            progress=progress,
+        )
+        write_json(done, {"train": summary, "config": asdict(stage.consolidate), "seed": seed})
+    return {"out_dir": str(out), "student": str(consolidated(out)), "rounds": rounds_summary["rounds"]}

@@ -1,0 +1,121 @@
+"""The delay stage after the DAgger recipe: `make dagger` runs the code's stage, which starts from the
+first run's last round, consolidates on its own last aggregate and resumes; the seed study runs it
+as a third stage."""
+
+from __future__ import annotations
+
+import json
+import shlex
+import shutil
+import subprocess
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+
+from biro_model.data.synthetic import synthetic_dataset
+from biro_model.errors import ConfigError
+from biro_model.shipped import portable_path
+from diffusion import checkpoint
+from diffusion.config import DiffusionConfig, TrainConfig
+from diffusion.train import train
+from eval.controllers import DEFAULTS
+from eval.dagger import PushRounds, dagger
+from eval.delay_stage import DelayStage, consolidated, first_run_outputs, run_delay_stage
+
+ROOT = Path(__file__).resolve().parents[1]
+TEACHER = str(DEFAULTS["rl"])
+TINY = DiffusionConfig(latent_hidden=16, latent_dim=8, denoiser_hidden=32, denoiser_layers=2, time_embedding=16)
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
+def test_make_dagger_runs_the_delay_stage_of_the_code():
+    """The Makefile's two commands parse to DelayStage()'s settings, chained through the same folders."""
+    from eval.cli import build_parser
+    from eval.cli.dagger import dagger_config
+    from eval.cli.training import _train_config
+
+    printed = subprocess.run(
+        ["make", "-n", "dagger", "SEED=3"], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout.replace("\\\n", " ")
+    lines = [shlex.split(line) for line in printed.splitlines() if "birodiff" in line]
+    first = next(w for w in lines if w[1] == "dagger" and "--push-rounds" in w and "--beta0" not in w)
+    second = next(w for w in lines if w[1] == "dagger" and "--beta0" in w)
+    consolidate = next(w for w in lines if w[1] == "train" and "--init" in w)
+    parser = build_parser()
+    first_args, args, train_args = (parser.parse_args(w[1:]) for w in (first, second, consolidate))
+    stage = DelayStage()
+    assert dagger_config(args) == replace(stage.dagger, seed=3)
+    assert _train_config(train_args, seed=train_args.seed, save_every=train_args.save_every) == replace(
+        stage.consolidate, seed=3
+    )
+    last_round = dagger_config(first_args).total_rounds
+    assert [args.student, *args.demos] == [str(p) for p in first_run_outputs(first_args.out, last_round)]
+    total = stage.dagger.total_rounds
+    assert [train_args.init, train_args.data] == [str(p) for p in first_run_outputs(args.out, total)]
+    shipped = next(w for w in lines if w[1] == "ship" and "checkpoints/diffusion_dagger_delay" in w)
+    assert shipped[shipped.index("--run") + 1] == str(Path(train_args.out) / "latest.pt")
+
+
+@pytest.mark.slow
+def test_the_stage_starts_from_the_first_runs_last_round_consolidates_and_resumes(tmp_path, tiny_dagger):
+    demos = synthetic_dataset(tmp_path / "demos.h5", 3000, "rl", 0, episode_steps=300)
+    student = tmp_path / "student"
+    train(demos, student, TrainConfig(epochs=1, batch_size=500, save_every=1), model_cfg=TINY, progress=False)
+    first = tmp_path / "first"
+    dagger(str(student / "latest.pt"), TEACHER, [str(demos)], first, tiny_dagger, progress=False)
+    push = PushRounds(rounds=1, perturb="push=0.5,push_every=0.5,delay=1:2", speeds=(0.3, 1.0), steps_per_cell=80)
+    stage = DelayStage(
+        dagger=replace(tiny_dagger, beta0=0.0, perturb="delay=2", push=push),
+        consolidate=TrainConfig(epochs=1, batch_size=500, save_every=1, obs_noise=1.0),
+    )
+    out = tmp_path / "delay"
+    summary = run_delay_stage(first, 1, TEACHER, out, stage, seed=5, progress=False, log=lambda *a: None)
+    settings = json.loads((out / "dagger" / "dagger.json").read_text())["settings"]
+    start, aggregate = first_run_outputs(first, 1)
+    assert settings["student"] == portable_path(str(start)) and settings["demos"] == [portable_path(str(aggregate))]
+    assert settings["seed"] == 5 and settings["beta0"] == 0.0 and settings["push"]["speeds"] == [0.3, 1.0]
+    delayed, delayed_aggregate = first_run_outputs(out / "dagger", 2)
+    final = consolidated(out)
+    assert summary["student"] == str(final) and len(summary["rounds"]) == 2
+    info = checkpoint.load(final)[3]
+    assert info["init"] == str(delayed) and info["train_config"]["seed"] == 5
+    assert info["train_config"]["obs_noise"] == 1.0
+    before, after = (checkpoint.load(p)[1].state_dict() for p in (delayed, final))
+    assert any(not torch.equal(before[k], after[k]) for k in before)  # consolidated, not copied
+    done = json.loads((out / "consolidate" / "done.json").read_text())
+    assert done["seed"] == 5 and done["config"]["epochs"] == 1
+    # Run again: every round and the consolidation are kept, nothing is trained again.
+    stamps = {p: p.stat().st_mtime_ns for p in out.rglob("*.pt")}
+    again = run_delay_stage(first, 1, TEACHER, out, stage, seed=5, progress=False, log=lambda *a: None)
+    assert again["student"] == summary["student"] and {p: p.stat().st_mtime_ns for p in stamps} == stamps
+    # The same folder under another seed is another run, refused by name.
+    with pytest.raises(ConfigError, match="other settings"):
+        run_delay_stage(first, 1, TEACHER, out, stage, seed=6, progress=False, log=lambda *a: None)
+    assert delayed_aggregate.exists()
+
+
+@pytest.mark.slow
+def test_seed_study_evaluates_the_delay_stage_as_a_third_stage(tmp_path, tiny_dagger):
+    from eval.evaluate import EvalConfig
+    from eval.seed_study import seed_study
+
+    data = synthetic_dataset(tmp_path / "demos.h5", 3000, "rl", 0, episode_steps=300)
+    stage = DelayStage(
+        dagger=replace(tiny_dagger, beta0=0.0, perturb="delay=2"),
+        consolidate=TrainConfig(epochs=1, batch_size=500, save_every=1, obs_noise=1.0),
+    )
+    eval_cfg = EvalConfig(terrains=("flat",), speeds=(1.0,), episodes=1, duration=0.5)
+    kwargs = dict(model_cfg=TINY, progress=False, dagger_cfg=tiny_dagger, teacher=TEACHER)
+    train_cfg = TrainConfig(epochs=1, batch_size=500, save_every=1)
+    record = seed_study(data, tmp_path / "study", (2,), train_cfg, eval_cfg, **kwargs, delay=stage)
+    assert [(c["stage"], len(c["success_per_seed"])) for c in record["cells"]] == [
+        ("student", 1), ("dagger", 1), ("delay", 1)
+    ]  # fmt: skip
+    assert record["delays"][2]["student"] == str(consolidated(tmp_path / "study" / "seed_2" / "delay"))
+    assert (
+        record["delay"]["consolidate"]["epochs"] == 1 and (tmp_path / "study" / "seed_2" / "eval_delay.json").exists()
+    )
+    with pytest.raises(ConfigError, match="needs --dagger"):
+        seed_study(data, tmp_path / "other", (2,), train_cfg, eval_cfg, model_cfg=TINY, progress=False, delay=stage)
