@@ -2,7 +2,7 @@
 
 1. A second ``birodiff dagger`` run from the first run's last student and aggregate: short episodes
    (3 s) from rest at both speeds, the student alone acting (beta 0), so that its rounds hold some
-   400 starts each where a recipe round of 10 s episodes holds about 120. One round under 2 control
+   400 and 800 starts where a recipe round of 10 s episodes holds about 120. One round under 2 control
    steps of action delay, where the five-round student still fell at the start of every cell, then
    one push round under every perturbation at once with pushes every 1.5 s.
 2. Consolidation: the last round's student trained for 60 more epochs on that round's aggregate,
@@ -77,8 +77,7 @@ def run_delay_stage(
     student, aggregate = first_run_outputs(first, rounds)
     config = replace(stage.dagger, seed=seed)
     rounds_summary = dagger(str(student), teacher, [str(aggregate)], out / "dagger", config, progress, log)
-    last = int(config.total_rounds)
-    delayed, delayed_aggregate = first_run_outputs(out / "dagger", last)
+    delayed, delayed_aggregate = first_run_outputs(out / "dagger", config.total_rounds)
     folder = out / "consolidate"
     done = folder / "done.json"
     if not done.exists():

@@ -33,7 +33,7 @@ from biro_model.errors import ConfigError
 from biro_model.parallel import Backend, materialise, run_tasks
 from diffusion.config import DiffusionConfig, TrainConfig
 from eval.dagger import DaggerConfig
-from eval.delay_stage import DelayStage
+from eval.delay_stage import DelayStage, consolidated, first_run_outputs
 from eval.evaluate import EvalConfig, evaluate
 from eval.known_seed import KnownSeed, known_results
 
@@ -147,14 +147,12 @@ STAGES = ("student", "dagger", "delay")
 
 def stage_checkpoint(out: Path, seed: int, stage: str, rounds: int = 0) -> Path:
     """Where a stage of one seed lies in a study folder."""
-    from eval.delay_stage import consolidated
-
     folder = out / f"seed_{seed}"
     if stage == "student":
         return folder / "best.pt"
     if stage == "delay":
         return consolidated(folder / "delay")
-    return folder / "dagger" / "rounds" / str(rounds) / "train" / "latest.pt"
+    return first_run_outputs(folder / "dagger", rounds)[0]
 
 
 def seed_table(results: dict, names: dict[str, dict[int, str]]) -> dict:
