@@ -70,6 +70,13 @@ data: $(STAMP)
 	$(BIN)/birodiff mpc-demos --first-swing right --terrains flat,slope:deg=5.7,slope:deg=10.2 --speeds 0.3,1.0 \
 	  --action-noise 0.03 --envs 8 $(CELLS) 0 --out $(DATA)/mpc.h5 --overwrite
 	$(BIN)/birodiff merge $(DATA)/rl.h5 $(DATA)/mpc.h5 -o $(DATA)/merged.h5 --overwrite
+# The jobs below that read the demos make them (as `make data`) only when the merged file is missing
+# or older than the shipped RL teacher that records them; otherwise they use it as it is. After a
+# change to the demos' recipe or the MPC teacher, run `make data` first. (merge writes the merged file
+# last, atomically: a stopped `make data` leaves none.)
+DEMOS := $(DATA)/merged.h5
+$(DEMOS): checkpoints/rl/policy.pt | $(STAMP)
+	@$(MAKE) --no-print-directory data
 
 TRAIN := --epochs 150 --lr 1e-3 --seed 0
 # Train one model and ship it with the exact command in its manifest: $(1) name, $(2) data options,
@@ -78,7 +85,7 @@ TRAIN := --epochs 150 --lr 1e-3 --seed 0
 train_and_ship = $(BIN)/birodiff train $(2) $(TRAIN) --out $(RUNS)/$(1) --overwrite && \
   $(BIN)/birodiff ship --run $(RUNS)/$(1) --out checkpoints/$(1) --overwrite $(3) \
     --command-line "make checkpoints (birodiff train $(2) $(TRAIN) --out $(RUNS)/$(1))"
-checkpoints: data
+checkpoints: $(DEMOS) | $(STAMP)
 	$(call train_and_ship,diffusion_merged,--data $(DATA)/merged.h5)
 	$(call train_and_ship,diffusion_rl,--data $(DATA)/rl.h5)
 	$(call train_and_ship,diffusion_mpc,--data $(DATA)/mpc.h5)
@@ -108,7 +115,7 @@ DAGGER_DELAY_CMD = birodiff dagger --student runs/dagger_s$(SEED)/rounds/5/train
 CONSOLIDATE_CMD = birodiff train --init runs/dagger_delay_s$(SEED)/rounds/2/train/latest.pt \
   --data runs/dagger_delay_s$(SEED)/rounds/2/aggregate.h5 --epochs 60 --lr 3e-4 --obs-noise 1 --seed $(SEED) \
   --out runs/consolidate_s$(SEED)
-dagger: data
+dagger: $(DEMOS) | $(STAMP)
 	$(BIN)/$(DAGGER_CMD)
 	$(BIN)/birodiff ship --run runs/dagger_s$(SEED)/rounds/3/train/latest.pt --out checkpoints/diffusion_dagger \
 	  --overwrite --command-line "make dagger ($(DAGGER_CMD); round 3)"
@@ -136,7 +143,7 @@ dagger: data
 # SEED_STUDY_FLAGS adds --delay-stage for make dagger's last stage (diffusion_dagger_delay's; about 55 min
 # more per seed here), with delay=diffusion_dagger_delay in --known's names.
 SEEDS ?= 0,1,2
-seed-study: data
+seed-study: $(DEMOS) | $(STAMP)
 	$(BIN)/birodiff seed-study --data $(DATA)/merged.h5 --seeds $(SEEDS) --epochs 150 --lr 1e-3 --dagger \
 	  $(SEED_STUDY_FLAGS) --out runs/seed_study
 
@@ -192,7 +199,7 @@ CHUNK_VARIANTS = $(foreach hk,$(CHUNKS),$(foreach c,$(call chunk_stages,$(hk)),-
   --controller "diffusion_dagger_delay?$(DDIM10)"
 CHUNK_PUSHED = $(foreach hk,$(DAGGER_CHUNKS),--controller diffusion:$(call hk_final,$(hk)) \
   --controller "diffusion:$(call hk_final,$(hk))?$(DDIM10)" --controller "diffusion:$(call hk_final,$(hk))?execute=1")
-chunks: data
+chunks: $(DEMOS) | $(STAMP)
 	for hk in $(CHUNKS); do h=$${hk%x*}; k=$${hk#*x}; \
 	  recipe=$$(case " $(DAGGER_CHUNKS) " in *" $$hk "*) echo --dagger --push-rounds=2 --delay-stage;; esac); \
 	  $(BIN)/birodiff seed-study --data $(DATA)/merged.h5 --seeds 0 --epochs 150 --lr 1e-3 --horizon $$h \

@@ -38,7 +38,7 @@ with open(os.environ["BIRODIFF_CALLS"], "a") as f:
 """
 
 
-def _recorded_calls(target: str, tmp_path: Path) -> list[list[str]]:
+def _recorded_calls(target: str, tmp_path: Path, demos_mtime: float | None = None) -> list[list[str]]:
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir(exist_ok=True)
     recorder = bin_dir / "birodiff"
@@ -50,6 +50,10 @@ def _recorded_calls(target: str, tmp_path: Path) -> list[list[str]]:
     runs = {name: tmp_path / "runs" / name for name in ("data", "train", "chunks", "teacher", "table", "demo")}
     for folder in runs.values():
         folder.mkdir(parents=True, exist_ok=True)
+    if demos_mtime is not None:  # merged demos already there, of that age
+        merged = runs["data"] / "merged.h5"
+        merged.touch()
+        os.utime(merged, (demos_mtime, demos_mtime))
     variables = [
         f"BIN={bin_dir}",
         f"STAMP={stamp}",
@@ -107,3 +111,21 @@ def test_every_command_a_make_target_runs_parses(target, tmp_path):
         studies = [parser.parse_args(argv) for argv in calls if argv[0] == "seed-study"]
         assert [(a.horizon, a.execute, a.dagger) for a in studies] == [(4, 2, True), (8, 4, False), (16, 8, False)]
         assert studies[0].delay_stage and studies[0].push_rounds == 2
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
+@pytest.mark.parametrize("target", ["checkpoints", "dagger", "seed-study", "chunks"])
+def test_long_jobs_make_the_demos_only_when_missing_or_older_than_the_teacher(target, tmp_path):
+    teacher = (ROOT / "checkpoints" / "rl" / "policy.pt").stat().st_mtime
+
+    def demo_commands(demos_mtime):
+        run = tmp_path / f"{demos_mtime}"
+        run.mkdir()
+        return [argv[0] for argv in _recorded_calls(target, run, demos_mtime) if argv[0] in DEMO_COMMANDS]
+
+    assert demo_commands(None) == list(DEMO_COMMANDS)  # missing: made, as `make data`
+    assert demo_commands(teacher - 60) == list(DEMO_COMMANDS)  # recorded by an older teacher: made again
+    assert demo_commands(teacher + 60) == []  # newer than the teacher: used as it is
+
+
+DEMO_COMMANDS = ("rl-demos", "mpc-demos", "merge")
