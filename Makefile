@@ -140,8 +140,10 @@ dagger: $(DEMOS) | $(STAMP)
 # reads seed 0 (the shipped pair) from make table's results instead of training it again; on the
 # teacher of make teacher one such seed took 75-85 min (training 21-29, five DAgger rounds 36-40,
 # evaluation 16 with --workers 2 added to the flags; docs/2026-12-18-seed-study-new-teacher.md).
-# SEED_STUDY_FLAGS adds --delay-stage for make dagger's last stage (diffusion_dagger_delay's; about 55 min
-# more per seed here), with delay=diffusion_dagger_delay in --known's names.
+# SEED_STUDY_FLAGS adds --delay-stage for make dagger's last stage (diffusion_dagger_delay's), with
+# delay=diffusion_dagger_delay in --known's names. With "--push-rounds=2 --delay-stage --workers 2"
+# seeds 1 and 2 side by side took about 4.6 h here (trainings 44 min, five rounds 94, delay stages 80,
+# six stage evaluations 10 each; docs/2026-12-20-seed-study-delay-stage.md).
 SEEDS ?= 0,1,2
 seed-study: $(DEMOS) | $(STAMP)
 	$(BIN)/birodiff seed-study --data $(DATA)/merged.h5 --seeds $(SEEDS) --epochs 150 --lr 1e-3 --dagger \
