@@ -73,7 +73,8 @@ data: $(STAMP)
 # The jobs below that read the demos make them (as `make data`) only when the merged file is missing
 # or older than the shipped RL teacher that records them; otherwise they use it as it is. After a
 # change to the demos' recipe or the MPC teacher, run `make data` first. (merge writes the merged file
-# last, atomically: a stopped `make data` leaves none.)
+# last, atomically; a `make data` stopped before it leaves the previous merged file beside new
+# rl.h5/mpc.h5: run `make data` again before the jobs below.)
 DEMOS := $(DATA)/merged.h5
 $(DEMOS): checkpoints/rl/policy.pt | $(STAMP)
 	@$(MAKE) --no-print-directory data
@@ -142,8 +143,9 @@ dagger: $(DEMOS) | $(STAMP)
 # evaluation 16 with --workers 2 added to the flags; docs/2026-12-18-seed-study-new-teacher.md).
 # SEED_STUDY_FLAGS adds --delay-stage for make dagger's last stage (diffusion_dagger_delay's), with
 # delay=diffusion_dagger_delay in --known's names. With "--push-rounds=2 --delay-stage --workers 2"
-# seeds 1 and 2 side by side took about 4.6 h here (trainings 44 min, five rounds 94, delay stages 80,
-# six stage evaluations 10 each; docs/2026-12-20-seed-study-delay-stage.md).
+# seeds 1 and 2 side by side took here: trainings 52 min, five rounds 94, of the delay stages the
+# consolidations 49 (the rest not timed in one piece), six stage evaluations 69
+# (docs/2026-12-20-seed-study-delay-stage.md).
 SEEDS ?= 0,1,2
 seed-study: $(DEMOS) | $(STAMP)
 	$(BIN)/birodiff seed-study --data $(DATA)/merged.h5 --seeds $(SEEDS) --epochs 150 --lr 1e-3 --dagger \

@@ -30,6 +30,8 @@ TARGETS = (
     "chunks",
 )
 
+DEMO_COMMANDS = ("rl-demos", "mpc-demos", "merge")  # make data's three commands
+
 # Writes its arguments as one JSON line to $BIRODIFF_CALLS, and nothing else.
 RECORDER = """#!{python}
 import json, os, sys
@@ -126,6 +128,3 @@ def test_long_jobs_make_the_demos_only_when_missing_or_older_than_the_teacher(ta
     assert demo_commands(None) == list(DEMO_COMMANDS)  # missing: made, as `make data`
     assert demo_commands(teacher - 60) == list(DEMO_COMMANDS)  # recorded by an older teacher: made again
     assert demo_commands(teacher + 60) == []  # newer than the teacher: used as it is
-
-
-DEMO_COMMANDS = ("rl-demos", "mpc-demos", "merge")
