@@ -65,6 +65,7 @@ DATA ?= runs/data
 RUNS ?= runs/train
 CELLS := --episode-s 5 --steps 25000 --seed
 data: $(STAMP)
+	rm -f $(DATA)/merged.h5
 	$(BIN)/birodiff rl-demos --terrains flat,slope:deg=5.7,slope:deg=10.2 --speeds 0.3,1.0 \
 	  --action-noise 0.05 --envs 16 $(CELLS) 10 --out $(DATA)/rl.h5 --overwrite
 	$(BIN)/birodiff mpc-demos --first-swing right --terrains flat,slope:deg=5.7,slope:deg=10.2 --speeds 0.3,1.0 \
@@ -72,9 +73,9 @@ data: $(STAMP)
 	$(BIN)/birodiff merge $(DATA)/rl.h5 $(DATA)/mpc.h5 -o $(DATA)/merged.h5 --overwrite
 # The jobs below that read the demos make them (as `make data`) only when the merged file is missing
 # or older than the shipped RL teacher that records them; otherwise they use it as it is. After a
-# change to the demos' recipe or the MPC teacher, run `make data` first. (merge writes the merged file
-# last, atomically; a `make data` stopped before it leaves the previous merged file beside new
-# rl.h5/mpc.h5: run `make data` again before the jobs below.)
+# change to the demos' recipe or the MPC teacher, run `make data` first. (`make data` removes the
+# merged file first and merge writes it last, atomically: a `make data` stopped on the way leaves no
+# merged file, so the jobs below make the demos again rather than train on a stale merge.)
 DEMOS := $(DATA)/merged.h5
 $(DEMOS): checkpoints/rl/policy.pt | $(STAMP)
 	@$(MAKE) --no-print-directory data

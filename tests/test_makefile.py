@@ -32,15 +32,19 @@ TARGETS = (
 
 DEMO_COMMANDS = ("rl-demos", "mpc-demos", "merge")  # make data's three commands
 
-# Writes its arguments as one JSON line to $BIRODIFF_CALLS, and nothing else.
+# Writes its arguments as one JSON line to $BIRODIFF_CALLS, and nothing else; fails (as a killed job
+# would) on the command named by $BIRODIFF_FAIL_ON.
 RECORDER = """#!{python}
 import json, os, sys
 with open(os.environ["BIRODIFF_CALLS"], "a") as f:
     f.write(json.dumps(sys.argv[1:]) + "\\n")
+sys.exit(1 if sys.argv[1] == os.environ.get("BIRODIFF_FAIL_ON") else 0)
 """
 
 
-def _recorded_calls(target: str, tmp_path: Path, demos_mtime: float | None = None) -> list[list[str]]:
+def _recorded_calls(
+    target: str, tmp_path: Path, demos_mtime: float | None = None, fail_on: str | None = None
+) -> list[list[str]]:
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir(exist_ok=True)
     recorder = bin_dir / "birodiff"
@@ -65,8 +69,9 @@ def _recorded_calls(target: str, tmp_path: Path, demos_mtime: float | None = Non
         f"TEACHER_RUN={runs['teacher']}",
         f"OUT={runs['demo']}",
     ]
-    env = {**os.environ, "BIRODIFF_CALLS": str(calls)}
-    subprocess.run(["make", "-s", target, *variables], cwd=ROOT, env=env, check=True, capture_output=True)
+    env = {**os.environ, "BIRODIFF_CALLS": str(calls), "BIRODIFF_FAIL_ON": fail_on or ""}
+    done = subprocess.run(["make", "-s", target, *variables], cwd=ROOT, env=env, capture_output=True)
+    assert (done.returncode != 0) == (fail_on is not None), done.stderr.decode()
     return [json.loads(line) for line in calls.read_text().splitlines()]
 
 
@@ -128,3 +133,11 @@ def test_long_jobs_make_the_demos_only_when_missing_or_older_than_the_teacher(ta
     assert demo_commands(None) == list(DEMO_COMMANDS)  # missing: made, as `make data`
     assert demo_commands(teacher - 60) == list(DEMO_COMMANDS)  # recorded by an older teacher: made again
     assert demo_commands(teacher + 60) == []  # newer than the teacher: used as it is
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
+def test_a_make_data_stopped_before_its_merge_leaves_no_merged_file(tmp_path):
+    """New rl.h5 beside the previous merge would look current to the long jobs: the merge goes first."""
+    calls = _recorded_calls("data", tmp_path, demos_mtime=1.0, fail_on="mpc-demos")
+    assert [argv[0] for argv in calls] == ["rl-demos", "mpc-demos"]
+    assert not (tmp_path / "runs" / "data" / "merged.h5").exists()
