@@ -129,7 +129,7 @@ dagger: $(DEMOS) | $(STAMP)
 	  --command-line "make dagger ($(DAGGER_CMD); then $(DAGGER_DELAY_CMD); then $(CONSOLIDATE_CMD))"
 	$(BIN)/birodiff robustness --controller rl --controller diffusion --controller diffusion_dagger \
 	  --controller diffusion_dagger_push --controller diffusion_dagger_delay --episodes 10 --duration 30 --workers 2 \
-	  --out runs/robustness --overwrite
+	  --out runs/robustness --resume
 
 # The three-seed study of that recipe (make checkpoints' merged-data training, then make dagger's
 # rounds, each with --seed s; seed 0 is the shipped pair's recipe): both stages of every seed on the
@@ -159,10 +159,12 @@ SEED_STAGE ?= delay/consolidate/latest.pt
 seed-robustness: $(STAMP)
 	$(BIN)/birodiff robustness --controller rl \
 	  $(foreach s,$(subst $(comma), ,$(SEEDS)),--controller diffusion:runs/seed_study/seed_$(s)/$(SEED_STAGE)) \
-	  --episodes 10 --duration 30 --workers 2 --out runs/seed_study/robustness --overwrite
+	  --episodes 10 --duration 30 --workers 2 --out runs/seed_study/robustness --resume
 
 # The results table of the README (docs/results/): the nine controllers on the paper's evaluation set,
-# and the GIFs (make gifs).
+# and the GIFs (make gifs). The long evaluations here and above run with --resume: a stopped one
+# continues from its cell journal (OUT/cells.jsonl), and a cell whose checkpoint or protocol changed
+# runs again.
 # 10 episodes x 60 s per cell (seeds 0-9); 44 min for eight on the 2-core AMD EPYC of 2026-12-18
 # (as two runs: the six that depend on the RL teacher 32 min, diffusion_mpc and mpc 12), and 12 min
 # for diffusion_dagger_delay alone on 2026-12-20.
@@ -173,7 +175,7 @@ CONTROLLERS := --controller diffusion --controller diffusion_dagger --controller
 TABLE_OUT ?= docs/results/table
 table: $(STAMP)
 	$(BIN)/birodiff eval $(CONTROLLERS) --terrains flat,slope:deg=5.7,slope:deg=10.2,$(TERRAINS_UNSEEN) \
-	  --speeds 0.3,1.0 --episodes $(EPISODES) --duration 60 --sweep slope:deg=12..24:2 --out $(TABLE_OUT) --overwrite
+	  --speeds 0.3,1.0 --episodes $(EPISODES) --duration 60 --sweep slope:deg=12..24:2 --out $(TABLE_OUT) --resume
 gifs: $(STAMP)
 	$(BIN)/birodiff eval --controller diffusion_dagger_delay --terrains $(TERRAINS) --speeds 1.0 --episodes 1 \
 	  --duration 6 --video gif --out docs/results/gifs --overwrite
@@ -188,7 +190,7 @@ TERRAINS_UNSEEN := rough,rough_slope,steps,discrete
 # diffusion_dagger_delay with DDIM-10, reported with make table's results (every single-step row with
 # DDPM-60, not run again); the pushes and all perturbations beside the teacher and
 # diffusion_dagger_delay; the sampler's cost per control step. A killed study continues: trainings,
-# DAgger rounds and stage evaluations done are kept.
+# DAgger rounds, stage evaluations and the evaluations' finished cells are kept.
 CHUNKS ?= 4x2 8x4 16x8
 DAGGER_CHUNKS ?= 4x2
 CHUNK_RUNS ?= runs/chunks
@@ -210,11 +212,11 @@ chunks: $(DEMOS) | $(STAMP)
 	  $(BIN)/birodiff seed-study --data $(DATA)/merged.h5 --seeds 0 --epochs 150 --lr 1e-3 --horizon $$h \
 	    --execute $$k $$recipe --workers 2 --out $(CHUNK_RUNS)/h$${h}_k$$k || exit 1; done
 	$(BIN)/birodiff eval $(CHUNK_VARIANTS) --terrains paper --episodes 10 --duration 60 --workers 2 \
-	  --out $(CHUNK_RUNS)/variants --overwrite
+	  --out $(CHUNK_RUNS)/variants --resume
 	$(BIN)/birodiff report $(TABLE_OUT)/results.json $(foreach hk,$(CHUNKS),$(call hk_study,$(hk))/eval/results.json) \
 	  $(CHUNK_RUNS)/variants/results.json --out $(CHUNK_RUNS)/eval
 	$(BIN)/birodiff robustness --controller rl --controller diffusion_dagger_delay $(CHUNK_PUSHED) \
-	  --perturbations none,push,all --episodes 10 --duration 30 --workers 2 --out $(CHUNK_RUNS)/robustness --overwrite
+	  --perturbations none,push,all --episodes 10 --duration 30 --workers 2 --out $(CHUNK_RUNS)/robustness --resume
 	$(BIN)/birodiff bench sampler --json > $(CHUNK_RUNS)/sampler.json.tmp && mv $(CHUNK_RUNS)/sampler.json.tmp $(CHUNK_RUNS)/sampler.json
 
 .PHONY: install demo test test-fast teacher dagger data checkpoints seed-study seed-robustness table gifs chunks

@@ -24,6 +24,7 @@ from biro_model.parallel import Backend, run_tasks
 from biro_model.perturbations import Perturbations
 from biro_model.terrain_spec import parse_terrain
 from biro_model.walk_batch import BatchWalkEnv, WalkConfig
+from eval.cell_journal import CellJournal, controller_identity, task_key
 
 # Named terrain sets of ``birodiff eval --terrains``. "paper": the evaluation set of the paper's
 # Table III (flat ground, the training slopes and a slope sweep, rough ground, rough slopes, steps,
@@ -196,6 +197,16 @@ class _Tasks:
         return {"episodes": episodes, "video_files": files}
 
 
+def _kept(journal: CellJournal | None, protocol: dict, controllers: dict, tasks: list) -> tuple[list[str], list]:
+    """Each task's journal key, and its output where the journal holds it (None: to run)."""
+    if journal is None:
+        return [], [None] * len(tasks)
+    identity = {name: controller_identity(name, make) for name, make in controllers.items()}
+    keys = [task_key(protocol, identity[args[0]], (kind, args[1], args[2])) for kind, args in tasks]
+    saved = journal.load()
+    return keys, [saved.get(key) for key in keys]
+
+
 def evaluate(
     controllers: dict[str, Callable[[], Controller]],
     config: EvalConfig,
@@ -205,12 +216,15 @@ def evaluate(
     video_format: str = "mp4",
     workers: int = 1,
     backend: Backend | None = None,
+    journal: CellJournal | None = None,
 ) -> dict:
     """Every cell (and sweep) of every controller, in this process, in ``workers`` local processes
     or on Ray (``backend``; the factories must then be picklable: classes or functools.partial, as
     parse_controller's are; on Ray each checkpoint travels by value). The results are identical to
-    a serial run's, in the same order."""
+    a serial run's, in the same order. ``journal``: the cells it holds for this protocol and these
+    controllers are kept, not run again (their videos neither), and every cell run is added to it."""
     backend = backend or Backend(workers=workers)
+    protocol = {**{k: v for k, v in vars(config).items() if k != "perturb"}, "perturb": vars(config.perturb)}
     tasks: list[tuple[str, tuple]] = []
     for name in controllers:
         for terrain in config.terrains:
@@ -225,8 +239,11 @@ def evaluate(
         run = _Tasks({name: by_value(make) for name, make in controllers.items()}, videos_by_value=True)
     else:
         run = _Tasks(dict(controllers))
-    bar = tqdm(total=len(tasks), desc="eval cells", unit="cell", disable=not progress)
-    outputs: list = [None] * len(tasks)
+    keys, outputs = _kept(journal, protocol, controllers, tasks)
+    todo = [k for k, output in enumerate(outputs) if output is None]
+    if journal is not None and progress and len(todo) < len(tasks):
+        tqdm.write(f"{journal.path}: {len(tasks) - len(todo)} of {len(tasks)} cells kept")
+    bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc="eval cells", unit="cell", disable=not progress)
 
     def done(k: int, output) -> None:
         kind, args = tasks[k]
@@ -235,16 +252,24 @@ def evaluate(
                 write_bytes(Path(video_dir) / file, data)
             output = output["episodes"]
         outputs[k] = output
+        if journal is not None:
+            journal.append(keys[k], output)
         if kind == "cell":
             bar.set_postfix(last=f"{args[0]} {args[1]} {args[2]}: {cell_metrics(output)['success_rate']:.0%}")
         else:
             bar.set_postfix(last=f"{args[0]} {args[1]} {args[2]}: up to {output['hardest_survived']}")
         bar.update(1)
 
-    parallel = backend.parallel and len(tasks) > 1
-    for k, output in run_tasks(run, tasks, backend if parallel else Backend(), _worker_init if parallel else None):
-        done(k, output)
+    parallel = backend.parallel and len(todo) > 1
+    pending = [tasks[k] for k in todo]
+    for j, output in run_tasks(run, pending, backend if parallel else Backend(), _worker_init if parallel else None):
+        done(todo[j], output)
     bar.close()
+    return _results(protocol, tasks, outputs)
+
+
+def _results(protocol: dict, tasks: list, outputs: list) -> dict:
+    """The evaluation's record: its protocol, per-cell metrics, every episode, every sweep."""
     cells: list[dict] = []
     episodes: list[dict] = []
     sweep_results: list[dict] = []
@@ -254,12 +279,7 @@ def evaluate(
             cells.append({"controller": args[0], "terrain": args[1], "speed": args[2], **cell_metrics(output)})
         else:
             sweep_results.append(output)
-    return {
-        "config": {**{k: v for k, v in vars(config).items() if k != "perturb"}, "perturb": vars(config.perturb)},
-        "cells": cells,
-        "episodes": episodes,
-        "sweeps": sweep_results,
-    }
+    return {"config": protocol, "cells": cells, "episodes": episodes, "sweeps": sweep_results}
 
 
 def _write_video(folder, name: str, terrain: str, speed: float, trajectory: np.ndarray, env, fmt: str) -> None:

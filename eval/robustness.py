@@ -15,6 +15,7 @@ from biro_model.controller import Controller
 from biro_model.errors import ConfigError
 from biro_model.parallel import Backend
 from biro_model.perturbations import parse_perturbations
+from eval.cell_journal import CellJournal
 from eval.evaluate import EvalConfig, evaluate
 
 # name -> perturbation spec (biro_model.perturbations); "none" is the clean baseline.
@@ -52,9 +53,11 @@ def robustness(
     progress: bool = True,
     workers: int = 1,
     backend: Backend | None = None,
+    journal: CellJournal | None = None,
 ) -> dict:
     """-> {"config", "rows": [{perturbation, spec, controller, terrain, speed, survived, episodes,
-    survival_mean_s}], "summary": [{perturbation, controller, survived, episodes, vs_baseline}]}."""
+    survival_mean_s}], "summary": [{perturbation, controller, survived, episodes, vs_baseline}]}.
+    ``journal``: one for every perturbation (each cell's key holds its perturbation), as in evaluate."""
     config = config or RobustnessConfig()
     base = EvalConfig(
         terrains=config.terrains,
@@ -67,7 +70,7 @@ def robustness(
     for name in config.perturbations:
         spec = PERTURBATIONS[name]
         config_k = replace(base, perturb=parse_perturbations(spec))
-        result = evaluate(controllers, config_k, progress, backend=backend or Backend(workers=workers))
+        result = evaluate(controllers, config_k, progress, backend=backend or Backend(workers=workers), journal=journal)
         for cell in result["cells"]:
             rows.append(
                 {

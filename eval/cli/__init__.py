@@ -26,6 +26,8 @@ RESUME = {
     "dagger": "finished stages are kept: the same command continues after them",
     "rl-demos": "finished cells are kept in OUT's partial file: the same command with --resume continues",
     "mpc-demos": "finished cells are kept in OUT's partial file: the same command with --resume continues",
+    "eval": "finished cells are kept in OUT/cells.jsonl: the same command with --resume continues",
+    "robustness": "finished cells are kept in OUT/cells.jsonl: the same command with --resume continues",
     "mpc-tune": "finished generations are in OUT/trials.jsonl and OUT/best.json",
 }
 

@@ -16,7 +16,7 @@ def _eval(args) -> int:
     from eval.controllers import parse_controller
     from eval.evaluate import TERRAIN_SETS, EvalConfig, evaluate, sweeps_for
 
-    fresh_output(args.out, args.overwrite)
+    journal = _journal(args)
     controllers = dict(parse_controller(spec, args.seed) for spec in args.controller)
     terrains = TERRAIN_SETS.get(args.terrains) or specs(args.terrains)
     config = EvalConfig(
@@ -37,9 +37,27 @@ def _eval(args) -> int:
         video_dir=out / "videos" if args.video else None,
         video_format=args.video or "mp4",
         backend=backend_of(args),
+        journal=journal,
     )
     results["command"] = "birodiff " + " ".join(sys.argv[1:])
     return _print_results(results, out, args.json)
+
+
+def _journal(args):
+    """The run's journal in OUT (every finished cell): continued with --resume, started afresh
+    otherwise (an existing non-empty OUT needs --overwrite)."""
+    from pathlib import Path
+
+    from biro_model.errors import ConfigError
+    from eval.cell_journal import JOURNAL_NAME, CellJournal
+
+    if args.resume and args.overwrite:
+        raise ConfigError(f"{args.command}: --resume continues OUT's run, --overwrite starts it again; give one")
+    fresh_output(args.out, args.overwrite or args.resume, "--resume to continue its run, or --overwrite")
+    journal = CellJournal(Path(args.out) / JOURNAL_NAME)
+    if not args.resume:
+        journal.clear()
+    return journal
 
 
 def _print_results(results: dict, out, as_json: bool) -> int:
@@ -69,7 +87,7 @@ def _robustness(args) -> int:
     from eval.controllers import parse_controller
     from eval.robustness import PERTURBATIONS, RobustnessConfig, robustness, table_markdown
 
-    fresh_output(args.out, args.overwrite)
+    journal = _journal(args)
     controllers = dict(parse_controller(spec, args.seed) for spec in args.controller)
     config = RobustnessConfig(
         terrains=specs(args.terrains),
@@ -79,7 +97,7 @@ def _robustness(args) -> int:
         seed=args.seed,
         perturbations=tuple(args.perturbations.split(",")) if args.perturbations else tuple(PERTURBATIONS),
     )
-    result = robustness(controllers, config, progress=not args.json, backend=backend_of(args))
+    result = robustness(controllers, config, progress=not args.json, backend=backend_of(args), journal=journal)
     out = Path(args.out)
     write_json(out / "results.json", result)
     write_text(out / "table.md", table_markdown(result))
@@ -107,6 +125,9 @@ def _fit_report(args) -> int:
         write_text(out / "fit.md", table_markdown(report))
     print(json_text(report, indent=2) if args.json else table_markdown(report).rstrip("\n"))
     return 0
+
+
+RESUME_HELP = "continue the run in --out: the cells it finished (OUT/cells.jsonl) are kept, the rest run"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -141,6 +162,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_backend(p, 0, "cells in parallel processes (0: one per core)")
     p.add_argument("--overwrite", action="store_true", help="write into an existing non-empty --out")
+    p.add_argument("--resume", action="store_true", help=RESUME_HELP)
     p.add_argument("--out", required=True, help="results folder (results.json, table.md, plots)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_eval)
@@ -168,6 +190,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=rc.seed)
     add_backend(p, 1, "cells in parallel processes")
     p.add_argument("--overwrite", action="store_true", help="write into an existing non-empty --out")
+    p.add_argument("--resume", action="store_true", help=RESUME_HELP)
     p.add_argument("--out", required=True, help="results folder (results.json, table.md, plots)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_robustness)
