@@ -244,8 +244,10 @@ def table_markdown(
 def _evaluate_stages(out: Path, specs, controllers, eval_cfg: EvalConfig, sweeps, backend, progress) -> dict:
     """Every stage's evaluation, each kept in ``seed_<s>/eval_<stage>.json`` with what it was run on
     (the checkpoint's fingerprint and the protocol): a study run again, or grown by a seed, evaluates
-    only what it has not (evaluation is deterministic per checkpoint and episode seed)."""
+    only what it has not (evaluation is deterministic per checkpoint and episode seed). A stage's
+    evaluation stopped on the way keeps its finished cells in ``eval_<stage>.cells.jsonl``."""
     from biro_model.provenance import file_fingerprint
+    from eval.cell_journal import CellJournal
 
     protocol = {"eval": {k: v for k, v in vars(eval_cfg).items() if k != "perturb"}, "sweeps": list(sweeps)}
     protocol["perturb"] = vars(eval_cfg.perturb)
@@ -258,8 +260,10 @@ def _evaluate_stages(out: Path, specs, controllers, eval_cfg: EvalConfig, sweeps
                 kept[spec] = saved["results"]
                 continue
             todo = {spec: controllers[spec]}
-            kept[spec] = evaluate(todo, eval_cfg, progress=progress, sweeps=sweeps, backend=backend)
+            journal = CellJournal(path.with_suffix(".cells.jsonl"))  # a stopped evaluation goes on from its cells
+            kept[spec] = evaluate(todo, eval_cfg, progress=progress, sweeps=sweeps, backend=backend, journal=journal)
             write_json(path, {"key": key, "results": kept[spec]})
+            journal.clear()
     every = list(kept.values())
     return {
         "config": every[0]["config"],

@@ -104,7 +104,7 @@ def test_a_known_seed_is_read_under_the_studys_protocol_or_refused(tmp_path):
 
 
 @pytest.mark.slow
-def test_seed_study_with_dagger_trains_labels_evaluates_and_resumes(tmp_path, tiny_dagger):
+def test_seed_study_with_dagger_trains_labels_evaluates_and_resumes(tmp_path, tiny_dagger, monkeypatch):
     data = synthetic_dataset(tmp_path / "demos.h5", 3000, "rl", 0, episode_steps=300)
     train_cfg = TrainConfig(epochs=1, batch_size=500, save_every=1)
     dagger_cfg = tiny_dagger
@@ -147,9 +147,29 @@ def test_seed_study_with_dagger_trains_labels_evaluates_and_resumes(tmp_path, ti
     for row, before in zip(joined["cells"], record["cells"], strict=True):
         assert row["success_per_seed"] == [*before["success_per_seed"], before["success_per_seed"][0]]  # 0, 1, 7
     assert "seed 7, read from" in (out / "seeds.md").read_text()
-    # A stage whose kept evaluation is gone is evaluated again, with the same figures.
+    # A stage whose kept evaluation is gone is evaluated again, with the same figures; stopped on the
+    # way (here in its sweep, after its one cell), it keeps the cells it finished.
+    import eval.evaluate as evaluate_module
+
     (out / "seed_0" / "eval_student.json").unlink()
+    walked: list[str] = []
+    real = evaluate_module.run_cell
+
+    def stopped_in_the_sweep(controller, terrain, speed, config):
+        walked.append(terrain)
+        if terrain.startswith("slope"):
+            raise KeyboardInterrupt
+        return real(controller, terrain, speed, config)
+
+    monkeypatch.setattr(evaluate_module, "run_cell", stopped_in_the_sweep)
+    with pytest.raises(KeyboardInterrupt):
+        study()
+    assert walked == ["flat", "slope:deg=0"] and (out / "seed_0" / "eval_student.cells.jsonl").exists()
+    walked.clear()
+    monkeypatch.setattr(evaluate_module, "run_cell", lambda *args: walked.append(args[1]) or real(*args))
     assert study()["cells"] == record["cells"]
+    assert walked[0].startswith("slope") and "flat" not in walked  # the cell kept, the sweep run
+    assert not list(out.glob("seed_*/*.cells.jsonl"))  # a finished evaluation's journal is gone
 
 
 def test_seed_trainings_in_this_process_equal_worker_trainings_and_resume(tmp_path):
