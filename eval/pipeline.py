@@ -88,18 +88,19 @@ PRESETS = {
 CELLS = (("flat", "slope:deg=5.7", "slope:deg=10.2"), (0.3, 1.0))  # (terrains, speeds) of both teachers
 
 
-def run_pipeline(preset: str, out: str | Path, seed: int = 0, progress: bool = True) -> dict:
+def _record_teachers(p: Preset, data: Path, seed: int, progress: bool, timings: dict) -> tuple[dict, dict, str]:
+    """Both teachers' demos in the training cells, with the Makefile recipe's recording settings
+    (`make data`): RL with DART noise 0.05 on twice ``envs`` robots, then MPC with 0.03 on ``envs``,
+    starting from rest on the foot the RL teacher lifts first (one start mode in the merged data,
+    docs/2026-12-17-curriculum-student.md), so `quick` reproduces the shipped data exactly.
+    -> (rl report, mpc report, that foot)."""
+    from biro_model.data.io import DatasetReader
+    from biro_model.data.merge import FEET, summarise
     from biro_model.provenance import code_revision
     from mpc_teacher.config import MPCConfig
     from mpc_teacher.controller import demo_source, make_mpc
     from rl_teacher.policy import DEFAULT_CHECKPOINT, RLController
 
-    p = PRESETS[preset]
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    timings, start = {}, time.time()
-    # The Makefile recipe's recording settings (`make data`): MPC with DART noise 0.03 on `envs`
-    # robots, RL with 0.05 on twice as many, so `quick` reproduces the shipped data exactly.
     base = RecordConfig(
         steps_per_cell=p.steps_per_cell,
         episode_s=p.episode_s,
@@ -107,31 +108,48 @@ def run_pipeline(preset: str, out: str | Path, seed: int = 0, progress: bool = T
         seed=seed,
         action_noise=0.03,
         noise_backoff_fall_rate=p.noise_backoff,
+        terrains=CELLS[0],
+        speeds=CELLS[1],
     )
-    data = out / "data"
-    mpc_path = data / "mpc.h5"
-    mpc_report = record_demos(
-        partial(make_mpc),
-        replace(base, terrains=CELLS[0], speeds=CELLS[1]),
-        mpc_path,
-        demo_source(MPCConfig()),
-        overwrite=True,
-        progress=progress,
-        workers=2,
-    )
-    timings["mpc_demos_s"] = time.time() - start
     t0 = time.time()
     rl_path = data / "rl.h5"
     checkpoint = str(DEFAULT_CHECKPOINT)
     rl_report = record_demos(
         lambda n, rate: RLController(checkpoint),
-        replace(base, terrains=CELLS[0], speeds=CELLS[1], seed=seed + 10, num_envs=2 * p.envs, action_noise=0.05),
+        replace(base, seed=seed + 10, num_envs=2 * p.envs, action_noise=0.05),
         rl_path,
         {"kind": "rl", "checkpoint": checkpoint, "code": code_revision()},
         overwrite=True,
         progress=progress,
     )
     timings["rl_demos_s"] = time.time() - t0
+    with DatasetReader(rl_path) as reader:
+        starts = next(iter(summarise(reader)["per_source"].values()))["first_swing"]
+    foot = max(FEET, key=lambda f: starts[f]) if starts["left"] + starts["right"] else MPCConfig().first_swing
+    t0 = time.time()
+    config = MPCConfig(first_swing=foot)
+    mpc_report = record_demos(
+        partial(make_mpc, config=config),
+        base,
+        data / "mpc.h5",
+        demo_source(config),
+        overwrite=True,
+        progress=progress,
+        workers=2,
+    )
+    timings["mpc_demos_s"] = time.time() - t0
+    return rl_report, mpc_report, foot
+
+
+def run_pipeline(preset: str, out: str | Path, seed: int = 0, progress: bool = True) -> dict:
+    p = PRESETS[preset]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    timings: dict = {}
+    start = time.time()
+    data = out / "data"
+    rl_report, mpc_report, first_swing = _record_teachers(p, data, seed, progress, timings)
+    rl_path, mpc_path = data / "rl.h5", data / "mpc.h5"
     short_cells = [f"mpc {c}" for c in mpc_report["short_cells"]] + [f"rl {c}" for c in rl_report["short_cells"]]
     for cell in short_cells:
         print(f"warning: demo cell {cell}: the teacher fell too often to fill it", file=sys.stderr)
@@ -163,6 +181,7 @@ def run_pipeline(preset: str, out: str | Path, seed: int = 0, progress: bool = T
         "timings": timings,
         "total_s": time.time() - start,
         "merged_steps": merged.steps,
+        "first_swing": first_swing,  # of both teachers from rest
         "short_cells": short_cells,
         "train": summary,
         "startup_check": startup,

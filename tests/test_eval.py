@@ -89,6 +89,17 @@ def test_pipeline_smoke(tmp_path):
     results = run_pipeline("smoke", tmp_path / "smoke", progress=False)
     assert results["pipeline"]["merged_steps"] == 2 * 6 * 150  # both teachers filled every cell
     assert results["pipeline"]["short_cells"] == []
+    # The MPC teacher starts from rest on the RL teacher's first foot: one start mode in the data.
+    from biro_model.data.io import DatasetReader
+    from biro_model.data.merge import summarise
+
+    with DatasetReader(tmp_path / "smoke" / "data" / "merged.h5") as reader:
+        merged = summarise(reader)
+    foot = results["pipeline"]["first_swing"]
+    for source in ("rl", "mpc"):
+        starts = merged["per_source"][source]["first_swing"]
+        assert starts[foot] > 0 and starts[{"left": "right", "right": "left"}[foot]] == 0, (source, starts)
+    assert merged.get("start_mode_warning") is None
     assert {c["controller"].split(":")[0] for c in results["cells"]} == {"diffusion", "rl"}
     assert (tmp_path / "smoke" / "table.md").exists() and (tmp_path / "smoke" / "diffusion" / "best.pt").exists()
     assert np.isfinite(results["pipeline"]["total_s"])
