@@ -4,7 +4,8 @@ merge with checks, train the diffusion policy, evaluate: one command with embedd
 Both teachers are recorded in the six training cells (the paper's Table I: flat and 5.7/10.2 deg
 slopes at 0.3 and 1.0 m/s), equal steps per cell, and merged unbalanced (equal already). The
 ``quick`` preset is the shipped recipe (`make data`, the diffusion_merged training) with a short
-evaluation: the same seeds give the same data and the same policy.
+evaluation: the same seeds give the same data (arrays digests equal to `make data`'s) and the same
+training.
 """
 
 from __future__ import annotations
