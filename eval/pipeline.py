@@ -1,4 +1,4 @@
-"""``birodiff pipeline --preset smoke|quick|paper``: MPC demos, RL demos (shipped RL checkpoint),
+"""``birodiff pipeline --preset smoke|quick|paper``: RL demos (shipped RL checkpoint), MPC demos,
 merge with checks, train the diffusion policy, evaluate: one command with embedded defaults.
 
 Both teachers are recorded in the six training cells (the paper's Table I: flat and 5.7/10.2 deg
