@@ -6,7 +6,8 @@ the protocol (episodes, duration, episode seed, perturbation, warm-up), the cont
 what it was built from (the checkpoint's fingerprint, the sampling seed), and the task (a cell's
 terrain and speed, or a sweep and speed). Evaluation is deterministic given these, so a kept cell
 equals the one a fresh run would give. A line whose key differs (another checkpoint under the same
-path, other episodes) is not used; a line cut short by a kill is ignored.
+path, other episodes) is not used; a line cut short by a kill is ignored. The code's version is not
+in the key: resume a run under the code that started it.
 """
 
 from __future__ import annotations
