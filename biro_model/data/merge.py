@@ -274,15 +274,18 @@ def first_swing(contact: np.ndarray, time: np.ndarray, episodes: list[Episode], 
     return counts
 
 
+def leading_foot(counts: dict) -> str | None:
+    """The foot most episodes of a source lift first from rest (``first_swing``'s counts); None when
+    none of them had a single support."""
+    return max(FEET, key=lambda f: counts[f]) if counts["left"] + counts["right"] > 0 else None
+
+
 def start_mode_warning(per_source: dict) -> str | None:
     """A warning when sources lift different feet first from rest: for one observation at rest the
     learner then sees two actions (two modes), which measured as policies that fall at start and a
     student that walks on from a start it did not learn (docs/2026-12-17-curriculum-student.md)."""
-    majority = {
-        src: max(FEET, key=lambda f: s["first_swing"][f])
-        for src, s in per_source.items()
-        if s["first_swing"]["left"] + s["first_swing"]["right"] > 0
-    }
+    leading = {src: leading_foot(s["first_swing"]) for src, s in per_source.items()}
+    majority = {src: foot for src, foot in leading.items() if foot is not None}
     if len(set(majority.values())) > 1:
         found = ", ".join(f"{src} {foot}" for src, foot in majority.items())
         warning = f"warning: the sources lift different feet first from rest ({found}): two modes at start"
