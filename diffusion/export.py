@@ -64,7 +64,7 @@ class _Normalised(nn.Module):
 
 class SamplerGraph(nn.Module):
     """(observation (N, 150), noise (S + 1, N, 6H)) -> joint targets (N, H, 6): DDPM with all T
-    steps (``ddim_steps`` None) or DDIM with ``ddim_steps``; ``deterministic`` adds no noise after x_T."""
+    steps (``ddim_steps`` None) or DDIM with ``ddim_steps`` and ``eta``; ``deterministic`` adds no noise after x_T."""
 
     w_x: torch.Tensor
     w_z: torch.Tensor
@@ -77,6 +77,7 @@ class SamplerGraph(nn.Module):
         robot: RobotConfig,
         ddim_steps: int | None = None,
         deterministic: bool = False,
+        eta: float = 0.0,
     ):
         super().__init__()
         cfg = net.config
@@ -90,7 +91,7 @@ class SamplerGraph(nn.Module):
         self.register_buffer("w_z", w1[:, a : a + z].T.contiguous())  # (latent, hidden)
         self.register_buffer("time_part", (net.time_table() @ w1[:, a + z :].T + first.bias).detach())  # (T, hidden)
         self.rest = net.denoiser[1:]
-        self.loop = sampling_steps(make_schedule(cfg), ddim_steps)
+        self.loop = sampling_steps(make_schedule(cfg), ddim_steps, eta)
         self.clip = float(cfg.clip_sample or 0.0)
         self.deterministic = deterministic
 
@@ -132,6 +133,7 @@ def export_checkpoint(
     steps: int = 10,
     deterministic: bool = False,
     execute: int | None = None,
+    eta: float = 0.0,
     robot: RobotConfig | None = None,
 ) -> dict:
     """A diffusion or BC checkpoint -> an ONNX file at ``out``; returns the metadata written."""
@@ -150,11 +152,13 @@ def export_checkpoint(
         return export_module(BCGraph(net, normalizer, robot), (observation,), out, policy, robot)
     assert isinstance(net, DiffusionNet)
     draws = noise_steps(sampler, steps, cfg.steps)
-    graph = SamplerGraph(net, normalizer, robot, steps if sampler == "ddim" else None, deterministic)
+    graph = SamplerGraph(net, normalizer, robot, steps if sampler == "ddim" else None, deterministic, eta)
     policy |= {
         "sampler": sampler,
         "sampler_steps": cfg.steps if sampler == "ddpm" else steps,
         "deterministic": deterministic,
         "noise_shape": [draws, "robots", cfg.chunk_dim],
     }
+    if sampler == "ddim":
+        policy["eta"] = eta
     return export_module(graph, (observation, torch.zeros(draws, 1, cfg.chunk_dim)), out, policy, robot)

@@ -81,9 +81,9 @@ def _linears(seq: torch.nn.Sequential) -> list[torch.nn.Linear]:
 
 
 class FastSampler:
-    """DDPM (all T steps) or DDIM-k (eta 0) sampling of one action chunk per robot, compiled."""
+    """DDPM (all T steps) or DDIM-k (any eta) sampling of one action chunk per robot, compiled."""
 
-    def __init__(self, net: DiffusionNet, schedule: Schedule, ddim_steps: int | None = None):
+    def __init__(self, net: DiffusionNet, schedule: Schedule, ddim_steps: int | None = None, eta: float = 0.0):
         cfg = net.config
         f32 = lambda t: np.ascontiguousarray(t.detach().cpu().numpy(), dtype=np.float32)  # noqa: E731
         self.latent_layers = [(f32(m.weight), f32(m.bias)) for m in _linears(net.latent)]
@@ -108,10 +108,10 @@ class FastSampler:
         self.out_b = aligned(np.pad(f32(layers[-1].bias), (0, padded_width(a) - a)))
         self.clip = float(cfg.clip_sample or 0.0)
         self.action_dim = a
-        self._set_schedule(schedule, ddim_steps)
+        self._set_schedule(schedule, ddim_steps, eta)
 
-    def _set_schedule(self, schedule: Schedule, ddim_steps: int | None) -> None:
-        loop = sampling_steps(schedule, ddim_steps)
+    def _set_schedule(self, schedule: Schedule, ddim_steps: int | None, eta: float = 0.0) -> None:
+        loop = sampling_steps(schedule, ddim_steps, eta)
         self.sqrt_abar, self.sqrt_one_minus, self.sigma = loop.sqrt_abar, loop.sqrt_one_minus, loop.sigma
         self.c0, self.ct, self.timesteps = loop.c0, loop.ct, loop.timesteps
 

@@ -37,6 +37,7 @@ class DiffusionController:
         path: str,
         sampler: str = "ddpm",
         steps: int = 10,
+        eta: float = 0.0,
         deterministic: bool = False,
         seed: int = 0,
         joint_lower=None,
@@ -54,7 +55,7 @@ class DiffusionController:
                 raise ConfigError(f"{path}: execute {execute}: expected 1..{horizon} (the checkpoint's horizon)")
             self.net.config = dataclasses.replace(self.net.config, execute=execute)
         self.name = f"{self.kind}:{path}"
-        self.sampler, self.steps, self.deterministic = sampler, steps, deterministic
+        self.sampler, self.steps, self.eta, self.deterministic = sampler, steps, eta, deterministic
         self.schedule = make_schedule(self.net.config) if self.kind == "diffusion" else None
         self.generator = torch.Generator().manual_seed(seed)
         self.lower, self.upper = joint_lower, joint_upper
@@ -67,7 +68,7 @@ class DiffusionController:
         )
         self.fast: FastSampler | None = None
         if fast and isinstance(self.net, DiffusionNet) and self.schedule is not None:
-            self.fast = FastSampler(self.net, self.schedule, ddim_steps=steps if sampler == "ddim" else None)
+            self.fast = FastSampler(self.net, self.schedule, ddim_steps=steps if sampler == "ddim" else None, eta=eta)
 
     def reset(self, ids: np.ndarray) -> None:
         """The observation carries the history; a chunked policy drops the rest of these robots'
@@ -110,7 +111,15 @@ class DiffusionController:
             elif self.sampler == "ddpm":
                 action = ddpm_sample(self.net, self.schedule, obs, noise=noise, deterministic=self.deterministic)
             else:
-                action = ddim_sample(self.net, self.schedule, obs, steps=self.steps, noise=noise)
+                action = ddim_sample(
+                    self.net,
+                    self.schedule,
+                    obs,
+                    steps=self.steps,
+                    eta=self.eta,
+                    noise=noise,
+                    deterministic=self.deterministic,
+                )
         targets = self.normalizer.unaction(action.double()).numpy().reshape(len(obs), cfg.horizon, cfg.action_dim)
         if self.lower is not None:
             targets = np.clip(targets, self.lower, self.upper)

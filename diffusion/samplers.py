@@ -53,8 +53,10 @@ def ddim_sample(
     eta: float = 0.0,
     noise: torch.Tensor | None = None,
     generator: torch.Generator | None = None,
+    deterministic: bool = False,
 ) -> torch.Tensor:
-    """DDIM (Song et al. 2021); eta = 0 is deterministic given x_T."""
+    """DDIM (Song et al. 2021); eta = 0 is deterministic given x_T, eta = 1 is ancestral sampling on
+    the strided steps. deterministic: no noise after x_T whatever eta."""
     timesteps = ddim_timesteps(schedule.steps, steps)
     batch, dim = obs.shape[0], net.config.chunk_dim
     if noise is None:
@@ -70,6 +72,6 @@ def ddim_sample(
         eps = (x - np.sqrt(abar) * x0) / np.sqrt(1.0 - abar)  # consistent with the clamped x0
         sigma = eta * np.sqrt((1 - abar_prev) / (1 - abar) * (1 - abar / abar_prev))
         x = np.sqrt(abar_prev) * x0 + np.sqrt(max(1 - abar_prev - sigma**2, 0.0)) * eps
-        if sigma > 0:
+        if sigma > 0 and not deterministic:
             x = x + sigma * noise[k + 1]
     return x

@@ -61,8 +61,8 @@ class SamplingSteps:
 
         x0 = clamp((x - sqrt_one_minus[k] eps) / sqrt_abar[k]);   x = c0[k] x0 + ct[k] x + sigma[k] n_k
 
-    DDPM ancestral (all T steps, the true posterior) and DDIM with eta 0 (``ddim_steps`` of them)
-    are both of this form. The compiled fast path and the exported ONNX graph run this table.
+    DDPM ancestral (all T steps, the true posterior) and DDIM (``ddim_steps`` of them, any eta)
+    are all of this form. The compiled fast path and the exported ONNX graph run this table.
     """
 
     timesteps: np.ndarray  # (K,) int64, descending
@@ -70,11 +70,12 @@ class SamplingSteps:
     sqrt_one_minus: np.ndarray
     c0: np.ndarray
     ct: np.ndarray
-    sigma: np.ndarray  # 0 where no noise is added (t = 0, and every DDIM step)
+    sigma: np.ndarray  # 0 where no noise is added (t = 0, and every step of DDIM with eta 0)
 
 
-def sampling_steps(schedule: Schedule, ddim_steps: int | None = None) -> SamplingSteps:
-    """The loop of DDPM (``ddim_steps`` None) or of DDIM with ``ddim_steps`` steps, eta 0."""
+def sampling_steps(schedule: Schedule, ddim_steps: int | None = None, eta: float = 0.0) -> SamplingSteps:
+    """The loop of DDPM (``ddim_steps`` None) or of DDIM with ``ddim_steps`` steps and ``eta``
+    (0: deterministic given x_T; 1: ancestral sampling on the strided steps, DDPM respaced)."""
     if ddim_steps is None:  # DDPM ancestral with the true posterior
         t = np.arange(schedule.steps - 1, -1, -1)
         return SamplingSteps(
@@ -85,10 +86,13 @@ def sampling_steps(schedule: Schedule, ddim_steps: int | None = None) -> Samplin
             schedule.posterior_ct[t],
             np.where(t > 0, np.sqrt(schedule.posterior_var[t]), 0.0),
         )
-    # DDIM, eta = 0: x_prev = sqrt(abar') x0 + sqrt(1 - abar') (x - sqrt(abar) x0) / sqrt(1 - abar)
+    # DDIM (Song et al. 2021, eq. 12), abar' the next step's (1 after the last):
+    #   sigma = eta sqrt((1 - abar') / (1 - abar) (1 - abar / abar'))
+    #   x_prev = sqrt(abar') x0 + sqrt(1 - abar' - sigma^2) (x - sqrt(abar) x0) / sqrt(1 - abar) + sigma n
     t = ddim_timesteps(schedule.steps, ddim_steps)
     abar = schedule.alpha_bar[t]
     prev = np.concatenate([abar[1:], [1.0]])
-    ratio = np.sqrt(1 - prev) / np.sqrt(1 - abar)
+    sigma = eta * np.sqrt((1 - prev) / (1 - abar) * (1 - abar / prev))
+    ratio = np.sqrt(np.maximum(1 - prev - sigma**2, 0.0)) / np.sqrt(1 - abar)
     c0 = np.sqrt(prev) - ratio * np.sqrt(abar)
-    return SamplingSteps(t.astype(np.int64), np.sqrt(abar), np.sqrt(1 - abar), c0, ratio, np.zeros(len(t)))
+    return SamplingSteps(t.astype(np.int64), np.sqrt(abar), np.sqrt(1 - abar), c0, ratio, sigma)

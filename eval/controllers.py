@@ -156,6 +156,15 @@ def _check_diffusion(options: dict[str, str]) -> None:
     steps = options.get("steps", "10")
     if not steps.isdigit() or int(steps) < 1:
         raise ConfigError(f"controller option steps: expected an integer >= 1, found {steps!r}")
+    if "eta" in options:
+        try:
+            eta = float(options["eta"])
+        except ValueError:
+            raise ConfigError(f"controller option eta: expected a number in [0, 1], found {options['eta']!r}") from None
+        if not 0.0 <= eta <= 1.0:
+            raise ConfigError(f"controller option eta: expected a number in [0, 1], found {options['eta']!r}")
+        if sampler != "ddim":
+            raise ConfigError("controller option eta: only the ddim sampler takes eta (add sampler=ddim)")
     execute = options.get("execute", "1")
     if not execute.isdigit() or int(execute) < 1:
         raise ConfigError(f"controller option execute: expected an integer >= 1, found {execute!r}")
@@ -188,6 +197,7 @@ def _build_diffusion(path: str | None, options: dict[str, str], seed: int) -> Co
         str(path),
         sampler=options.get("sampler", "ddpm"),
         steps=int(options.get("steps", 10)),
+        eta=float(options.get("eta", 0.0)),
         deterministic=_flag(options, "deterministic"),
         seed=seed,
         fixed_noise=_flag(options, "fixed_noise"),
@@ -227,7 +237,7 @@ def _build_stand(path: str | None, options: dict[str, str], seed: int) -> Contro
     return StandController()
 
 
-DIFFUSION_OPTIONS = ("sampler", "steps", "deterministic", "fixed_noise", "execute", "ensemble")
+DIFFUSION_OPTIONS = ("sampler", "steps", "eta", "deterministic", "fixed_noise", "execute", "ensemble")
 register("stand", ControllerKind(_build_stand, help="hold the default pose (the no-controller baseline)"))
 register("rl", ControllerKind(_build_rl, "rl", "rl", help="the PPO teacher"))
 register(

@@ -241,6 +241,8 @@ MISTAKES = {
     "seed_study_dagger_rounds_0": (["seed-study", "--data", "D", "--dagger", "--rounds", "0"], "rounds"),
     "steps_not_a_number": (["eval", "--controller", "diffusion?steps=abc"], "steps"),
     "unknown_option": (["eval", "--controller", "diffusion?temperature=2"], "unknown option"),
+    "eta_above_1": (["eval", "--controller", "diffusion?sampler=ddim&eta=2"], "eta: expected a number in [0, 1]"),
+    "eta_without_ddim": (["eval", "--controller", "diffusion?eta=1"], "only the ddim sampler takes eta"),
     "rl_checkpoint_as_diffusion": (["eval", "--controller", f"diffusion:{RL}"], "a rl checkpoint, expected diffusion"),
     "diffusion_checkpoint_as_rl": (["eval", "--controller", f"rl:{DIFFUSION}"], "a diffusion checkpoint, expected rl"),
     "not_a_checkpoint": (["eval", "--controller", "diffusion:README.md"], "not a readable checkpoint"),

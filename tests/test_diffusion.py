@@ -63,18 +63,19 @@ def test_schedule_against_diffusers_when_installed():
     np.testing.assert_allclose(s.alpha_bar, ref.alphas_cumprod.numpy(), rtol=1e-5)
 
 
-@pytest.mark.parametrize("sampler", ["ddpm", "ddim4", "ddim10", "ddpm_deterministic"])
+@pytest.mark.parametrize("sampler", ["ddpm", "ddim4", "ddim10", "ddim10_eta1", "ddim10_eta0.5", "ddpm_deterministic"])
 def test_fast_path_equals_the_reference(sampler):
     torch.manual_seed(0)
     cfg = DiffusionConfig()
     net, s = DiffusionNet(cfg).eval(), make_schedule(cfg)
     obs = torch.randn(5, 150)
-    steps = {"ddpm": 60, "ddim4": 4, "ddim10": 10, "ddpm_deterministic": 60}[sampler]
+    steps = 60 if sampler.startswith("ddpm") else int(sampler[4:].split("_")[0])
+    eta = float(sampler.split("_eta")[1]) if "_eta" in sampler else 0.0
     noise = torch.randn(steps + 1, 5, 6)
     det = sampler.endswith("deterministic")
     if sampler.startswith("ddim"):
-        ref = ddim_sample(net, s, obs, steps=steps, noise=noise)
-        fast = FastSampler(net, s, ddim_steps=steps)
+        ref = ddim_sample(net, s, obs, steps=steps, eta=eta, noise=noise)
+        fast = FastSampler(net, s, ddim_steps=steps, eta=eta)
     else:
         ref = ddpm_sample(net, s, obs, noise=noise, deterministic=det)
         fast = FastSampler(net, s)
@@ -82,6 +83,17 @@ def test_fast_path_equals_the_reference(sampler):
     assert np.abs(one - ref[0].numpy()).max() < 1e-4
     batch = fast.sample_batch(obs.numpy(), noise.numpy(), deterministic=det)  # an evaluation cell's robots
     assert batch.shape == (5, 6) and np.abs(batch - ref.numpy()).max() < 1e-4
+
+
+def test_ddim_with_eta_1_on_every_step_is_ddpm():
+    """Song et al. 2021: DDIM with eta = 1 on the full step sequence is DDPM's ancestral sampler."""
+    torch.manual_seed(1)
+    cfg = DiffusionConfig()
+    net, s = DiffusionNet(cfg).eval(), make_schedule(cfg)
+    obs, noise = torch.randn(3, 150), torch.randn(cfg.steps + 1, 3, 6)
+    ddpm = ddpm_sample(net, s, obs, noise=noise)
+    np.testing.assert_allclose(ddim_sample(net, s, obs, steps=cfg.steps, eta=1.0, noise=noise), ddpm, atol=1e-4)
+    assert (ddim_sample(net, s, obs, steps=cfg.steps, eta=0.0, noise=noise) - ddpm).abs().max() > 1e-2
 
 
 @njit
