@@ -186,10 +186,11 @@ TERRAINS_UNSEEN := rough,rough_slope,steps,discrete
 # whole recipe: three rounds under every perturbation, two push rounds, the delay stage), each stage
 # evaluated with DDPM-60 on the paper set with its slope sweep (10 x 60 s per cell, start-up check)
 # in its study folder. Then every chunk stage with DDIM-10, the last stage of DAGGER_CHUNKS resampled
-# every step (`?execute=1`, the (H, 1) policy of the same network) with both samplers, and
-# diffusion_dagger_delay with DDIM-10, reported with make table's results (every single-step row with
-# DDPM-60, not run again); the pushes and all perturbations beside the teacher and
-# diffusion_dagger_delay; the sampler's cost per control step. A killed study continues: trainings,
+# every step (`?execute=1`, the (H, 1) policy of the same network) with both samplers and with
+# DDIM-10 at eta 1 (ancestral) executing k and 1, and diffusion_dagger_delay with DDIM-10 at eta 0
+# and 1, reported with make table's results (every single-step row with DDPM-60, not run again); the
+# pushes and all perturbations beside the teacher and diffusion_dagger_delay; the sampler's cost per
+# control step. A killed study continues: trainings,
 # DAgger rounds, stage evaluations and the evaluations' finished cells are kept.
 CHUNKS ?= 4x2 8x4 16x8
 DAGGER_CHUNKS ?= 4x2
@@ -200,12 +201,16 @@ hk_final = $(call hk_dir,$(1))/delay/consolidate/latest.pt
 chunk_stages = $(call hk_dir,$(1))/best.pt $(if $(filter $(1),$(DAGGER_CHUNKS)),\
   $(call hk_dir,$(1))/dagger/rounds/5/train/latest.pt $(call hk_final,$(1)))
 DDIM10 = sampler=ddim&steps=10
+DDIM10_ETA1 = $(DDIM10)&eta=1
 CHUNK_VARIANTS = $(foreach hk,$(CHUNKS),$(foreach c,$(call chunk_stages,$(hk)),--controller "diffusion:$(c)?$(DDIM10)")) \
   $(foreach hk,$(DAGGER_CHUNKS),--controller "diffusion:$(call hk_final,$(hk))?execute=1" \
-    --controller "diffusion:$(call hk_final,$(hk))?$(DDIM10)&execute=1") \
-  --controller "diffusion_dagger_delay?$(DDIM10)"
+    --controller "diffusion:$(call hk_final,$(hk))?$(DDIM10)&execute=1" \
+    --controller "diffusion:$(call hk_final,$(hk))?$(DDIM10_ETA1)&execute=1" \
+    --controller "diffusion:$(call hk_final,$(hk))?$(DDIM10_ETA1)") \
+  --controller "diffusion_dagger_delay?$(DDIM10)" --controller "diffusion_dagger_delay?$(DDIM10_ETA1)"
 CHUNK_PUSHED = $(foreach hk,$(DAGGER_CHUNKS),--controller diffusion:$(call hk_final,$(hk)) \
-  --controller "diffusion:$(call hk_final,$(hk))?$(DDIM10)" --controller "diffusion:$(call hk_final,$(hk))?execute=1")
+  --controller "diffusion:$(call hk_final,$(hk))?$(DDIM10)" --controller "diffusion:$(call hk_final,$(hk))?execute=1" \
+  --controller "diffusion:$(call hk_final,$(hk))?$(DDIM10_ETA1)")
 chunks: $(DEMOS) | $(STAMP)
 	for hk in $(CHUNKS); do h=$${hk%x*}; k=$${hk#*x}; \
 	  recipe=$$(case " $(DAGGER_CHUNKS) " in *" $$hk "*) echo --dagger --push-rounds=2 --delay-stage;; esac); \
