@@ -14,6 +14,10 @@ Round r (1-based) with teacher share beta_r = beta0 * beta_decay^(r - 1):
 4. report: the start-up check and a short closed-loop table on the training cells, under the
    round's perturbations (``rounds/r/report.json``).
 
+The student acts (steps 1 and 4) as the controller spec ``<kind>:<checkpoint>?<student_options>``:
+by default the sampler it is evaluated with by default (DDPM), or, e.g. with ``sampler=ddim&steps=10
+&eta=1``, as a faster sampler will run it, so the rounds visit the states that sampler leads to.
+
 Only the RL teacher labels: it reads nothing but the observation, so its label on a state the
 student visited is exactly what it would do there. The MPC teacher cannot: its action depends on
 its own gait state (stance foot, phase, planned step) built up over the episode it walked, which
@@ -108,10 +112,15 @@ class DaggerConfig:
     report_duration: float = 20.0
     seed: int = 0
     push: PushRounds = field(default_factory=PushRounds)  # rounds ``rounds + 1`` onwards
+    # The controller options the student acts with in the rounds and reports ("": the defaults),
+    # e.g. "sampler=ddim&steps=10&eta=1"; a spec's options as `eval --controller` takes them.
+    student_options: str = ""
 
     def __post_init__(self) -> None:
         if self.rounds < 1:
             raise ConfigError(f"dagger rounds: expected >= 1, found {self.rounds}")
+        if self.student_options.startswith("?"):
+            raise ConfigError(f"dagger student options: expected key=value&..., found {self.student_options!r}")
         if not 0 <= self.beta0 <= 1 or not 0 <= self.beta_decay <= 1:
             raise ConfigError(f"dagger beta0, beta_decay: expected in [0, 1], found {self.beta0}, {self.beta_decay}")
         if self.report_episodes < 1 or self.report_duration <= 0:
@@ -145,7 +154,7 @@ def relabelling(
     own action with probability ``beta``: -> (the recorder's mixing, the dataset's source, kind
     ``rl_dagger``, with the labeller, the actor and ``about`` in it). A DAgger round's labels, and
     ``rl-demos --actor``'s. ``carry_files``: the actor's factory carries its checkpoint (Ray)."""
-    _, kind, path, _ = resolve(actor)
+    _, kind, path, options = resolve(actor)
     source = {
         "kind": "rl_dagger",
         "labeller": {"kind": "rl", "checkpoint": portable_path(teacher)},
@@ -153,6 +162,7 @@ def relabelling(
             "kind": kind.checkpoint_kind or actor,
             "checkpoint": portable_path(path) if path else None,
             "beta": beta,
+            **({"options": options} if options else {}),
             **about,
         },
         "code": code_revision(),
@@ -177,6 +187,7 @@ class DaggerRun:
             by_content = "inputs" in state["settings"]  # older runs recorded the paths only
             ignored = {"rounds", *(PATH_SETTINGS if by_content else ("inputs",))}
             before_push = state["settings"].setdefault("push", {**settings["push"], "rounds": 0})  # older runs: none
+            state["settings"].setdefault("student_options", "")  # older runs acted with the defaults
             ignored.add("push")
             changed = sorted(k for k in settings if k not in ignored and state["settings"].get(k) != settings[k])
             # A run without push rounds has not used its push settings: any may follow it.
@@ -226,6 +237,12 @@ class _Round:
     student: str
     student_kind: str
     env: RoundEnv
+    student_options: str = ""
+
+    def acting(self, student: str | None = None) -> str:
+        """The spec the student (this round's, or ``student``) acts by."""
+        spec = f"{self.student_kind}:{student or self.student}"
+        return f"{spec}?{self.student_options}" if self.student_options else spec
 
 
 def _label(rnd: _Round, teacher: str, config: DaggerConfig, walk: WalkConfig, progress: bool) -> dict:
@@ -241,7 +258,7 @@ def _label(rnd: _Round, teacher: str, config: DaggerConfig, walk: WalkConfig, pr
     )
     mixing, source = relabelling(
         teacher,
-        f"{rnd.student_kind}:{rnd.student}",
+        rnd.acting(),
         rnd.beta,
         config.seed + rnd.number,
         round=rnd.number,
@@ -282,7 +299,7 @@ def _report(rnd: _Round, student: str, config: DaggerConfig, walk: WalkConfig) -
     from eval.evaluate import EvalConfig, cell_metrics, run_cell
     from eval.startup import startup_check
 
-    make = parse_controller(f"{rnd.student_kind}:{student}", config.seed)[1]
+    make = parse_controller(rnd.acting(student), config.seed)[1]
     startup = startup_check(make)
     protocol = replace(
         EvalConfig(),
@@ -337,6 +354,8 @@ def dagger(
     for path in demos:
         DatasetReader(path).close()  # a bad dataset fails here, before any work
     student_kind = checkpoint.load(student)[0]  # diffusion, or the BC baseline
+    if config.student_options:  # a bad option fails here, before any work
+        parse_controller(f"{student_kind}:{student}?{config.student_options}", config.seed)
     out = Path(out)
     recorded = {"student": portable_path(student), "teacher": portable_path(teacher)}  # no machine paths
     # Demos by their arrays: `make data` run again writes the same arrays with new timestamps.
@@ -350,7 +369,9 @@ def dagger(
     current = str(student)
     labels: list[str] = []
     for r in range(1, config.total_rounds + 1):
-        rnd = _Round(r, config.beta(r), out / "rounds" / str(r), current, student_kind, config.env(r))
+        rnd = _Round(
+            r, config.beta(r), out / "rounds" / str(r), current, student_kind, config.env(r), config.student_options
+        )
         walk = WalkConfig(perturb=parse_perturbations(rnd.env.perturb))
         if not run.done(f"{r}/labels"):
             labelled = _label(rnd, teacher, config, walk, progress)

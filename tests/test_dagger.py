@@ -152,3 +152,23 @@ def test_push_rounds_follow_the_recipe_pushed_at_their_own_speeds(tmp_path, tiny
         dagger(first, TEACHER, [str(demos)], out, replace(config, push=replace(push, speeds=(1.0,))), progress=False)
     with pytest.raises(ConfigError, match="push rounds"):
         PushRounds(rounds=-1)
+
+
+def test_the_student_acts_with_its_options_and_a_bad_option_fails_before_any_work(tmp_path, tiny_dagger):
+    from dataclasses import replace
+
+    demos = synthetic_dataset(tmp_path / "demos.h5", 3000, "rl", 0, episode_steps=300)
+    student = tmp_path / "student"
+    train(demos, student, TrainConfig(epochs=1, batch_size=500, save_every=1), model_cfg=SMALL_CONTRACT, progress=False)
+    first = str(student / "latest.pt")
+    bad = tmp_path / "bad"
+    with pytest.raises(ConfigError, match="eta"):
+        dagger(first, TEACHER, [str(demos)], bad, replace(tiny_dagger, student_options="eta=1"), progress=False)
+    assert not bad.exists()
+    config = replace(tiny_dagger, student_options="sampler=ddim&steps=2&eta=1")
+    out = tmp_path / "dagger"
+    dagger(first, TEACHER, [str(demos)], out, config, progress=False)
+    actor = _read(out / "rounds" / "1" / "labels.h5")[3]["source"]["actor"]
+    assert actor["options"] == {"sampler": "ddim", "steps": "2", "eta": "1"}
+    with pytest.raises(ConfigError, match=r"other settings \(student_options\)"):
+        dagger(first, TEACHER, [str(demos)], out, tiny_dagger, progress=False)  # acting otherwise is another run

@@ -55,6 +55,7 @@ def dagger_config(args) -> DaggerConfig:
         train=replace(defaults.train, epochs=args.epochs, lr=args.lr, obs_noise=args.obs_noise, lr_warmup_steps=10),
         seed=args.seed,
         push=push,
+        student_options=args.student_options,
     )
 
 
@@ -109,6 +110,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--push-perturb", default=dg.push.perturb, help="the push rounds' perturbations (%(default)s)")
     p.add_argument("--push-speeds", default=",".join(f"{v:g}" for v in dg.push.speeds), help="%(default)s")
     p.add_argument("--push-steps", type=int, default=dg.push.steps_per_cell, help="labels per cell (%(default)s)")
+    p.add_argument(
+        "--student-options",
+        default=dg.student_options,
+        help="controller options the student acts with in the rounds, e.g. 'sampler=ddim&steps=10&eta=1' "
+        "(default: the checkpoint's defaults, DDPM)",
+    )
     p.add_argument("--seed", type=int, default=dg.seed)
     p.add_argument("--out", required=True, help="run folder; the same --out and options continue a killed run")
     p.add_argument("--json", action="store_true")
