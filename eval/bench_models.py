@@ -78,9 +78,9 @@ CHUNKS = ((4, 1), (4, 2), (8, 4), (16, 8))  # (horizon H, execute k) of issue 19
 def _chunk_costs(obs: np.ndarray, seconds: float, seed: int) -> dict[str, float]:
     """Fast-path cost per control step of chunked policies at batch 1 on one core: one sample of
     H actions serves k control steps, so the cost per step is the sample's time / k. DDPM-60,
-    DDIM-10 and DDIM-10 with eta 1 each, and the single-step policy (H = k = 1) of the same run as
-    the baseline: each variant's ``share`` is its cost over the single-step DDPM-60 policy's (issue
-    19's goal: at most 0.25)."""
+    DDIM-10, and DDIM-10 and -20 at eta 1 each, and the single-step policy (H = k = 1) of the same
+    run as the baseline: each variant's ``share`` is its cost over the single-step DDPM-60 policy's
+    (issue 19's goal: at most 0.25)."""
     from diffusion.config import DiffusionConfig
     from diffusion.fast_sampler import FastSampler
     from diffusion.model import DiffusionNet
@@ -91,7 +91,12 @@ def _chunk_costs(obs: np.ndarray, seconds: float, seed: int) -> dict[str, float]
         torch.manual_seed(seed)
         cfg = DiffusionConfig(horizon=horizon, execute=execute)
         net, schedule = DiffusionNet(cfg).eval(), make_schedule(cfg)
-        for name, ddim, eta in (("ddpm60", None, 0.0), ("ddim10", 10, 0.0), ("ddim10_eta1", 10, 1.0)):
+        for name, ddim, eta in (
+            ("ddpm60", None, 0.0),
+            ("ddim10", 10, 0.0),
+            ("ddim10_eta1", 10, 1.0),
+            ("ddim20_eta1", 20, 1.0),
+        ):
             fast = FastSampler(net, schedule, ddim_steps=ddim, eta=eta)
             noise = torch.randn((ddim or cfg.steps) + 1, cfg.chunk_dim).numpy()
             per_sample = _timeit(lambda fast=fast, noise=noise: fast.sample(obs, noise), seconds)
