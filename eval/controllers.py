@@ -4,6 +4,7 @@ Python API (``load_controller``) both read it; adding a policy kind is one modul
 ``register`` call.
 
 Specs: ``NAME[:PATH][?key=value&...]``, e.g. ``rl``, ``diffusion:runs/train/best.pt?sampler=ddim&steps=10``,
+``diffusion:runs/train/best.pt?sampler=ddim&steps=10&eta=1`` (DDIM with ancestral noise, eta in [0, 1]),
 ``diffusion:runs/chunks/best.pt?execute=1`` (a chunked policy resampling every step),
 ``diffusion:runs/chunks/best.pt?ensemble=0`` (sampling every step, the mean of its overlapping chunks),
 ``mpc:best.json``, ``stand``. Every spec is checked when parsed, before any work: the name, the
