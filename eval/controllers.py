@@ -161,7 +161,7 @@ def _check_diffusion(options: dict[str, str]) -> None:
         try:
             eta = float(options["eta"])
         except ValueError:
-            raise ConfigError(f"controller option eta: expected a number in [0, 1], found {options['eta']!r}") from None
+            eta = float("nan")  # not a number: refused below with the range
         if not 0.0 <= eta <= 1.0:
             raise ConfigError(f"controller option eta: expected a number in [0, 1], found {options['eta']!r}")
         if sampler != "ddim":
