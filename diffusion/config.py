@@ -6,6 +6,19 @@ from dataclasses import dataclass
 
 from biro_model.contract import ACTION_DIM, OBS_DIM
 from biro_model.errors import ConfigError
+from biro_model.key_values import parse_key_values
+
+# The sizes of the network that `birodiff train --net KEY=VALUE,...` sets (a new run only); with the
+# chunk (horizon, execute) they make the architecture a run continued or fine-tuned keeps.
+NETWORK_SIZES = (
+    "latent_hidden",
+    "latent_layers",
+    "latent_dim",
+    "denoiser_hidden",
+    "denoiser_layers",
+    "time_embedding",
+)
+ARCHITECTURE = (*NETWORK_SIZES, "horizon", "execute")
 
 
 @dataclass(frozen=True)
@@ -62,6 +75,12 @@ class DiffusionConfig:
                 f"DiffusionConfig.beta_start/beta_end: expected 0 < start < end < 1, "
                 f"found {self.beta_start}, {self.beta_end}"
             )
+
+
+def parse_network(text: str) -> dict[str, int]:
+    """``--net`` text, e.g. ``"latent_dim=128,denoiser_hidden=512"`` -> {"latent_dim": 128, ...}
+    (sizes left out keep the paper's; each is checked >= 1 by DiffusionConfig)."""
+    return parse_key_values(text, "--net", NETWORK_SIZES, lambda _key, raw: int(raw), "a whole number")
 
 
 @dataclass(frozen=True)

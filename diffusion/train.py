@@ -28,7 +28,7 @@ from biro_model.errors import ConfigError
 from biro_model.perturbations import Perturbations
 from biro_model.provenance import code_revision, file_fingerprint
 from diffusion import checkpoint
-from diffusion.config import DiffusionConfig, TrainConfig
+from diffusion.config import ARCHITECTURE, DiffusionConfig, TrainConfig
 from diffusion.model import BCNet, DiffusionNet
 from diffusion.normalizer import Normalizer
 from diffusion.schedule import make_schedule
@@ -242,7 +242,7 @@ def _train_epoch(run: _Run, objective: Objective, train_set: DemoLoader, cfg: Tr
 
 def _network(kind: str, model_cfg: DiffusionConfig | None, init: str | None, resume: str | None):
     """The network config of the run, and the fine-tuning start's payload (``init``): a continued or
-    fine-tuned run keeps its checkpoint's network, and chunks asked otherwise are refused."""
+    fine-tuned run keeps its checkpoint's network (sizes and chunks); another one asked is refused."""
     init_payload = None
     if init:
         init_kind, _, _, _, init_payload = checkpoint.load(init, use_ema=False)
@@ -251,11 +251,15 @@ def _network(kind: str, model_cfg: DiffusionConfig | None, init: str | None, res
     base = init or resume
     if base:
         base_cfg = checkpoint.config_of(init_payload if init_payload is not None else checkpoint.read_payload(base))
-        asked = model_cfg and (model_cfg.horizon, model_cfg.execute)
-        if asked and asked != (base_cfg.horizon, base_cfg.execute):
+        differ = [
+            f"{name} {getattr(base_cfg, name)} (asked {getattr(model_cfg, name)})"
+            for name in ARCHITECTURE
+            if model_cfg is not None and getattr(model_cfg, name) != getattr(base_cfg, name)
+        ]
+        if differ:
             raise ConfigError(
-                f"{base}: a checkpoint of horizon {base_cfg.horizon}, execute {base_cfg.execute}; a run "
-                f"continued or fine-tuned keeps its network (asked: horizon {asked[0]}, execute {asked[1]})"
+                f"{base}: a run continued or fine-tuned keeps its network; the checkpoint's differs in "
+                + ", ".join(differ)
             )
         model_cfg = base_cfg
     return model_cfg or DiffusionConfig(), init_payload

@@ -326,6 +326,7 @@ def seed_study(
         "startup_check": [{"stage": st, "seed": s, **result} for (st, s), result in startup.items()],
         "data": str(data),
         "train": asdict(train_cfg),
+        "network": asdict(model_cfg or DiffusionConfig()),
         "dagger": asdict(dagger_cfg) if dagger_cfg is not None else None,
         "delay": asdict(delay) if delay is not None else None,
         "eval": {k: v for k, v in vars(eval_cfg).items() if k != "perturb"},

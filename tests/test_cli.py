@@ -250,6 +250,10 @@ MISTAKES = {
     "train_epochs_negative": (["train", "--data", "D", "--epochs", "-2"], "epochs"),
     "train_batch_0": (["train", "--data", "D", "--batch", "0"], "batch_size"),
     "train_lr_negative": (["train", "--data", "D", "--lr", "-1"], "lr"),
+    "train_net_unknown_key": (["train", "--data", "D", "--net", "width=3"], "--net: unknown key 'width'"),
+    "train_net_not_whole": (["train", "--data", "D", "--net", "latent_dim=1.5"], "expected a whole number"),
+    "train_net_0": (["train", "--data", "D", "--net", "denoiser_layers=0"], "denoiser_layers: expected >= 1"),
+    "seed_study_net_unknown_key": (["seed-study", "--data", "D", "--net", "layers=2"], "--net: unknown key"),
     "demos_noise_negative": (["rl-demos", "--action-noise", "-1"], "action_noise"),
     "demos_envs_0": (["rl-demos", "--envs", "0"], "num_envs"),
     "demos_steps_0": (["rl-demos", "--steps", "0"], "steps_per_cell"),
@@ -347,3 +351,36 @@ def test_ctrl_c_ends_the_program_with_130_and_ignores_a_second_one(monkeypatch, 
         assert cli.main([]) == 130 and signal.getsignal(signal.SIGINT) is previous
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+def test_train_net_sets_a_new_runs_sizes_and_a_continued_run_keeps_them(tmp_path, capsys):
+    import numpy as np
+
+    from biro_model.data.synthetic import synthetic_dataset
+    from diffusion import checkpoint
+    from diffusion.policy import DiffusionController
+
+    data = synthetic_dataset(tmp_path / "d.h5", 3000, "rl", 0, episode_steps=300)
+    out, net = tmp_path / "run", "latent_hidden=24,latent_dim=16,denoiser_hidden=40,denoiser_layers=2"
+    train = ["train", "--data", str(data), "--epochs", "1", "--batch", "500"]
+    assert main([*train, "--net", net, "--horizon", "2", "--out", str(out), "--json"]) == 0
+    capsys.readouterr()
+    cfg = checkpoint.config_of(checkpoint.read_payload(out / "latest.pt"))
+    assert (cfg.latent_hidden, cfg.latent_dim, cfg.denoiser_hidden, cfg.denoiser_layers) == (24, 16, 40, 2)
+    assert (cfg.latent_layers, cfg.time_embedding, cfg.horizon) == (3, 128, 2)  # the rest as the paper's
+    action = DiffusionController(str(out / "latest.pt")).act(np.zeros((2, 150), np.float32))
+    assert action.shape == (2, 6) and np.isfinite(action).all()
+    # Continued with its chunk flags (not its sizes): it keeps its network.
+    resume = [*train[:-4], "--epochs", "2", "--batch", "500", "--resume", str(out / "latest.pt"), "--horizon", "2"]
+    assert main([*resume, "--out", str(out), "--json"]) == 0
+    capsys.readouterr()
+    assert checkpoint.config_of(checkpoint.read_payload(out / "latest.pt")) == cfg
+    # --net with a continued or fine-tuned run, or other chunks: one line, nothing written.
+    for extra, text in (
+        (["--resume", str(out / "latest.pt"), "--net", "latent_dim=8"], "--net sets a new network"),
+        (["--init", str(out / "latest.pt"), "--horizon", "4"], "differs in horizon 2 (asked 4)"),
+    ):
+        assert main([*train, *extra, "--out", str(tmp_path / "ft")]) == 2
+        err = capsys.readouterr().err
+        assert text in err and err.count("\n") == 1, err
+        assert not (tmp_path / "ft").exists()

@@ -27,8 +27,14 @@ def _train_config(args, **fields):
     )
 
 
+def network_config(args):
+    """The network of a new run: --horizon/--execute and the --net sizes over the paper's."""
+    from diffusion.config import DiffusionConfig, parse_network
+
+    return DiffusionConfig(horizon=args.horizon, execute=args.execute, **parse_network(args.net))
+
+
 def _train(args) -> int:
-    from diffusion.config import DiffusionConfig
     from diffusion.train import train
 
     config = _train_config(args, seed=args.seed, save_every=args.save_every)
@@ -43,11 +49,23 @@ def _train(args) -> int:
         raise ConfigError("train: --resume continues a run, --init starts a new one from weights; give one")
     if args.other_data and not args.resume:
         raise ConfigError("train: --other-data only applies with --resume")
-    chunk = (args.horizon, args.execute)
-    # A new network of these chunks; a continued or fine-tuned run keeps its checkpoint's (flags
-    # given with it must agree).
-    given = chunk != (1, 1) or not (args.resume or args.init)
-    model_cfg = DiffusionConfig(horizon=args.horizon, execute=args.execute) if given else None
+    # A new run: the network asked for. A continued or fine-tuned run keeps its checkpoint's, sizes
+    # and chunks: --net is refused with it, and chunk flags given must agree with the checkpoint's.
+    base = args.resume or args.init
+    if base and args.net:
+        raise ConfigError(f"train: --net sets a new network; {base} keeps its own (drop --net)")
+    if not base:
+        model_cfg = network_config(args)
+    elif (args.horizon, args.execute) != (1, 1):
+        from dataclasses import replace
+
+        from diffusion import checkpoint
+
+        model_cfg = replace(
+            checkpoint.config_of(checkpoint.read_payload(base)), horizon=args.horizon, execute=args.execute
+        )
+    else:
+        model_cfg = None
     summary = train(
         args.data,
         args.out,
@@ -66,13 +84,12 @@ def _train(args) -> int:
 
 def _train_seeds(args, config) -> int:
     """train --seeds: the same recipe under each seed, into OUT/seed_<s>/ (a done seed is kept)."""
-    from diffusion.config import DiffusionConfig
     from eval.seed_study import parse_seeds, train_seeds
 
     if args.resume or args.init or args.tensorboard:
         raise ConfigError("train --seeds: trains new runs; --resume, --init and --tensorboard apply to one run")
     seeds = parse_seeds(args.seeds)
-    model = DiffusionConfig(horizon=args.horizon, execute=args.execute)
+    model = network_config(args)
     summaries = train_seeds(args.data, args.out, seeds, config, args.kind, model, backend_of(args), not args.json)
     if args.json:
         print(json_text(summaries, indent=2))
@@ -85,7 +102,6 @@ def _train_seeds(args, config) -> int:
 
 
 def _seed_study(args) -> int:
-    from diffusion.config import DiffusionConfig
     from eval.dagger import DaggerConfig, PushRounds
     from eval.delay_stage import DelayStage
     from eval.evaluate import TERRAIN_SETS, EvalConfig, sweeps_for
@@ -103,7 +119,7 @@ def _seed_study(args) -> int:
         seed=args.eval_seed,
     )
     backend = backend_of(args)
-    model = DiffusionConfig(horizon=args.horizon, execute=args.execute)
+    model = network_config(args)
     if not args.dagger and (
         args.rounds is not None or args.teacher is not None or args.push_rounds is not None or args.delay_stage
     ):
@@ -201,7 +217,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _register_seed_study(sub: argparse._SubParsersAction) -> None:
-    from diffusion.config import DiffusionConfig
+    from diffusion.config import NETWORK_SIZES, DiffusionConfig
     from diffusion.config import TrainConfig as DiffusionTrainConfig
 
     defaults, net = DiffusionTrainConfig(), DiffusionConfig()
@@ -219,6 +235,14 @@ def _register_seed_study(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--obs-noise", type=float, default=defaults.obs_noise, help="training observation noise scale")
     p.add_argument("--horizon", type=int, default=net.horizon, help="actions per sample, an action chunk")
     p.add_argument("--execute", type=int, default=net.execute, help="actions of a chunk executed before resampling")
+    p.add_argument(
+        "--net",
+        default="",
+        metavar="KEY=VALUE,...",
+        help="network sizes over the paper's (a new run), e.g. latent_dim=128,denoiser_hidden=512 (keys: "
+        + ", ".join(NETWORK_SIZES)
+        + ")",
+    )
     p.add_argument("--device", default=defaults.device, help="auto (CUDA when present), cpu or cuda")
     p.add_argument("--precision", choices=["fp32", "bf16"], default=defaults.precision, help="fp32 or bf16 autocast")
     p.add_argument(
@@ -261,7 +285,7 @@ def _register_train(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train the diffusion policy (or the BC baseline) on demos")
     p.add_argument("--data", required=True, help="the demo dataset (.h5), e.g. merged")
     p.add_argument("--kind", choices=["diffusion", "bc"], default="diffusion", help="the policy to train")
-    from diffusion.config import DiffusionConfig
+    from diffusion.config import NETWORK_SIZES, DiffusionConfig
     from diffusion.config import TrainConfig as DiffusionTrainConfig
 
     defaults = DiffusionTrainConfig()
@@ -274,6 +298,14 @@ def _register_train(sub: argparse._SubParsersAction) -> None:
     net = DiffusionConfig()
     p.add_argument("--horizon", type=int, default=net.horizon, help="actions per sample, an action chunk")
     p.add_argument("--execute", type=int, default=net.execute, help="actions of a chunk executed before resampling")
+    p.add_argument(
+        "--net",
+        default="",
+        metavar="KEY=VALUE,...",
+        help="network sizes over the paper's (a new run), e.g. latent_dim=128,denoiser_hidden=512 (keys: "
+        + ", ".join(NETWORK_SIZES)
+        + ")",
+    )
     p.add_argument(
         "--obs-noise",
         type=float,
