@@ -51,19 +51,7 @@ class DiffusionConfig:
         return self.action_dim * self.horizon
 
     def __post_init__(self) -> None:
-        for name in (
-            "obs_dim",
-            "action_dim",
-            "latent_hidden",
-            "latent_layers",
-            "latent_dim",
-            "denoiser_hidden",
-            "denoiser_layers",
-            "time_embedding",
-            "steps",
-            "horizon",
-            "execute",
-        ):
+        for name in ("obs_dim", "action_dim", *NETWORK_SIZES, "steps", "horizon", "execute"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"DiffusionConfig.{name}: expected >= 1, found {getattr(self, name)}")
         if self.time_embedding % 2:

@@ -216,8 +216,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=_pipeline)
 
 
+def _add_network(p: argparse.ArgumentParser) -> None:
+    from diffusion.config import NETWORK_SIZES
+
+    keys = ", ".join(NETWORK_SIZES)
+    p.add_argument(
+        "--net",
+        default="",
+        metavar="KEY=VALUE,...",
+        help=f"network sizes over the paper's (a new run), e.g. latent_dim=128,denoiser_hidden=512 (keys: {keys})",
+    )
+
+
 def _register_seed_study(sub: argparse._SubParsersAction) -> None:
-    from diffusion.config import NETWORK_SIZES, DiffusionConfig
+    from diffusion.config import DiffusionConfig
     from diffusion.config import TrainConfig as DiffusionTrainConfig
 
     defaults, net = DiffusionTrainConfig(), DiffusionConfig()
@@ -235,14 +247,7 @@ def _register_seed_study(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--obs-noise", type=float, default=defaults.obs_noise, help="training observation noise scale")
     p.add_argument("--horizon", type=int, default=net.horizon, help="actions per sample, an action chunk")
     p.add_argument("--execute", type=int, default=net.execute, help="actions of a chunk executed before resampling")
-    p.add_argument(
-        "--net",
-        default="",
-        metavar="KEY=VALUE,...",
-        help="network sizes over the paper's (a new run), e.g. latent_dim=128,denoiser_hidden=512 (keys: "
-        + ", ".join(NETWORK_SIZES)
-        + ")",
-    )
+    _add_network(p)
     p.add_argument("--device", default=defaults.device, help="auto (CUDA when present), cpu or cuda")
     p.add_argument("--precision", choices=["fp32", "bf16"], default=defaults.precision, help="fp32 or bf16 autocast")
     p.add_argument(
@@ -285,7 +290,7 @@ def _register_train(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train the diffusion policy (or the BC baseline) on demos")
     p.add_argument("--data", required=True, help="the demo dataset (.h5), e.g. merged")
     p.add_argument("--kind", choices=["diffusion", "bc"], default="diffusion", help="the policy to train")
-    from diffusion.config import NETWORK_SIZES, DiffusionConfig
+    from diffusion.config import DiffusionConfig
     from diffusion.config import TrainConfig as DiffusionTrainConfig
 
     defaults = DiffusionTrainConfig()
@@ -298,14 +303,7 @@ def _register_train(sub: argparse._SubParsersAction) -> None:
     net = DiffusionConfig()
     p.add_argument("--horizon", type=int, default=net.horizon, help="actions per sample, an action chunk")
     p.add_argument("--execute", type=int, default=net.execute, help="actions of a chunk executed before resampling")
-    p.add_argument(
-        "--net",
-        default="",
-        metavar="KEY=VALUE,...",
-        help="network sizes over the paper's (a new run), e.g. latent_dim=128,denoiser_hidden=512 (keys: "
-        + ", ".join(NETWORK_SIZES)
-        + ")",
-    )
+    _add_network(p)
     p.add_argument(
         "--obs-noise",
         type=float,
