@@ -102,6 +102,15 @@ def test_bad_file_is_refused_cleanly(case, pair, tmp_path, capsys):
     assert before == {p: digest(p) for p in before}
 
 
+def test_a_folder_or_a_text_file_given_as_a_dataset_is_one_line(tmp_path, capsys):
+    (tmp_path / "notes.h5").write_text("not a dataset\n")
+    cases = ((tmp_path, "a folder, expected a dataset file (.h5)"), (tmp_path / "notes.h5", "not a readable"))
+    for path, text in cases:
+        code, _, err = run_cli(capsys, "data-info", path)
+        assert code != 0 and text in err and str(path) in err, err
+        assert err.count("\n") == 1 and "Traceback" not in err, err
+
+
 @pytest.mark.parametrize(
     ("make", "field"),
     [

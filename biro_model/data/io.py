@@ -222,10 +222,13 @@ class DatasetReader:
         self.path = Path(path)
         if not self.path.exists():
             raise DatasetError(f"{self.path}: no such file")
+        if self.path.is_dir():
+            raise DatasetError(f"{self.path}: a folder, expected a dataset file (.h5)")
         try:
             self.file = h5py.File(self.path, "r")
         except OSError as error:
-            raise DatasetError(f"{self.path}: not a readable HDF5 dataset (truncated or corrupt): {error}") from error
+            reason = " ".join(str(error).split())  # HDF5's messages run over several lines
+            raise DatasetError(f"{self.path}: not a readable HDF5 dataset (truncated or corrupt): {reason}") from error
         try:
             self.metadata = json.loads(self.file.attrs["metadata"])
         except (KeyError, json.JSONDecodeError, TypeError) as error:
