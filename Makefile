@@ -58,26 +58,30 @@ teacher: $(STAMP)
 
 # The recipe of the shipped checkpoints: demos of both teachers in the training cells (Table I:
 # flat and 5.7/10.2 deg slopes at 0.3 and 1.0 m/s, both teachers in every cell), the MPC's starting
-# from rest with the right foot as the RL teacher's do (docs/2026-12-17-curriculum-student.md),
-# merged with checks, then the four trainings (measured on the 2-core AMD EPYC: data 5 min and
-# mpc-only 13 on 2026-12-17; merged 21 min, rl-only 8, bc 15 on 2026-12-18).
+# from rest on the foot the RL teacher's demos lift first (the shipped teacher's: the right;
+# docs/2026-12-17-curriculum-student.md), merged with checks, then the four trainings (measured on
+# the 2-core AMD EPYC: data 5 min and mpc-only 13 on 2026-12-17; merged 21 min, rl-only 8, bc 15 on
+# 2026-12-18). RL_TEACHER=CKPT records the RL demos with another teacher than the shipped one (e.g.
+# make teacher's TEACHER_OUT), best with DATA=DIR beside the shipped data.
 DATA ?= runs/data
 RUNS ?= runs/train
+RL_TEACHER ?=
 CELLS := --episode-s 5 --steps 25000 --seed
 data: $(STAMP)
 	rm -f $(DATA)/merged.h5
-	$(BIN)/birodiff rl-demos --terrains flat,slope:deg=5.7,slope:deg=10.2 --speeds 0.3,1.0 \
-	  --action-noise 0.05 --envs 16 $(CELLS) 10 --out $(DATA)/rl.h5 --overwrite
-	$(BIN)/birodiff mpc-demos --first-swing right --terrains flat,slope:deg=5.7,slope:deg=10.2 --speeds 0.3,1.0 \
-	  --action-noise 0.03 --envs 8 $(CELLS) 0 --out $(DATA)/mpc.h5 --overwrite
+	$(BIN)/birodiff rl-demos$(if $(RL_TEACHER), --checkpoint $(RL_TEACHER)) --terrains flat,slope:deg=5.7,slope:deg=10.2 \
+	  --speeds 0.3,1.0 --action-noise 0.05 --envs 16 $(CELLS) 10 --out $(DATA)/rl.h5 --overwrite
+	$(BIN)/birodiff mpc-demos --first-swing-of $(DATA)/rl.h5 --terrains flat,slope:deg=5.7,slope:deg=10.2 \
+	  --speeds 0.3,1.0 --action-noise 0.03 --envs 8 $(CELLS) 0 --out $(DATA)/mpc.h5 --overwrite
 	$(BIN)/birodiff merge $(DATA)/rl.h5 $(DATA)/mpc.h5 -o $(DATA)/merged.h5 --overwrite
 # The jobs below that read the demos make them (as `make data`) only when the merged file is missing
-# or older than the shipped RL teacher that records them; otherwise they use it as it is. After a
-# change to the demos' recipe or the MPC teacher, run `make data` first. (`make data` removes the
-# merged file first and merge writes it last, atomically: a `make data` stopped on the way leaves no
-# merged file, so the jobs below make the demos again rather than train on a stale merge.)
+# or older than the RL teacher that records them (RL_TEACHER, the shipped one by default); otherwise
+# they use it as it is. After a change to the demos' recipe or the MPC teacher, run `make data`
+# first. (`make data` removes the merged file first and merge writes it last, atomically: a `make
+# data` stopped on the way leaves no merged file, so the jobs below make the demos again rather than
+# train on a stale merge.)
 DEMOS := $(DATA)/merged.h5
-$(DEMOS): checkpoints/rl/policy.pt | $(STAMP)
+$(DEMOS): $(or $(RL_TEACHER),checkpoints/rl/policy.pt) | $(STAMP)
 	@$(MAKE) --no-print-directory data
 
 TRAIN := --epochs 150 --lr 1e-3 --seed 0

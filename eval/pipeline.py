@@ -95,8 +95,7 @@ def _record_teachers(p: Preset, data: Path, seed: int, progress: bool, timings: 
     starting from rest on the foot the RL teacher lifts first (one start mode in the merged data,
     docs/2026-12-17-curriculum-student.md), so `quick` reproduces the shipped data exactly.
     -> (rl report, mpc report, that foot)."""
-    from biro_model.data.io import DatasetReader
-    from biro_model.data.merge import leading_foot, summarise
+    from biro_model.data.merge import first_swing_of
     from biro_model.provenance import code_revision
     from mpc_teacher.config import MPCConfig
     from mpc_teacher.controller import demo_source, make_mpc
@@ -124,9 +123,7 @@ def _record_teachers(p: Preset, data: Path, seed: int, progress: bool, timings: 
         progress=progress,
     )
     timings["rl_demos_s"] = time.time() - t0
-    with DatasetReader(rl_path) as reader:
-        starts = next(iter(summarise(reader)["per_source"].values()))["first_swing"]
-    foot = leading_foot(starts) or MPCConfig().first_swing
+    foot = first_swing_of(rl_path) or MPCConfig().first_swing
     t0 = time.time()
     config = MPCConfig(first_swing=foot)
     mpc_report = record_demos(

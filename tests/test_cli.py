@@ -262,6 +262,7 @@ MISTAKES = {
     "demos_unknown_actor": (["rl-demos", "--actor", "walker"], "controller 'walker': expected one of"),
     "study_known_malformed": (["seed-study", "--data", "D", "--known", "0:table.json"], "expected SEED:RESULTS.json"),
     "study_known_missing": (["seed-study", "--data", "D", "--known", "0:none.json:student=a"], "not an eval results"),
+    "mpc_first_swing_twice": (["mpc-demos", "--first-swing", "left", "--first-swing-of", "D"], "not both"),
     "tune_population_2": (["mpc-tune", "--population", "2"], "--population"),
     "rl_train_randomisation_unknown": (["rl-train", "--randomisation", "pushes=1"], "unknown key 'pushes'"),
     "rl_train_randomisation_bad": (["rl-train", "--randomisation", "push_every=0"], "push_every > 0"),

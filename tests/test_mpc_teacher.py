@@ -130,14 +130,22 @@ def test_first_swing_must_be_a_foot():
         MPCConfig(first_swing="both")
 
 
-def test_mpc_demos_first_swing_flag_sets_the_recorded_start_foot(tmp_path):
+@pytest.mark.parametrize("given", ["foot", "dataset"])
+def test_mpc_demos_first_swing_flag_sets_the_recorded_start_foot(given, tmp_path):
     from biro_model.data.io import DatasetReader
-    from biro_model.data.merge import first_swing
+    from biro_model.data.merge import first_swing, first_swing_of
+    from biro_model.data.synthetic import synthetic_dataset
     from eval.cli import main
 
     out = tmp_path / "mpc.h5"
     argv = ["mpc-demos", "--terrains", "flat", "--speeds", "0.3", "--steps", "100", "--episode-s", "1.5"]
-    assert main([*argv, "--envs", "2", "--workers", "1", "--first-swing", "right", "--out", str(out), "--json"]) == 0
+    if given == "foot":
+        start = ["--first-swing", "right"]
+    else:  # the foot another dataset's episodes lift first (the RL demos', as make data does)
+        rl = synthetic_dataset(tmp_path / "rl.h5", 900, "rl", 0, episode_steps=300)
+        assert first_swing_of(rl) == "right" != MPCConfig().first_swing
+        start = ["--first-swing-of", str(rl)]
+    assert main([*argv, "--envs", "2", "--workers", "1", *start, "--out", str(out), "--json"]) == 0
     with DatasetReader(out) as data:
         counts = first_swing(data.read("foot_contact"), data.read("time"), data.episodes())
         assert counts["right"] == len(data.episodes()) > 0

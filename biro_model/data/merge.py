@@ -280,6 +280,14 @@ def leading_foot(counts: dict) -> str | None:
     return max(FEET, key=lambda f: counts[f]) if counts["left"] + counts["right"] > 0 else None
 
 
+def first_swing_of(path: str | Path) -> str | None:
+    """The foot most episodes of a dataset (over its sources) lift first from rest, e.g. the RL
+    demos' for the MPC teacher to start the same way; None when none had a single support."""
+    with DatasetReader(path) as reader:
+        per_source = summarise(reader)["per_source"]
+    return leading_foot({foot: sum(s["first_swing"][foot] for s in per_source.values()) for foot in FEET})
+
+
 def start_mode_warning(per_source: dict) -> str | None:
     """A warning when sources lift different feet first from rest: for one observation at rest the
     learner then sees two actions (two modes), which measured as policies that fall at start and a

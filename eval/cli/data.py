@@ -158,8 +158,17 @@ def _mpc_demos(args) -> int:
     from mpc_teacher.controller import demo_source, make_mpc
 
     config = load_config(args.config) if args.config else MPCConfig()
-    if args.first_swing:
-        config = replace(config, first_swing=args.first_swing)
+    first_swing = args.first_swing
+    if args.first_swing_of:
+        from biro_model.data.merge import first_swing_of
+
+        if first_swing:
+            raise ConfigError("mpc-demos: give --first-swing or --first-swing-of, not both")
+        first_swing = first_swing_of(args.first_swing_of)
+        if first_swing is None:
+            raise ConfigError(f"--first-swing-of {args.first_swing_of}: no episode lifts one foot first from rest")
+    if first_swing:
+        config = replace(config, first_swing=first_swing)
     report = record_demos(
         partial(make_mpc, config=config),
         _record_config(args),
@@ -257,6 +266,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         choices=("left", "right"),
         help="the foot the MPC lifts first from rest (over the config's); give the RL teacher's, which "
         "`merge` prints, so both teachers start one way from the same observation",
+    )
+    p.add_argument(
+        "--first-swing-of",
+        metavar="FILE",
+        help="lift first the foot most episodes of this dataset lift first from rest (e.g. the RL demos, "
+        "as make data does)",
     )
     demo_args(p)
     p.set_defaults(run=_mpc_demos)
