@@ -43,7 +43,7 @@ sys.exit(1 if sys.argv[1] == os.environ.get("BIRODIFF_FAIL_ON") else 0)
 
 
 def _recorded_calls(
-    target: str, tmp_path: Path, demos_mtime: float | None = None, fail_on: str | None = None
+    target: str, tmp_path: Path, demos_mtime: float | None = None, fail_on: str | None = None, extra=()
 ) -> list[list[str]]:
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir(exist_ok=True)
@@ -68,6 +68,7 @@ def _recorded_calls(
         f"CHUNK_RUNS={runs['chunks']}",
         f"TEACHER_RUN={runs['teacher']}",
         f"OUT={runs['demo']}",
+        *extra,
     ]
     env = {**os.environ, "BIRODIFF_CALLS": str(calls), "BIRODIFF_FAIL_ON": fail_on or ""}
     done = subprocess.run(["make", "-s", target, *variables], cwd=ROOT, env=env, capture_output=True)
@@ -141,3 +142,17 @@ def test_a_make_data_stopped_before_its_merge_leaves_no_merged_file(tmp_path):
     calls = _recorded_calls("data", tmp_path, demos_mtime=1.0, fail_on="mpc-demos")
     assert [argv[0] for argv in calls] == ["rl-demos", "mpc-demos"]
     assert not (tmp_path / "runs" / "data" / "merged.h5").exists()
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
+@pytest.mark.parametrize("teacher", [None, "runs/teacher_s1/pack/policy.pt"])
+def test_make_data_records_the_rl_teacher_asked_and_starts_the_mpc_on_its_demos_foot(teacher, tmp_path):
+    extra = [f"RL_TEACHER={teacher}"] if teacher else []
+    calls = {argv[0]: parser_args(argv) for argv in _recorded_calls("data", tmp_path, extra=extra)}
+    assert calls["rl-demos"].checkpoint == teacher  # None: the shipped teacher
+    assert calls["mpc-demos"].first_swing_of == calls["rl-demos"].out  # the foot those demos lift first
+    assert calls["mpc-demos"].first_swing is None
+
+
+def parser_args(argv):
+    return build_parser().parse_args(argv)
