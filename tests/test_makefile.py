@@ -148,11 +148,8 @@ def test_a_make_data_stopped_before_its_merge_leaves_no_merged_file(tmp_path):
 @pytest.mark.parametrize("teacher", [None, "runs/teacher_s1/pack/policy.pt"])
 def test_make_data_records_the_rl_teacher_asked_and_starts_the_mpc_on_its_demos_foot(teacher, tmp_path):
     extra = [f"RL_TEACHER={teacher}"] if teacher else []
-    calls = {argv[0]: parser_args(argv) for argv in _recorded_calls("data", tmp_path, extra=extra)}
+    parser = build_parser()
+    calls = {argv[0]: parser.parse_args(argv) for argv in _recorded_calls("data", tmp_path, extra=extra)}
     assert calls["rl-demos"].checkpoint == teacher  # None: the shipped teacher
     assert calls["mpc-demos"].first_swing_of == calls["rl-demos"].out  # the foot those demos lift first
     assert calls["mpc-demos"].first_swing is None
-
-
-def parser_args(argv):
-    return build_parser().parse_args(argv)

@@ -284,8 +284,7 @@ def first_swing_of(path: str | Path) -> str | None:
     """The foot most episodes of a dataset (over its sources) lift first from rest, e.g. the RL
     demos' for the MPC teacher to start the same way; None when none had a single support."""
     with DatasetReader(path) as reader:
-        per_source = summarise(reader)["per_source"]
-    return leading_foot({foot: sum(s["first_swing"][foot] for s in per_source.values()) for foot in FEET})
+        return leading_foot(first_swing(reader.read("foot_contact"), reader.read("time"), reader.episodes()))
 
 
 def start_mode_warning(per_source: dict) -> str | None:
