@@ -24,7 +24,9 @@ def _timeit(fn, seconds: float = 1.0, min_runs: int = 5) -> float:
     return float(np.median(times))
 
 
-def bench_sampler(seconds: float = 2.0, seed: int = 0) -> dict:
+def bench_sampler(seconds: float = 2.0, seed: int = 0, sizes: dict[str, int] | None = None) -> dict:
+    """The diffusion policy's sampling cost at the paper's sizes (reference, fast path, ONNX, chunks);
+    with ``sizes`` (``--net``) also a single-step network of those sizes beside them."""
     from diffusion.config import DiffusionConfig
     from diffusion.fast_sampler import FastSampler
     from diffusion.model import DiffusionNet
@@ -48,7 +50,7 @@ def bench_sampler(seconds: float = 2.0, seed: int = 0) -> dict:
         cell_s = _timeit(lambda: fast.sample_batch(cell_obs, cell_noise), seconds)
         ref = ddpm_sample(net, schedule, obs, noise=noise)[0].numpy()
         diff = float(np.abs(fast.sample(obs[0].numpy(), noise[:, 0].numpy()) - ref).max())
-        chunks = _chunk_costs(obs[0].numpy(), seconds / 4, seed)
+        chunks = _chunk_costs(obs[0].numpy(), seconds / 4, seed, sizes or {})
         onnx = _onnx_costs(net, obs, noise, seconds)
         torch.set_num_threads(threads)
         batch = torch.randn(256, cfg.obs_dim)
@@ -66,6 +68,7 @@ def bench_sampler(seconds: float = 2.0, seed: int = 0) -> dict:
         "batch256_actions_per_s": 256 / batch_s,
         "control_hz_possible": 1.0 / fast_s,
         **chunks,
+        **({"net": dict(sizes)} if sizes else {}),
         **onnx,
         "target_speedup": 15.0,
         "target_met": bool(reference_s / fast_s >= 15.0 and diff <= 1e-4),
@@ -75,32 +78,35 @@ def bench_sampler(seconds: float = 2.0, seed: int = 0) -> dict:
 CHUNKS = ((4, 1), (4, 2), (8, 4), (16, 8))  # (horizon H, execute k) of issue 19's study
 
 
-def _chunk_costs(obs: np.ndarray, seconds: float, seed: int) -> dict[str, float]:
+def _chunk_costs(obs: np.ndarray, seconds: float, seed: int, sizes: dict[str, int]) -> dict[str, float]:
     """Fast-path cost per control step of chunked policies at batch 1 on one core: one sample of
     H actions serves k control steps, so the cost per step is the sample's time / k. DDPM-60,
     DDIM-10, and DDIM-10 and -20 at eta 1 each, and the single-step policy (H = k = 1) of the same
     run as the baseline: each variant's ``share`` is its cost over the single-step DDPM-60 policy's
-    (issue 19's goal: at most 0.25)."""
+    (issue 19's goal: at most 0.25). With ``sizes`` (``--net``), a single-step network of those sizes too
+    (keys ``net_<sampler>_...``)."""
     from diffusion.config import DiffusionConfig
     from diffusion.fast_sampler import FastSampler
     from diffusion.model import DiffusionNet
     from diffusion.schedule import make_schedule
 
+    variants = [(f"chunk_h{h}_k{k}", DiffusionConfig(horizon=h, execute=k)) for h, k in ((1, 1), *CHUNKS)]
+    if sizes:
+        variants.append(("net", DiffusionConfig(**sizes)))
     out: dict[str, float] = {}
-    for horizon, execute in ((1, 1), *CHUNKS):
+    for label, cfg in variants:
         torch.manual_seed(seed)
-        cfg = DiffusionConfig(horizon=horizon, execute=execute)
-        net, schedule = DiffusionNet(cfg).eval(), make_schedule(cfg)
+        model, schedule = DiffusionNet(cfg).eval(), make_schedule(cfg)
         for name, ddim, eta in (
             ("ddpm60", None, 0.0),
             ("ddim10", 10, 0.0),
             ("ddim10_eta1", 10, 1.0),
             ("ddim20_eta1", 20, 1.0),
         ):
-            fast = FastSampler(net, schedule, ddim_steps=ddim, eta=eta)
+            fast = FastSampler(model, schedule, ddim_steps=ddim, eta=eta)
             noise = torch.randn((ddim or cfg.steps) + 1, cfg.chunk_dim).numpy()
             per_sample = _timeit(lambda fast=fast, noise=noise: fast.sample(obs, noise), seconds)
-            out[f"chunk_h{horizon}_k{execute}_{name}_ms_per_control_step"] = per_sample / execute * 1e3
+            out[f"{label}_{name}_ms_per_control_step"] = per_sample / cfg.execute * 1e3
     single = out["chunk_h1_k1_ddpm60_ms_per_control_step"]
     for key in [k for k in out if k != "chunk_h1_k1_ddpm60_ms_per_control_step"]:
         out[key.replace("_ms_per_control_step", "_share")] = out[key] / single

@@ -159,7 +159,18 @@ def test_the_export_command(tmp_path, capsys):
 
 
 def test_bench_sampler_measures_onnxruntime_beside_the_fast_path(capsys):
-    assert main(["bench", "sampler", "--seconds", "0.05", "--json"]) == 0
+    assert main(["bench", "sampler", "--seconds", "0.05", "--net", "latent_dim=128", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["onnxruntime_ddpm60_ms"] > 0 and result["onnxruntime_ddim10_ms"] > 0 and result["fast_ms"] > 0
     assert result["onnxruntime_max_abs_diff"] < 1e-5
+    # --net: a single-step network of those sizes, its share over the paper-size policy of the same run
+    assert result["net"] == {"latent_dim": 128}
+    for sampler in ("ddpm60", "ddim10", "ddim10_eta1", "ddim20_eta1"):
+        assert result[f"net_{sampler}_share"] == pytest.approx(
+            result[f"net_{sampler}_ms_per_control_step"] / result["chunk_h1_k1_ddpm60_ms_per_control_step"]
+        )
+
+
+def test_bench_sampler_refuses_a_bad_network_size_before_timing(capsys):
+    assert main(["bench", "sampler", "--net", "latent_dim=0"]) == 2
+    assert "DiffusionConfig.latent_dim: expected >= 1, found 0" in capsys.readouterr().err

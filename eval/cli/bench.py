@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from biro_model.atomic import json_text
+from eval.cli.common import add_network_option
 
 
 def _bench(args) -> int:
@@ -18,9 +19,12 @@ def _bench(args) -> int:
 
         result = bench_data(steps=args.steps, seed=args.seed)
     elif args.what == "sampler":
+        from diffusion.config import DiffusionConfig, parse_network
         from eval.bench_models import bench_sampler
 
-        result = bench_sampler(seconds=args.seconds, seed=args.seed)
+        net = parse_network(args.net)
+        DiffusionConfig(**net)  # a size out of range is refused before any timing
+        result = bench_sampler(seconds=args.seconds, seed=args.seed, sizes=net)
     elif args.what == "train":
         from eval.bench_models import bench_train
 
@@ -57,6 +61,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=2, help="bench eval: local processes and Ray CPUs")
     p.add_argument("--ray", metavar="ADDRESS", help="bench eval: a Ray cluster (default: a local instance)")
     p.add_argument("--device", default="cpu", help="bench train: cpu, cuda or auto")
+    add_network_option(p, "bench sampler: also a single-step network of these sizes over the paper's")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_bench)

@@ -1,6 +1,8 @@
-"""Parsers shared by the subcommands: numbers, terrain specs, SPEC@VALUE items."""
+"""Parsers shared by the subcommands: numbers, terrain specs, SPEC@VALUE items, --net."""
 
 from __future__ import annotations
+
+import argparse
 
 from biro_model.errors import ConfigError
 
@@ -82,3 +84,16 @@ def backend_of(args):
     if args.ray:
         check_ray()
     return Backend(workers=args.workers or os.cpu_count() or 1, ray=args.ray)
+
+
+def add_network_option(p: argparse.ArgumentParser, purpose: str = "network sizes over the paper's (a new run)") -> None:
+    """``--net KEY=VALUE,...``: the train, seed-study and bench sampler option (parse_network)."""
+    from diffusion.config import NETWORK_SIZES
+
+    keys = ", ".join(NETWORK_SIZES)
+    p.add_argument(
+        "--net",
+        default="",
+        metavar="KEY=VALUE,...",
+        help=f"{purpose}, e.g. latent_dim=128,denoiser_hidden=512 (keys: {keys})",
+    )

@@ -8,7 +8,7 @@ from pathlib import Path
 from biro_model.atomic import json_text
 from biro_model.errors import ConfigError
 from eval.cli import dagger as dagger_cli
-from eval.cli.common import add_backend, backend_of, floats, fresh_output, specs
+from eval.cli.common import add_backend, add_network_option, backend_of, floats, fresh_output, specs
 
 
 def _train_config(args, **fields):
@@ -216,18 +216,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=_pipeline)
 
 
-def _add_network(p: argparse.ArgumentParser) -> None:
-    from diffusion.config import NETWORK_SIZES
-
-    keys = ", ".join(NETWORK_SIZES)
-    p.add_argument(
-        "--net",
-        default="",
-        metavar="KEY=VALUE,...",
-        help=f"network sizes over the paper's (a new run), e.g. latent_dim=128,denoiser_hidden=512 (keys: {keys})",
-    )
-
-
 def _register_seed_study(sub: argparse._SubParsersAction) -> None:
     from diffusion.config import DiffusionConfig
     from diffusion.config import TrainConfig as DiffusionTrainConfig
@@ -247,7 +235,7 @@ def _register_seed_study(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--obs-noise", type=float, default=defaults.obs_noise, help="training observation noise scale")
     p.add_argument("--horizon", type=int, default=net.horizon, help="actions per sample, an action chunk")
     p.add_argument("--execute", type=int, default=net.execute, help="actions of a chunk executed before resampling")
-    _add_network(p)
+    add_network_option(p)
     p.add_argument("--device", default=defaults.device, help="auto (CUDA when present), cpu or cuda")
     p.add_argument("--precision", choices=["fp32", "bf16"], default=defaults.precision, help="fp32 or bf16 autocast")
     p.add_argument(
@@ -303,7 +291,7 @@ def _register_train(sub: argparse._SubParsersAction) -> None:
     net = DiffusionConfig()
     p.add_argument("--horizon", type=int, default=net.horizon, help="actions per sample, an action chunk")
     p.add_argument("--execute", type=int, default=net.execute, help="actions of a chunk executed before resampling")
-    _add_network(p)
+    add_network_option(p)
     p.add_argument(
         "--obs-noise",
         type=float,
