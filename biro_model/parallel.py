@@ -91,6 +91,15 @@ def _single_threaded_children():
                 os.environ[name] = value
 
 
+def one_blas_thread():
+    """A context in which numpy's BLAS runs one thread, as in every worker (`_single_threaded_children`,
+    Ray's one-CPU tasks): a task run in the driver then sums its matrix products in the workers'
+    order, and gives their results to the last bit (a closed-loop episode follows the last bit)."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 def run_tasks(
     fn: Callable,
     tasks: Sequence,

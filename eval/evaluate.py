@@ -20,7 +20,7 @@ from biro_model.atomic import write_bytes
 from biro_model.controller import Controller
 from biro_model.episodes import walk_cell
 from biro_model.errors import ConfigError
-from biro_model.parallel import Backend, run_tasks
+from biro_model.parallel import Backend, one_blas_thread, run_tasks
 from biro_model.perturbations import Perturbations
 from biro_model.terrain_spec import parse_terrain
 from biro_model.walk_batch import BatchWalkEnv, WalkConfig
@@ -182,6 +182,10 @@ class _Tasks:
     videos_by_value: bool = False
 
     def __call__(self, task):
+        with one_blas_thread():  # a cell's episodes are the same in the driver, a worker or on Ray
+            return self._run(task)
+
+    def _run(self, task):
         kind, (name, *rest) = task
         make = self.factories[name]
         if kind == "sweep":

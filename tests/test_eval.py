@@ -131,15 +131,18 @@ def test_report_combines_results_of_one_protocol_and_refuses_mixed_ones(tmp_path
 
 
 def test_cells_in_parallel_processes_give_the_serial_results():
+    """To the last bit, with the diffusion policy's matrix products too: the driver's two BLAS
+    threads summed them in another order than a worker's one, and its episodes drifted from the
+    first step (so a cell's result depended on the other controllers of the run)."""
     from eval.controllers import parse_controller
     from eval.evaluate import EvalConfig, evaluate
 
-    controllers = dict([parse_controller("stand"), parse_controller("rl")])
-    config = EvalConfig(terrains=("flat", "rough"), speeds=(0.3,), episodes=2, duration=1.5)
+    controllers = dict([parse_controller("stand"), parse_controller("rl"), parse_controller("diffusion")])
+    config = EvalConfig(terrains=("flat", "rough"), speeds=(1.0,), episodes=2, duration=1.5)
     serial = evaluate(controllers, config, progress=False, workers=1)
     parallel = evaluate(controllers, config, progress=False, workers=2)
     assert parallel["cells"] == serial["cells"] and parallel["episodes"] == serial["episodes"]
-    assert [c["controller"] for c in parallel["cells"]] == ["stand", "stand", "rl", "rl"]
+    assert [c["controller"] for c in parallel["cells"]] == ["stand", "stand", "rl", "rl", "diffusion", "diffusion"]
 
 
 def test_robustness_compares_each_controller_with_the_first_cell_by_cell(tmp_path):
