@@ -7,9 +7,13 @@ Single-core numbers pin torch and numba to one thread.
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
+
+if TYPE_CHECKING:
+    from diffusion.config import DiffusionConfig
 
 
 def _timeit(fn, seconds: float = 1.0, min_runs: int = 5) -> float:
@@ -33,6 +37,7 @@ def bench_sampler(seconds: float = 2.0, seed: int = 0, sizes: dict[str, int] | N
     from diffusion.samplers import ddpm_sample
     from diffusion.schedule import make_schedule
 
+    other = DiffusionConfig(**sizes) if sizes else None  # a size out of range is refused before any timing
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
@@ -50,7 +55,7 @@ def bench_sampler(seconds: float = 2.0, seed: int = 0, sizes: dict[str, int] | N
         cell_s = _timeit(lambda: fast.sample_batch(cell_obs, cell_noise), seconds)
         ref = ddpm_sample(net, schedule, obs, noise=noise)[0].numpy()
         diff = float(np.abs(fast.sample(obs[0].numpy(), noise[:, 0].numpy()) - ref).max())
-        chunks = _chunk_costs(obs[0].numpy(), seconds / 4, seed, sizes or {})
+        chunks = _chunk_costs(obs[0].numpy(), seconds / 4, seed, other)
         onnx = _onnx_costs(net, obs, noise, seconds)
         torch.set_num_threads(threads)
         batch = torch.randn(256, cfg.obs_dim)
@@ -78,21 +83,21 @@ def bench_sampler(seconds: float = 2.0, seed: int = 0, sizes: dict[str, int] | N
 CHUNKS = ((4, 1), (4, 2), (8, 4), (16, 8))  # (horizon H, execute k) of issue 19's study
 
 
-def _chunk_costs(obs: np.ndarray, seconds: float, seed: int, sizes: dict[str, int]) -> dict[str, float]:
+def _chunk_costs(obs: np.ndarray, seconds: float, seed: int, other: DiffusionConfig | None = None) -> dict[str, float]:
     """Fast-path cost per control step of chunked policies at batch 1 on one core: one sample of
     H actions serves k control steps, so the cost per step is the sample's time / k. DDPM-60,
     DDIM-10, and DDIM-10 and -20 at eta 1 each, and the single-step policy (H = k = 1) of the same
     run as the baseline: each variant's ``share`` is its cost over the single-step DDPM-60 policy's
-    (issue 19's goal: at most 0.25). With ``sizes`` (``--net``), a single-step network of those sizes too
-    (keys ``net_<sampler>_...``)."""
+    (issue 19's goal: at most 0.25). With ``other`` (a DiffusionConfig of ``--net`` sizes), that
+    single-step network too (keys ``net_<sampler>_...``)."""
     from diffusion.config import DiffusionConfig
     from diffusion.fast_sampler import FastSampler
     from diffusion.model import DiffusionNet
     from diffusion.schedule import make_schedule
 
     variants = [(f"chunk_h{h}_k{k}", DiffusionConfig(horizon=h, execute=k)) for h, k in ((1, 1), *CHUNKS)]
-    if sizes:
-        variants.append(("net", DiffusionConfig(**sizes)))
+    if other is not None:
+        variants.append(("net", other))
     out: dict[str, float] = {}
     for label, cfg in variants:
         torch.manual_seed(seed)

@@ -19,12 +19,10 @@ def _bench(args) -> int:
 
         result = bench_data(steps=args.steps, seed=args.seed)
     elif args.what == "sampler":
-        from diffusion.config import DiffusionConfig, parse_network
+        from diffusion.config import parse_network
         from eval.bench_models import bench_sampler
 
-        net = parse_network(args.net)
-        DiffusionConfig(**net)  # a size out of range is refused before any timing
-        result = bench_sampler(seconds=args.seconds, seed=args.seed, sizes=net)
+        result = bench_sampler(seconds=args.seconds, seed=args.seed, sizes=parse_network(args.net))
     elif args.what == "train":
         from eval.bench_models import bench_train
 
