@@ -32,13 +32,22 @@ def write_csv(path: Path, rows: Sequence[dict], fieldnames: Sequence[str]) -> No
         writer.writerows(rows)
 
 
-def plot(path: Path, rows: Sequence[dict], x: str, panels: Sequence[Panel]) -> None:
-    """The panels side by side, x = ``rows[i][x]``; a missing or empty value is a gap."""
+def pyplot():  # the matplotlib.pyplot module
+    """matplotlib's pyplot on the file-only Agg backend. Imported on first use (it takes a second);
+    a trainer calls this before its first epoch, so a Ctrl-C lands in the training and not inside
+    the initialisation of one of matplotlib's extension modules, which turns it into an ImportError
+    and a traceback."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def plot(path: Path, rows: Sequence[dict], x: str, panels: Sequence[Panel]) -> None:
+    """The panels side by side, x = ``rows[i][x]``; a missing or empty value is a gap."""
+    plt = pyplot()
     fig, axes = plt.subplots(1, len(panels), figsize=(1 + 4.7 * len(panels), 3.6), squeeze=False)
     xs = [float(r[x]) for r in rows]
     for ax, panel in zip(axes[0], panels, strict=True):

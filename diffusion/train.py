@@ -321,6 +321,7 @@ def train(
         epochs, desc=f"train {kind}", unit="epoch", disable=not progress, initial=run.start_epoch, total=cfg.epochs
     )
     board = curves.TensorBoardLog(tensorboard, "epoch") if tensorboard else None
+    curves.pyplot()  # imported before the first epoch, not in the middle of the run (see there)
     for epoch in bar:
         train_mse = _train_epoch(run, objective, train_set, cfg, epoch, data)
         val = objective.validate(run.ema if run.ema is not None else run.net, val_set)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from biro_model import curves
 from biro_model.atomic import atomic_path, write_json, write_text
 from biro_model.errors import ConfigError
 from biro_model.terrain_spec import parse_terrain
@@ -169,10 +170,7 @@ def table_markdown(results: dict) -> str:
 
 
 def plot_results(results: dict, path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = curves.pyplot()
 
     cells = results["cells"]
     controllers = list(dict.fromkeys(c["controller"] for c in cells))

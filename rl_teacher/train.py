@@ -118,6 +118,7 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
     iterations = range(start_it, config.iterations)
     bar = tqdm(iterations, disable=not progress, desc="rl-train", unit="it", initial=start_it, total=config.iterations)
     board = curves.TensorBoardLog(config.tensorboard, "iteration") if config.tensorboard else None
+    curves.pyplot()  # imported before the first iteration, not in the middle of the run (see there)
     steps = config.ppo.num_steps_per_env
     for it in bar:
         t0 = time.time()

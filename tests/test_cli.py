@@ -328,9 +328,11 @@ def test_every_option_has_a_help_line_that_shows_its_default():
     assert not gaps, gaps
 
 
-def test_ctrl_c_ends_the_program_with_130_and_ignores_a_second_one(monkeypatch, capsys):
-    """Run as the program, a caught Ctrl-C leaves SIGINT ignored, so a second one (or one pending
-    at shutdown) cannot end the process by signal; called from Python, the handler is left alone."""
+def test_ctrl_c_ends_the_program_by_sigint_quietly_and_ignores_a_second_one(monkeypatch, capsys):
+    """Run as the program, a caught Ctrl-C prints one line, leaves SIGINT ignored (a second one
+    during shutdown is no traceback) and leaves main as the interrupt, with a hook that prints no
+    traceback for it, so Python ends by SIGINT; called from Python, main returns 130 and leaves
+    the handler alone."""
     import argparse
     import signal
 
@@ -343,11 +345,17 @@ def test_ctrl_c_ends_the_program_with_130_and_ignores_a_second_one(monkeypatch, 
     parser.set_defaults(run=interrupted, command="train", debug=False)
     monkeypatch.setattr(cli, "build_parser", lambda: parser)
     monkeypatch.setattr(sys, "argv", ["birodiff"])
+    monkeypatch.setattr(sys, "excepthook", sys.excepthook)  # restored after the test
     previous = signal.getsignal(signal.SIGINT)
     try:
-        assert cli.main() == 130
+        with pytest.raises(KeyboardInterrupt) as raised:
+            cli.main()
         assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
         assert "interrupted; checkpoints up to the last save are kept" in capsys.readouterr().err
+        sys.excepthook(raised.type, raised.value, raised.tb)  # what the interpreter calls last
+        assert capsys.readouterr().err == ""
+        sys.excepthook(ValueError, ValueError("other"), None)  # any other error keeps its traceback
+        assert "ValueError: other" in capsys.readouterr().err
         signal.signal(signal.SIGINT, previous)
         assert cli.main([]) == 130 and signal.getsignal(signal.SIGINT) is previous
     finally:

@@ -239,7 +239,8 @@ def test_a_killed_recording_keeps_its_cells_and_resumes_to_the_same_arrays(tmp_p
 
 
 def test_an_interrupted_training_resumes_to_the_uninterrupted_weights(tmp_path):
-    """Ctrl-C (SIGINT) during training: exit 130, one line naming the resume command, the last
+    """Ctrl-C (SIGINT) during training: one line naming the resume command, then the end by SIGINT
+    (the shell's 130, and a calling script stops), wherever the interrupt landed; the last
     checkpoint intact; --resume then ends with the same weights as a run never interrupted."""
     import os
     import signal
@@ -270,7 +271,8 @@ def test_an_interrupted_training_resumes_to_the_uninterrupted_weights(tmp_path):
     os.kill(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     lines = [line for line in err.splitlines() if "train diffusion" not in line and line.strip()]
-    assert proc.returncode == 130 and len(lines) == 1 and "--resume OUT/latest.pt" in lines[0], (proc.returncode, err)
+    ended = proc.returncode == -signal.SIGINT
+    assert ended and len(lines) == 1 and "--resume OUT/latest.pt" in lines[0], (proc.returncode, err)
     kept = json.loads(torch.load(cut / "latest.pt", weights_only=True)["info_json"])
     assert 1 <= kept["epoch"] < 40 and "Traceback" not in err, (kept["epoch"], err)  # stopped part-way, last save whole
     subprocess.run([*argv, "--out", str(cut), "--resume", str(cut / "latest.pt"), "--json"], check=True)

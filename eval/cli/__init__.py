@@ -3,7 +3,10 @@
 One module per group of subcommands, each registering its own (``register(sub)``): model and
 terrain, data, teachers, training, evaluation, interop (ONNX, LeRobot), bench. A user's mistake (a ``ConfigError`` or a
 ``DatasetError``) ends in one line on stderr and exit code 2; ``--debug`` shows the traceback.
-Ctrl-C ends with exit code 130 and one line.
+Ctrl-C ends with one line. Run as the program, it then ends by SIGINT after the interpreter's
+normal shutdown, as Python ends on an unhandled Ctrl-C: the shell's status is 130 and a calling
+script stops too (a shell goes on after a child that handled SIGINT and exited on its own). Called
+from Python, ``main`` returns 130.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ import argparse
 import os
 import signal
 import sys
+from types import TracebackType
 
 from biro_model.data.io import DatasetError
 from biro_model.errors import ConfigError
@@ -72,6 +76,12 @@ def _document(command: argparse.ArgumentParser) -> None:
             action.help += " (default: %(default)s)"
 
 
+def _quiet_on_interrupt(kind: type[BaseException], error: BaseException, traceback: TracebackType | None) -> None:
+    """The interpreter's last hook after an interrupt already reported in one line: no traceback."""
+    if not issubclass(kind, KeyboardInterrupt):
+        sys.__excepthook__(kind, error, traceback)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -84,13 +94,17 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         if args.debug:
             raise
-        if argv is None:  # run as the program (not called from Python): one interrupt ends the job,
-            # and a second Ctrl-C, or one still pending while the interpreter shuts down, must not
-            # turn exit code 130 into a traceback or death by SIGINT
+        if argv is None:  # run as the program: a second Ctrl-C during shutdown is not a traceback
             signal.signal(signal.SIGINT, signal.SIG_IGN)
         hint = RESUME.get(args.command, "nothing half-written was left in place")
         print(f"birodiff {args.command}: interrupted; {hint}", file=sys.stderr)
-        return 130
+        if argv is not None:  # called from Python: the caller's signal handling is its own
+            return 130
+        # The interrupt leaves main quietly, so Python ends by SIGINT after its normal shutdown.
+        # (Python 3.11 ends so anyway once an interrupt has passed through a string exec, as in
+        # dataclasses and lazy imports: returning 130 gave exit 130 or SIGINT by where it landed.)
+        sys.excepthook = _quiet_on_interrupt
+        raise
     except BrokenPipeError:  # the output was piped into a reader that stopped (head)
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
