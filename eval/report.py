@@ -59,12 +59,37 @@ def parse_sweep_top(text: str) -> float:
     return float(parse_sweep(text)[2][-1])
 
 
+def _read_results(path: Path) -> dict:
+    if not path.exists():
+        raise ConfigError(f"{path}: no such results file")
+    try:
+        results = json.loads(path.read_text())
+        results["config"], results["cells"]
+    except (json.JSONDecodeError, KeyError, TypeError) as error:
+        raise ConfigError(f"{path}: not an eval results.json ({error})") from error
+    return results
+
+
+def _check_protocol(keys: tuple[str, ...], reference: tuple[Path, dict], path: Path, config: dict) -> None:
+    """A table that mixes, say, 60-s and 10-s cells would read as one measurement."""
+    for key in keys:
+        if config.get(key) != reference[1].get(key):
+            raise ConfigError(
+                f"{path}: config {key!r} is {config.get(key)!r}, but {reference[0]} has "
+                f"{reference[1].get(key)!r}: only results of one protocol combine"
+            )
+
+
+def _cell_key(row: dict) -> tuple[str, str, float]:
+    return row["controller"], row["terrain"], row["speed"]
+
+
 def combine_results(paths: list[str | Path]) -> dict:
     """Several ``eval`` results.json files of the same protocol -> one results dict.
 
-    The protocol (episodes, duration, seed, perturbations, warm-up) must agree: a table that mixes
-    60-s and 10-s cells would read as one measurement. A (controller, terrain, speed) cell measured
-    twice keeps the later file's cell and episodes (re-measuring a controller replaces its rows).
+    The protocol (episodes, duration, seed, perturbations, warm-up) must agree. A (controller,
+    terrain, speed) cell measured twice keeps the later file's cell and episodes (re-measuring a
+    controller replaces its rows). Draws of other episode seeds add up with ``pool_results``.
     """
     if not paths:
         raise ConfigError("report: expected at least one results.json")
@@ -75,30 +100,15 @@ def combine_results(paths: list[str | Path]) -> dict:
     sweeps: dict = {}
     episodes: dict = {}
     for path in map(Path, paths):
-        if not path.exists():
-            raise ConfigError(f"{path}: no such results file")
-        try:
-            results = json.loads(path.read_text())
-            config = results["config"]
-            results["cells"]
-        except (json.JSONDecodeError, KeyError, TypeError) as error:
-            raise ConfigError(f"{path}: not an eval results.json ({error})") from error
-        protocol = {k: config.get(k) for k in protocol_keys}
+        results = _read_results(path)
         if reference is None:
-            reference, combined["config"] = (path, protocol), dict(config)
-        else:
-            for key in protocol_keys:
-                if protocol[key] != reference[1][key]:
-                    raise ConfigError(
-                        f"{path}: config {key!r} is {protocol[key]!r}, but {reference[0]} has "
-                        f"{reference[1][key]!r}: only results of one protocol combine"
-                    )
-        cell_key = lambda r: (r["controller"], r["terrain"], r["speed"])  # noqa: E731
+            reference, combined["config"] = (path, results["config"]), dict(results["config"])
+        _check_protocol(protocol_keys, reference, path, results["config"])
         for c in results["cells"]:
-            cells[cell_key(c)] = c
-            episodes[cell_key(c)] = []
+            cells[_cell_key(c)] = c
+            episodes[_cell_key(c)] = []
         for e in results.get("episodes", []):
-            episodes.setdefault(cell_key(e), []).append(e)
+            episodes.setdefault(_cell_key(e), []).append(e)
         for sw in results.get("sweeps", []):
             sweeps[(sw["controller"], sw.get("kind"), sw["speed"])] = sw
         # An eval file has one command; a combined one (report's own output) lists its sources'.
@@ -106,9 +116,89 @@ def combine_results(paths: list[str | Path]) -> dict:
     combined["cells"] = list(cells.values())
     combined["episodes"] = [e for key in cells for e in episodes.get(key, [])]
     combined["sweeps"] = list(sweeps.values())
-    combined["config"]["terrains"] = list(dict.fromkeys(c["terrain"] for c in combined["cells"]))
-    combined["config"]["speeds"] = sorted({c["speed"] for c in combined["cells"]})
-    return combined
+    return _with_cells_listed(combined)
+
+
+def pool_results(paths: list[str | Path]) -> dict:
+    """Draws of one protocol that differ in their episode seeds (``eval --seed 0``, ``--seed 10``,
+    ...) -> one results dict whose cells hold the episodes of every draw, their metrics computed
+    over all of them (``cell_metrics``), with ``walked`` (episodes that lasted the whole duration)
+    and ``walked_per_draw`` (in the order of ``paths``). An episode seed met twice in a cell is
+    refused: the same draw given twice would count twice. A sweep keeps its hardest value over the
+    draws as the lowest of them (every draw survived it), with ``hardest_per_draw``."""
+    from eval.evaluate import cell_metrics
+
+    if not paths:
+        raise ConfigError("report: expected at least one results.json")
+    protocol_keys = ("duration", "perturb", "warmup_s")
+    pooled: dict = {"config": {}, "commands": []}
+    reference: tuple[Path, dict] | None = None
+    episodes: dict = {}
+    walked: dict = {}
+    seen: dict = {}  # cell -> {episode seed: the file it came from}
+    sweeps: dict = {}
+    draw_seeds = []
+    for path in map(Path, paths):
+        results = _read_results(path)
+        if reference is None:
+            reference, pooled["config"] = (path, results["config"]), dict(results["config"])
+        _check_protocol(protocol_keys, reference, path, results["config"])
+        draw_seeds.append(results["config"].get("seed"))
+        rows: dict = {}
+        for e in results.get("episodes", []):
+            rows.setdefault(_cell_key(e), []).append(e)
+        for c in results["cells"]:
+            key = _cell_key(c)
+            if not rows.get(key):
+                raise ConfigError(f"{path}: cell {_cell_name(key)} has no episode rows to pool")
+            for e in rows[key]:
+                if e["seed"] in seen.setdefault(key, {}):
+                    raise ConfigError(
+                        f"{path}: cell {_cell_name(key)} episode seed {e['seed']} is already in "
+                        f"{seen[key][e['seed']]}: a draw counts once (give each --seed once)"
+                    )
+                seen[key][e["seed"]] = path
+            episodes.setdefault(key, []).extend(rows[key])
+            walked.setdefault(key, []).append(sum(bool(e["survived"]) for e in rows[key]))
+        for sw in results.get("sweeps", []):
+            sweeps.setdefault((sw["controller"], sw.get("kind"), sw["speed"]), []).append(sw)
+        pooled["commands"] += results.get("commands", [results.get("command", str(path))])
+    pooled["cells"] = [
+        {
+            "controller": k[0],
+            "terrain": k[1],
+            "speed": k[2],
+            **cell_metrics(rows),
+            "walked": sum(walked[k]),
+            "walked_per_draw": walked[k],
+        }
+        for k, rows in episodes.items()
+    ]
+    pooled["episodes"] = [e for rows in episodes.values() for e in rows]
+    pooled["sweeps"] = [_pooled_sweep(draws) for draws in sweeps.values()]
+    totals = sorted({c["episodes"] for c in pooled["cells"]})
+    pooled["config"].update(
+        episodes=totals[0] if len(totals) == 1 else totals,
+        seed=list(dict.fromkeys(draw_seeds)),  # the draws' first episode seeds
+        draws=max(len(counts) for counts in walked.values()),
+    )
+    return _with_cells_listed(pooled)
+
+
+def _pooled_sweep(draws: list[dict]) -> dict:
+    hardest = [d["hardest_survived"] for d in draws]
+    lowest = min(draws, key=lambda d: -np.inf if d["hardest_survived"] is None else d["hardest_survived"])
+    return {**lowest, "hardest_per_draw": hardest}
+
+
+def _cell_name(key: tuple[str, str, float]) -> str:
+    return f"{key[0]} {key[1]} @ {key[2]:g} m/s"
+
+
+def _with_cells_listed(results: dict) -> dict:
+    results["config"]["terrains"] = list(dict.fromkeys(c["terrain"] for c in results["cells"]))
+    results["config"]["speeds"] = sorted({c["speed"] for c in results["cells"]})
+    return results
 
 
 def _ours(cells: list[dict], controller: str, kind: str, speed: float, sweeps: dict | None) -> str:
@@ -116,9 +206,9 @@ def _ours(cells: list[dict], controller: str, kind: str, speed: float, sweeps: d
         found = sweeps[(controller, kind, speed)]
         best, tried = found["hardest_survived"], [t["value"] for t in found.get("tried", [])]
         if best is None:
-            return f"fails at {tried[0]:g} deg" if tried else "fail"
+            return (f"fails at {tried[0]:g} deg" if tried else "fail") + _per_draw(found)
         top = "sweep" in found and best >= parse_sweep_top(found["sweep"])
-        return f"up to {best:g} deg" + (" (top of the sweep)" if top else "")
+        return f"up to {best:g} deg" + (" (top of the sweep)" if top else "") + _per_draw(found)
     rows = [
         c
         for c in cells
@@ -134,14 +224,39 @@ def _ours(cells: list[dict], controller: str, kind: str, speed: float, sweeps: d
     return "; ".join(parts)
 
 
+def _per_draw(sweep: dict) -> str:
+    """A pooled sweep: every draw's hardest value (its label is the lowest of them)."""
+    hardest = sweep.get("hardest_per_draw", [])
+    if len(hardest) < 2:
+        return ""
+    if len(set(hardest)) == 1:
+        return f" (each of {len(hardest)} draws)"
+    return " (per draw: " + ", ".join("fails" if h is None else f"{h:g}" for h in hardest) + ")"
+
+
+def _walked(cell: dict) -> str:
+    """Episodes that lasted the whole duration, of the cell's; a pooled cell adds each draw's."""
+    walked = cell.get("walked", round(cell["success_rate"] * cell["episodes"]))
+    draws = cell.get("walked_per_draw", [])
+    return f"{walked} of {cell['episodes']}" + (f" ({', '.join(map(str, draws))})" if len(draws) > 1 else "")
+
+
 def table_markdown(results: dict) -> str:
     cells = results["cells"]
     sweeps = {(s["controller"], s["kind"], s["speed"]): s for s in results.get("sweeps", [])}
     controllers = list(dict.fromkeys(c["controller"] for c in cells))
     speeds = sorted({c["speed"] for c in cells}, reverse=True)
-    duration = results["config"]["duration"]
+    config = results["config"]
+    episodes = config["episodes"]
+    if isinstance(episodes, list):  # pooled cells of different sizes
+        episodes = f"{min(episodes)}-{max(episodes)}"
+    pooled = (
+        f" pooled from {config['draws']} draws (seeds {', '.join(map(str, config['seed']))})"
+        if "draws" in config
+        else ""
+    )
     lines = [
-        f"Closed-loop results, {results['config']['episodes']} episodes per cell, {duration:g} s each "
+        f"Closed-loop results, {episodes} episodes per cell{pooled}, {config['duration']:g} s each "
         "(ok = every episode survived the whole duration). Paper: its Table III (Stoch BiRo).",
         "",
     ]
@@ -157,12 +272,12 @@ def table_markdown(results: dict) -> str:
             )
     lines += [
         "",
-        "| controller | terrain | speed | success | survival mean / min (s) | speed (m/s) | error (m/s) |",
-        "|---|---|---|---|---|---|---|",
+        "| controller | terrain | speed | success | walked | survival mean / min (s) | speed (m/s) | error (m/s) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for c in cells:
         lines.append(
-            f"| {c['controller']} | {c['terrain']} | {c['speed']:g} | {c['success_rate']:.0%} | "
+            f"| {c['controller']} | {c['terrain']} | {c['speed']:g} | {c['success_rate']:.0%} | {_walked(c)} | "
             f"{c['survival_mean_s']:.1f} / {c['survival_min_s']:.1f} | {_num(c['speed_mean'])} | "
             f"{_num(c['speed_error_mean'])} |"
         )

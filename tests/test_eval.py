@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -128,6 +129,46 @@ def test_report_combines_results_of_one_protocol_and_refuses_mixed_ones(tmp_path
     capsys.readouterr()
     assert main(["report", a, c, "--out", str(tmp_path / "ac")]) == 2
     assert "'duration' is 2.0" in capsys.readouterr().err
+
+
+def test_report_pools_draws_of_other_episode_seeds_into_the_one_larger_evaluation(tmp_path, capsys):
+    """Draws of episode seeds 0-1 and 2-3 pooled are the 4-episode evaluation of seeds 0-3, cell
+    by cell, with each draw's walked count; a draw given twice or another protocol is refused."""
+
+    def run(name, seed, episodes, duration="2"):
+        args = ["eval", "--controller", "rl", "--controller", "stand", "--terrains", "rough", "--speeds", "1"]
+        args += [
+            "--episodes",
+            str(episodes),
+            "--duration",
+            duration,
+            "--seed",
+            str(seed),
+            "--sweep",
+            "slope:deg=0..4:4",
+        ]
+        assert main([*args, "--out", str(tmp_path / name), "--json"]) == 0
+        return str(tmp_path / name / "results.json")
+
+    first, second, whole = run("s0", 0, 2), run("s2", 2, 2), run("all", 0, 4)
+    assert main(["report", "--pool", first, second, "--out", str(tmp_path / "pooled"), "--json"]) == 0
+    pooled = json.loads((tmp_path / "pooled" / "results.json").read_text())
+    expected = json.loads(Path(whole).read_text())
+    for cell, reference in zip(pooled["cells"], expected["cells"], strict=True):
+        assert {k: cell[k] for k in reference} == reference
+    walked = {c["controller"]: (c["walked"], c["walked_per_draw"]) for c in pooled["cells"]}
+    assert walked == {"rl": (4, [2, 2]), "stand": (0, [0, 0])}
+    assert [e["seed"] for e in pooled["episodes"] if e["controller"] == "rl"] == [0, 1, 2, 3]
+    assert pooled["config"]["episodes"] == 4 and pooled["config"]["seed"] == [0, 2]
+    assert [s["hardest_per_draw"] for s in pooled["sweeps"]] == [[4.0, 4.0], [None, None]]
+    table = (tmp_path / "pooled" / "table.md").read_text()
+    assert "pooled from 2 draws (seeds 0, 2)" in table and "| 4 of 4 (2, 2) |" in table
+    capsys.readouterr()
+    assert main(["report", "--pool", first, first, "--out", str(tmp_path / "twice")]) == 2
+    assert "episode seed 0 is already in" in capsys.readouterr().err
+    assert main(["report", "--pool", first, run("d3", 2, 2, duration="3"), "--out", str(tmp_path / "mixed")]) == 2
+    assert "'duration' is 3.0" in capsys.readouterr().err
+    assert not (tmp_path / "twice").exists() and not (tmp_path / "mixed").exists()
 
 
 def test_cells_in_parallel_processes_give_the_serial_results():

@@ -75,9 +75,10 @@ def _print_results(results: dict, out, as_json: bool) -> int:
 def _report(args) -> int:
     from pathlib import Path
 
-    from eval.report import combine_results
+    from eval.report import combine_results, pool_results
 
-    return _print_results(combine_results(args.results), Path(args.out), args.json)
+    results = (pool_results if args.pool else combine_results)(args.results)
+    return _print_results(results, Path(args.out), args.json)
 
 
 def _robustness(args) -> int:
@@ -169,6 +170,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("report", help="one table and plot from several eval results.json of one protocol")
     p.add_argument("results", nargs="+", help="results.json files written by birodiff eval")
+    p.add_argument(
+        "--pool",
+        action="store_true",
+        help="the files are draws of other episode seeds (eval --seed 0, --seed 10, ...): each cell "
+        "holds every draw's episodes, with the episodes walked per draw",
+    )
     p.add_argument("--out", required=True, help="report folder (table.md, plots)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_report)
