@@ -29,6 +29,14 @@ recipe's student still falls and its teacher does not (docs/2026-12-18-push-reco
 teacher share continues the same decay, and everything else (labels, aggregate, fine-tune, report)
 is a round like the others.
 
+A consolidation (``DaggerConfig.consolidate``, ``--consolidate EPOCHS``) follows the last round: its
+student trained on with the last aggregate under its own settings, into ``rounds/<last>/consolidate/``
+(with the start-up check and the short table of the recipe's cells, ``report.json``), and the run's
+final student is that one. With clean fine-tunes in the rounds (``--obs-noise 0``) and noisy
+observations only here, a wider student kept its rough-ground walk and gained the noise robustness
+of noisy rounds (docs/2026-12-21-wider-latent-student.md). A run grown by a round consolidates again
+from its new last round.
+
 Every artefact is written atomically; ``dagger.json`` lists the finished stages, and a run
 started again with the same ``--out`` and options continues after the last finished one (a
 killed training resumes from its ``latest.pt``); with a larger ``--rounds`` or ``--push-rounds``
@@ -115,6 +123,9 @@ class DaggerConfig:
     # The controller options the student acts with in the rounds and reports ("": the defaults),
     # e.g. "sampler=ddim&steps=10&eta=1"; a spec's options as `eval --controller` takes them.
     student_options: str = ""
+    # After the last round: its student trained on with the last aggregate (None: no consolidation),
+    # e.g. TrainConfig(epochs=30, lr=3e-4, lr_warmup_steps=10, obs_noise=1.0) after clean rounds.
+    consolidate: TrainConfig | None = None
 
     def __post_init__(self) -> None:
         if self.rounds < 1:
@@ -133,6 +144,11 @@ class DaggerConfig:
     @property
     def total_rounds(self) -> int:
         return self.rounds + self.push.rounds
+
+    def final_student(self, out: str | Path) -> Path:
+        """Where the run in ``out`` leaves its final student: the consolidation's, or the last round's."""
+        last = Path(out) / "rounds" / str(self.total_rounds)
+        return last / ("consolidate" if self.consolidate is not None else "train") / "latest.pt"
 
     def env(self, round_: int) -> RoundEnv:
         """Round ``round_``'s walk: the recipe's cells, or a push round's after ``rounds``."""
@@ -188,7 +204,11 @@ class DaggerRun:
             ignored = {"rounds", *(PATH_SETTINGS if by_content else ("inputs",))}
             before_push = state["settings"].setdefault("push", {**settings["push"], "rounds": 0})  # older runs: none
             state["settings"].setdefault("student_options", "")  # older runs acted with the defaults
+            state["settings"].setdefault("consolidate", None)  # older runs: none
             ignored.add("push")
+            # A consolidation may be added or changed until one is done; a done one is part of the run.
+            if not any(stage.endswith("/consolidate") for stage in state["done"]):
+                ignored.add("consolidate")
             changed = sorted(k for k in settings if k not in ignored and state["settings"].get(k) != settings[k])
             # A run without push rounds has not used its push settings: any may follow it.
             if before_push["rounds"] and {**before_push, "rounds": 0} != {**settings["push"], "rounds": 0}:
@@ -204,6 +224,7 @@ class DaggerRun:
                 )
             state["settings"]["rounds"] = settings["rounds"]
             state["settings"]["push"]["rounds"] = settings["push"]["rounds"]
+            state["settings"]["consolidate"] = settings["consolidate"]
             state["settings"].update({k: settings[k] for k in (*PATH_SETTINGS, "inputs")})  # as now given
             self.state = state
         else:
@@ -290,6 +311,24 @@ def _fine_tune(rnd: _Round, config: DaggerConfig, progress: bool) -> dict:
         kind=rnd.student_kind,
         resume=str(resume) if resume.exists() else None,
         init=None if resume.exists() else rnd.student,
+        progress=progress,
+    )
+
+
+def _consolidate(rnd: _Round, config: DaggerConfig, progress: bool) -> dict:
+    """After the last round: its student trained on with its aggregate (a killed training resumes)."""
+    from diffusion.train import train
+
+    assert config.consolidate is not None
+    folder = rnd.folder / "consolidate"
+    resume = folder / "latest.pt"
+    return train(
+        rnd.folder / "aggregate.h5",
+        folder,
+        replace(config.consolidate, seed=config.seed + 1000),
+        kind=rnd.student_kind,
+        resume=str(resume) if resume.exists() else None,
+        init=None if resume.exists() else str(rnd.folder / "train" / "latest.pt"),
         progress=progress,
     )
 
@@ -394,4 +433,26 @@ def dagger(
             run.state["rounds"].append(report)
             run.finish(f"{r}/report", True)
             _log_report(report, log)
-    return {"out_dir": str(out), "student": current, "rounds": run.state["rounds"]}
+    summary = {"out_dir": str(out), "student": current, "rounds": run.state["rounds"]}
+    if config.consolidate is not None:
+        summary["consolidation"] = _consolidation(run, rnd, config, progress, log)  # rnd: the last round
+        summary["student"] = str(config.final_student(out))
+    return summary
+
+
+def _consolidation(run: DaggerRun, last: _Round, config: DaggerConfig, progress: bool, log) -> dict:
+    """The consolidation stages after the last round: train, then the report on the recipe's cells
+    under the recipe's perturbations (both speeds, where a push round's report has its own)."""
+    r = last.number
+    if not run.done(f"{r}/consolidate"):
+        run.finish(f"{r}/consolidate", _consolidate(last, config, progress))
+    folder = last.folder / "consolidate"
+    if not run.done(f"{r}/consolidate_report"):
+        recipe = replace(last, env=config.env(1))
+        walk = WalkConfig(perturb=parse_perturbations(recipe.env.perturb))
+        report = {**_report(recipe, str(folder / "latest.pt"), config, walk), "consolidation": True}
+        report = json.loads(json.dumps(report))  # as read back by a continued run
+        write_json(folder / "report.json", report)
+        run.finish(f"{r}/consolidate_report", report)
+        _log_report({**report, "round": f"{r}, consolidated"}, log)
+    return run.state["done"][f"{r}/consolidate_report"]

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from biro_model.parallel import Backend, run_tasks, threads_per_worker
 from eval.dagger import DaggerConfig
-from eval.delay_stage import DelayStage, consolidated, first_run_outputs
+from eval.delay_stage import DelayStage, consolidated
 
 
 @dataclass(frozen=True)
@@ -68,11 +68,14 @@ def recipe_stages(out: Path, data: str, teacher: str, dagger_cfg, delay, seeds, 
 STAGES = ("student", "dagger", "delay")
 
 
-def stage_checkpoint(out: Path, seed: int, stage: str, rounds: int = 0) -> Path:
-    """Where a stage of one seed lies in a study folder."""
+def stage_checkpoint(out: Path, seed: int, stage: str, dagger: DaggerConfig | None = None) -> Path:
+    """Where a stage of one seed lies in a study folder (the DAgger stage's under the run's ``dagger``
+    settings: its last round's student, or its consolidation's)."""
     folder = out / f"seed_{seed}"
     if stage == "student":
         return folder / "best.pt"
     if stage == "delay":
         return consolidated(folder / "delay")
-    return first_run_outputs(folder / "dagger", rounds)[0]
+    if dagger is None:
+        raise ValueError("stage_checkpoint: the DAgger stage needs the run's settings")
+    return dagger.final_student(folder / "dagger")

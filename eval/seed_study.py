@@ -302,6 +302,10 @@ def seed_study(
         raise ConfigError("seed-study: DAgger needs the labelling teacher's checkpoint")
     if delay is not None and dagger_cfg is None:
         raise ConfigError("seed-study: the delay stage follows the DAgger rounds: it needs --dagger")
+    if delay is not None and dagger_cfg is not None and dagger_cfg.consolidate is not None:
+        raise ConfigError(
+            "seed-study: the delay stage starts from the last DAgger round: drop --consolidate or --delay-stage"
+        )
     stages = STAGES[: 1 + (dagger_cfg is not None) + (delay is not None)]
     read = {k.seed: known_results(k, stages, eval_cfg, sweeps) for k in known}  # before any work
     clash = sorted(set(read) & set(seeds))
@@ -311,8 +315,7 @@ def seed_study(
     daggers, delays = {}, {}
     if dagger_cfg is not None:
         daggers, delays = recipe_stages(out, str(data), str(teacher), dagger_cfg, delay, seeds, backend, progress)
-    rounds = dagger_cfg.total_rounds if dagger_cfg is not None else 0
-    specs = {st: {s: f"{kind}:{stage_checkpoint(out, s, st, rounds)}" for s in seeds} for st in stages}
+    specs = {st: {s: f"{kind}:{stage_checkpoint(out, s, st, dagger_cfg)}" for s in seeds} for st in stages}
     controllers = dict(parse_controller(spec, eval_cfg.seed) for by_seed in specs.values() for spec in by_seed.values())
     startup = {(st, s): startup_check(controllers[spec]) for st in stages for s, spec in specs[st].items()}
     results = _evaluate_stages(out, specs, controllers, eval_cfg, sweeps, backend, progress)

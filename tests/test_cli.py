@@ -266,6 +266,16 @@ MISTAKES = {
     "tune_population_2": (["mpc-tune", "--population", "2"], "--population"),
     "rl_train_randomisation_unknown": (["rl-train", "--randomisation", "pushes=1"], "unknown key 'pushes'"),
     "rl_train_randomisation_bad": (["rl-train", "--randomisation", "push_every=0"], "push_every > 0"),
+    "dagger_consolidate_noise_alone": (
+        ["dagger", "--demos", "D", "--consolidate-noise", "0.5"],
+        "give --consolidate EPOCHS",
+    ),
+    "dagger_consolidate_negative": (["dagger", "--demos", "D", "--consolidate", "-1"], "expected both >= 0"),
+    "study_consolidate_without_dagger": (["seed-study", "--data", "D", "--consolidate", "30"], "only with --dagger"),
+    "study_consolidate_and_delay": (
+        ["seed-study", "--data", "D", "--dagger", "--consolidate", "30", "--delay-stage"],
+        "drop --consolidate or --delay-stage",
+    ),
 }
 
 

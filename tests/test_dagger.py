@@ -172,3 +172,42 @@ def test_the_student_acts_with_its_options_and_a_bad_option_fails_before_any_wor
     assert actor["options"] == {"sampler": "ddim", "steps": "2", "eta": "1"}
     with pytest.raises(ConfigError, match=r"other settings \(student_options\)"):
         dagger(first, TEACHER, [str(demos)], out, tiny_dagger, progress=False)  # acting otherwise is another run
+
+
+def test_a_consolidation_after_clean_rounds_is_the_final_student_and_resumes(tmp_path, tiny_dagger):
+    """--obs-noise 0 --consolidate N: the rounds fine-tune on clean observations, then the last round's
+    student trains on with the last aggregate under noise; added to a finished run it redoes no round,
+    run again it redoes nothing, and changed after it is done it is another run."""
+    from dataclasses import replace
+
+    demos = synthetic_dataset(tmp_path / "demos.h5", 3000, "rl", 0, episode_steps=300)
+    student = tmp_path / "student"
+    train(demos, student, TrainConfig(epochs=1, batch_size=500, save_every=1), model_cfg=SMALL_CONTRACT, progress=False)
+    first, out = str(student / "latest.pt"), tmp_path / "dagger"
+    clean = replace(tiny_dagger, train=replace(tiny_dagger.train, obs_noise=0.0))
+    dagger(first, TEACHER, [str(demos)], out, clean, progress=False)
+    round_dir = out / "rounds" / "1"
+    stamp = (round_dir / "train" / "latest.pt").stat().st_mtime_ns
+    noisy = replace(clean.train, obs_noise=1.0, epochs=2)
+    config = replace(clean, consolidate=noisy)
+    summary = dagger(first, TEACHER, [str(demos)], out, config, progress=False)
+    final = round_dir / "consolidate" / "latest.pt"
+    assert summary["student"] == str(final) == str(config.final_student(out))
+    assert (round_dir / "train" / "latest.pt").stat().st_mtime_ns == stamp  # no round redone
+    info = checkpoint.load(final)[3]
+    assert info["init"] == str(round_dir / "train" / "latest.pt") and info["train_config"]["obs_noise"] == 1.0
+    assert info["train_config"]["epochs"] == 2
+    assert checkpoint.load(round_dir / "train" / "latest.pt")[3]["train_config"]["obs_noise"] == 0.0
+    before = checkpoint.load(round_dir / "train" / "latest.pt")[1].state_dict()
+    after = checkpoint.load(final)[1].state_dict()
+    assert any(not torch.equal(before[k], after[k]) for k in before)  # trained on
+    report = json.loads((round_dir / "consolidate" / "report.json").read_text())
+    assert report["consolidation"] and report["student"] == str(final) and report["startup_check"]["speeds"]
+    assert summary["consolidation"] == report
+    stamp = final.stat().st_mtime_ns
+    again = dagger(first, TEACHER, [str(demos)], out, config, progress=False)
+    assert final.stat().st_mtime_ns == stamp and again["student"] == str(final)
+    with pytest.raises(ConfigError, match=r"other settings \(consolidate\)"):
+        dagger(first, TEACHER, [str(demos)], out, replace(config, consolidate=replace(noisy, epochs=3)), progress=False)
+    # Without a consolidation the run's final student is its last round's.
+    assert clean.final_student(out) == round_dir / "train" / "latest.pt"

@@ -120,7 +120,8 @@ def test_seed_study_evaluates_the_delay_stage_as_a_third_stage(tmp_path, tiny_da
     ]  # fmt: skip
     assert record["delays"][2]["student"] == str(consolidated(tmp_path / "study" / "seed_2" / "delay"))
     for stage in ("student", "dagger", "delay"):
-        config = checkpoint.config_of(checkpoint.read_payload(stage_checkpoint(tmp_path / "study", 2, stage, 1)))
+        where = stage_checkpoint(tmp_path / "study", 2, stage, tiny_dagger)
+        config = checkpoint.config_of(checkpoint.read_payload(where))
         assert (config.horizon, config.execute) == chunk
     assert (
         record["delay"]["consolidate"]["epochs"] == 1 and (tmp_path / "study" / "seed_2" / "eval_delay.json").exists()
@@ -161,7 +162,7 @@ def test_seeds_recipe_stages_side_by_side_equal_one_after_another(tmp_path, tiny
         assert workers[1][seed]["student"] == str(consolidated(tmp_path / "workers" / f"seed_{seed}" / "delay"))
         for name in ("dagger", "delay"):
             a, b = (
-                checkpoint.load(stage_checkpoint(tmp_path / w, seed, name, 1))[1].state_dict()
+                checkpoint.load(stage_checkpoint(tmp_path / w, seed, name, tiny_dagger))[1].state_dict()
                 for w in ("here", "workers")
             )
             assert all(torch.equal(a[k], b[k]) for k in a), (seed, name)

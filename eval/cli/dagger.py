@@ -11,6 +11,7 @@ from biro_model.errors import ConfigError
 from eval.cli.common import floats, specs
 
 if TYPE_CHECKING:
+    from diffusion.config import TrainConfig
     from eval.dagger import DaggerConfig
 
 
@@ -42,6 +43,7 @@ def dagger_config(args) -> DaggerConfig:
         speeds=floats(args.push_speeds),
         steps_per_cell=args.push_steps,
     )
+    rounds_train = replace(defaults.train, epochs=args.epochs, lr=args.lr, obs_noise=args.obs_noise, lr_warmup_steps=10)
     return DaggerConfig(
         rounds=args.rounds,
         beta0=args.beta0,
@@ -52,11 +54,24 @@ def dagger_config(args) -> DaggerConfig:
         episode_s=args.episode_s,
         num_envs=args.envs,
         perturb=args.perturb,
-        train=replace(defaults.train, epochs=args.epochs, lr=args.lr, obs_noise=args.obs_noise, lr_warmup_steps=10),
+        train=rounds_train,
         seed=args.seed,
         push=push,
         student_options=args.student_options,
+        consolidate=consolidation(args.consolidate, args.consolidate_noise, rounds_train),
     )
+
+
+def consolidation(epochs: int, noise: float | None, rounds_train: TrainConfig) -> TrainConfig | None:
+    """--consolidate EPOCHS --consolidate-noise X: the rounds' fine-tune settings with these epochs and
+    observation noise (the env's scale by default; None for no consolidation), checked before any work."""
+    from dataclasses import replace
+
+    if noise is not None and not epochs:
+        raise ConfigError("--consolidate-noise applies to a consolidation: give --consolidate EPOCHS as well")
+    if epochs < 0 or (noise is not None and noise < 0):
+        raise ConfigError(f"--consolidate {epochs} --consolidate-noise {noise}: expected both >= 0")
+    return replace(rounds_train, epochs=epochs, obs_noise=1.0 if noise is None else noise) if epochs else None
 
 
 def _dagger(args) -> int:
@@ -116,7 +131,26 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="controller options the student acts with in the rounds, e.g. 'sampler=ddim&steps=10&eta=1' "
         "(default: the checkpoint's defaults, DDPM)",
     )
+    add_consolidation_options(p)
     p.add_argument("--seed", type=int, default=dg.seed)
     p.add_argument("--out", required=True, help="run folder; the same --out and options continue a killed run")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_dagger)
+
+
+def add_consolidation_options(p: argparse.ArgumentParser, prefix: str = "") -> None:
+    """--consolidate EPOCHS and --consolidate-noise, for `birodiff dagger` and the seed study."""
+    p.add_argument(
+        "--consolidate",
+        type=int,
+        default=0,
+        metavar="EPOCHS",
+        help=f"{prefix}after the last round, train its student on for EPOCHS more on the last aggregate, the "
+        "final student (default 0: none); e.g. 30 after clean rounds (--obs-noise 0)",
+    )
+    p.add_argument(
+        "--consolidate-noise",
+        type=float,
+        default=None,
+        help=f"{prefix}the consolidation's observation noise, as the env's obs_noise (default 1 with --consolidate)",
+    )

@@ -102,6 +102,8 @@ def _train_seeds(args, config) -> int:
 
 
 def _seed_study(args) -> int:
+    from dataclasses import replace
+
     from eval.dagger import DaggerConfig, PushRounds
     from eval.delay_stage import DelayStage
     from eval.evaluate import TERRAIN_SETS, EvalConfig, sweeps_for
@@ -120,14 +122,21 @@ def _seed_study(args) -> int:
     )
     backend = backend_of(args)
     model = network_config(args)
-    if not args.dagger and (
-        args.rounds is not None or args.teacher is not None or args.push_rounds is not None or args.delay_stage
-    ):
-        raise ConfigError("seed-study: --rounds, --push-rounds, --delay-stage and --teacher apply only with --dagger")
+    dagger_only = (args.rounds, args.teacher, args.push_rounds, args.dagger_obs_noise, args.consolidate_noise)
+    if not args.dagger and (any(v is not None for v in dagger_only) or args.delay_stage or args.consolidate):
+        raise ConfigError(
+            "seed-study: --rounds, --push-rounds, --dagger-obs-noise, --consolidate(-noise), --delay-stage and "
+            "--teacher apply only with --dagger"
+        )
     defaults = DaggerConfig()
     rounds = defaults.rounds if args.rounds is None else args.rounds
     push = PushRounds(rounds=defaults.push.rounds if args.push_rounds is None else args.push_rounds)
-    dagger_cfg = DaggerConfig(rounds=rounds, push=push) if args.dagger else None
+    noise = defaults.train.obs_noise if args.dagger_obs_noise is None else args.dagger_obs_noise
+    rounds_train = replace(defaults.train, obs_noise=noise)
+    consolidate = dagger_cli.consolidation(args.consolidate, args.consolidate_noise, rounds_train)
+    dagger_cfg = None
+    if args.dagger:
+        dagger_cfg = DaggerConfig(rounds=rounds, push=push, train=rounds_train, consolidate=consolidate)
     teacher = dagger_cli.labelling_teacher(args.teacher or "rl") if args.dagger else None
     if not Path(args.data).is_file():
         raise ConfigError(f"--data {args.data}: no such file")
@@ -255,6 +264,12 @@ def _register_seed_study(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--teacher", help="with --dagger: the labelling teacher, rl[:CKPT] (default rl: the shipped one)")
     p.add_argument("--rounds", type=int, help="with --dagger: DAgger rounds (birodiff dagger's, 3)")
     p.add_argument("--push-rounds", type=int, help="with --dagger: push rounds after them (birodiff dagger's)")
+    p.add_argument(
+        "--dagger-obs-noise",
+        type=float,
+        help="with --dagger: the rounds' fine-tune observation noise (birodiff dagger's --obs-noise, 1)",
+    )
+    dagger_cli.add_consolidation_options(p, "with --dagger: ")
     p.add_argument(
         "--delay-stage",
         action="store_true",
