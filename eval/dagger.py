@@ -124,7 +124,7 @@ class DaggerConfig:
     # e.g. "sampler=ddim&steps=10&eta=1"; a spec's options as `eval --controller` takes them.
     student_options: str = ""
     # After the last round: its student trained on with the last aggregate (None: no consolidation),
-    # e.g. TrainConfig(epochs=30, lr=3e-4, lr_warmup_steps=10, obs_noise=1.0) after clean rounds.
+    # e.g. TrainConfig(epochs=30, lr=3e-4, obs_noise=1.0) after clean rounds; seeded with ``seed``.
     consolidate: TrainConfig | None = None
 
     def __post_init__(self) -> None:
@@ -325,7 +325,7 @@ def _consolidate(rnd: _Round, config: DaggerConfig, progress: bool) -> dict:
     return train(
         rnd.folder / "aggregate.h5",
         folder,
-        replace(config.consolidate, seed=config.seed + 1000),
+        replace(config.consolidate, seed=config.seed),  # as `birodiff train --init ... --seed SEED`
         kind=rnd.student_kind,
         resume=str(resume) if resume.exists() else None,
         init=None if resume.exists() else str(rnd.folder / "train" / "latest.pt"),

@@ -63,15 +63,16 @@ def dagger_config(args) -> DaggerConfig:
 
 
 def consolidation(epochs: int, noise: float | None, rounds_train: TrainConfig) -> TrainConfig | None:
-    """--consolidate EPOCHS --consolidate-noise X: the rounds' fine-tune settings with these epochs and
-    observation noise (the env's scale by default; None for no consolidation), checked before any work."""
-    from dataclasses import replace
+    """--consolidate EPOCHS --consolidate-noise X: `birodiff train --init`'s settings with these epochs,
+    the rounds' learning rate and this observation noise (the env's scale by default; None for no
+    consolidation), checked before any work."""
+    from diffusion.config import TrainConfig
 
     if noise is not None and not epochs:
         raise ConfigError("--consolidate-noise applies to a consolidation: give --consolidate EPOCHS as well")
     if epochs < 0 or (noise is not None and noise < 0):
         raise ConfigError(f"--consolidate {epochs} --consolidate-noise {noise}: expected both >= 0")
-    return replace(rounds_train, epochs=epochs, obs_noise=1.0 if noise is None else noise) if epochs else None
+    return TrainConfig(epochs=epochs, lr=rounds_train.lr, obs_noise=1.0 if noise is None else noise) if epochs else None
 
 
 def _dagger(args) -> int:
