@@ -33,8 +33,9 @@ A consolidation (``DaggerConfig.consolidate``, ``--consolidate EPOCHS``) follows
 student trained on with the last aggregate under its own settings, into ``rounds/<last>/consolidate/``
 (with the start-up check and the short table of the recipe's cells, ``report.json``), and the run's
 final student is that one. With clean fine-tunes in the rounds (``--obs-noise 0``) and noisy
-observations only here, a wider student kept its rough-ground walk and gained the noise robustness
-of noisy rounds (docs/2026-12-21-wider-latent-student.md). A run grown by a round consolidates again
+observations only here, a wider student walked rough ground at 1 m/s about as often as its teacher
+(54-55 of 80 against 56; noisy rounds 43) with the noisy rounds' robustness to observation noise
+(docs/2026-12-21-wider-latent-student.md). A run grown by a round consolidates again
 from its new last round.
 
 Every artefact is written atomically; ``dagger.json`` lists the finished stages, and a run
