@@ -208,3 +208,22 @@ def test_seed_trainings_in_this_process_equal_worker_trainings_and_resume(tmp_pa
     (tmp_path / "here" / "seed_1" / "done.json").unlink()
     again = train_seeds(data, tmp_path / "here", (0, 1), cfg, model_cfg=TINY, progress=False)
     assert again[1]["best_val_mse"] == here[1]["best_val_mse"] and (tmp_path / "here" / "seed_1" / "done.json").exists()
+
+
+def test_seed_study_evaluates_a_consolidated_dagger_run_as_its_dagger_stage(tmp_path, tiny_dagger):
+    """--dagger --consolidate: each seed's DAgger stage is its consolidation's checkpoint."""
+    from dataclasses import replace
+
+    data = synthetic_dataset(tmp_path / "demos.h5", 3000, "rl", 0, episode_steps=300)
+    train_cfg = TrainConfig(epochs=1, batch_size=500, save_every=1)
+    dagger_cfg = replace(tiny_dagger, consolidate=TrainConfig(epochs=1, batch_size=500, save_every=1, obs_noise=1.0))
+    eval_cfg = EvalConfig(terrains=("flat",), speeds=(1.0,), episodes=1, duration=0.5)
+    out = tmp_path / "study"
+    record = seed_study(
+        data, out, (3,), train_cfg, eval_cfg, model_cfg=TINY, progress=False, dagger_cfg=dagger_cfg,
+        teacher=str(DEFAULTS["rl"]),
+    )  # fmt: skip
+    final = out / "seed_3" / "dagger" / "rounds" / "1" / "consolidate" / "latest.pt"
+    assert record["daggers"][3]["student"] == str(final)
+    evaluated = {c["controller"] for c in json.loads((out / "eval" / "results.json").read_text())["cells"]}
+    assert f"diffusion:{final}" in evaluated and record["dagger"]["consolidate"]["epochs"] == 1
