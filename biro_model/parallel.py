@@ -68,11 +68,6 @@ def _call(fn: Callable, task, initializer: Callable[[], None] | None):
     return fn(task)
 
 
-def _call_indexed(args):
-    fn, k, task = args
-    return k, fn(task)
-
-
 @contextlib.contextmanager
 def _single_threaded_children():
     """Spawned workers start with one BLAS/OpenMP thread each, as Ray's one-CPU tasks do: the workers
@@ -112,17 +107,56 @@ def run_tasks(
     if backend.ray is not None:
         yield from _run_ray(fn, tasks, backend, initializer, ordered)
     elif backend.workers > 1 and len(tasks) > 1:
-        import multiprocessing
-
-        context = multiprocessing.get_context(backend.start_method)
-        with _single_threaded_children():  # the environment the workers start with, then the driver's again
-            pool = context.Pool(min(backend.workers, len(tasks)), initializer)
-        with pool:
-            jobs = [(fn, k, task) for k, task in enumerate(tasks)]
-            yield from (pool.imap if ordered else pool.imap_unordered)(_call_indexed, jobs)
+        yield from _run_local(fn, tasks, backend, initializer, ordered)
     else:
         for k, task in enumerate(tasks):
             yield k, fn(task)
+
+
+def _run_local(fn, tasks, backend: Backend, initializer, ordered: bool):
+    """Local worker processes. A worker that dies (a crash in an extension module, the OOM killer)
+    ends the job with an error naming the task, where a ``multiprocessing.Pool`` would wait for its
+    result forever; on the way out (an error, Ctrl-C) the tasks not started are cancelled."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    context = multiprocessing.get_context(backend.start_method)
+    # The environment the workers start with, then the driver's again. Forked workers start with
+    # the driver's heap frozen (gc.freeze): their collector never finalises an object of the
+    # driver's (a destructor of another library's state, run in a copy it was not made for).
+    with _single_threaded_children(), _frozen_heap(backend.start_method == "fork"):
+        pool = ProcessPoolExecutor(min(backend.workers, len(tasks)), mp_context=context, initializer=initializer)
+        futures = {pool.submit(fn, task): k for k, task in enumerate(tasks)}  # the workers start here
+    try:
+        for future in futures if ordered else as_completed(futures):
+            k = futures[future]
+            try:
+                result = future.result()
+            except BrokenProcessPool:
+                raise RuntimeError(
+                    f"a local worker process died (killed, or crashed in an extension module) before task {k} "
+                    f"of {len(tasks)} finished; the job stopped there"
+                ) from None
+            yield k, result
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+@contextlib.contextmanager
+def _frozen_heap(freeze: bool):
+    """With ``freeze``: every object alive now moved out of the collector's reach (collected first),
+    and back after the block."""
+    import gc
+
+    if freeze:
+        gc.collect()
+        gc.freeze()
+    try:
+        yield
+    finally:
+        if freeze:
+            gc.unfreeze()
 
 
 def _run_ray(fn, tasks, backend: Backend, initializer, ordered: bool):

@@ -2,6 +2,8 @@
 cell by cell and array by array; a failed task is reported with its index; checkpoints and data
 travel by value (no shared filesystem assumed)."""
 
+import os
+
 import numpy as np
 import pytest
 import torch
@@ -44,6 +46,21 @@ def _fail_on_three(x):
 
 def _bad_input(x):
     raise ConfigError(f"task input {x} is wrong")
+
+
+def _die_on_two(x):
+    if x == 2:
+        os._exit(3)  # a worker that dies, as in a crash of an extension module
+    return x
+
+
+def test_a_local_worker_that_dies_ends_the_job_with_an_error_not_a_wait():
+    for method in ("spawn", "fork"):
+        backend = Backend(workers=2, start_method=method)
+        with pytest.raises(RuntimeError, match=r"worker process died .* before task \d of 4 finished"):
+            list(run_tasks(_die_on_two, list(range(4)), backend, ordered=True))
+    with pytest.raises(ValueError, match="three"):  # a task's own error is raised as it is
+        list(run_tasks(_fail_on_three, list(range(5)), Backend(workers=2)))
 
 
 def test_every_backend_runs_every_task_once():
