@@ -239,38 +239,21 @@ def _label(rnd: _Round, teacher: str, config: DaggerConfig, walk: WalkConfig, pr
     return {"steps": report["steps"], "fallen_episodes": sum(c["fallen_episodes"] for c in report["cells"])}
 
 
+def fine_tune(data: str | Path, folder: Path, train_cfg: TrainConfig, init: str, kind: str, progress: bool) -> dict:
+    """``init``'s weights, EMA and normaliser trained on ``data`` into ``folder``: a round's fine-tune,
+    a consolidation; a killed training resumes from the folder's ``latest.pt``."""
+    from diffusion.train import train
+
+    latest = folder / "latest.pt"
+    resume = str(latest) if latest.exists() else None
+    return train(data, folder, train_cfg, kind=kind, resume=resume, init=None if resume else init, progress=progress)
+
+
 def _fine_tune(rnd: _Round, config: DaggerConfig, progress: bool) -> dict:
-    """Stage 3: the round's student trained on the aggregate (a killed training resumes)."""
-    from diffusion.train import train
-
-    train_dir = rnd.folder / "train"
-    resume = train_dir / "latest.pt"
-    return train(
-        rnd.folder / "aggregate.h5",
-        train_dir,
-        replace(config.train, seed=config.seed + rnd.number),
-        kind=rnd.student_kind,
-        resume=str(resume) if resume.exists() else None,
-        init=None if resume.exists() else rnd.student,
-        progress=progress,
-    )
-
-
-def _consolidate(rnd: _Round, config: DaggerConfig, progress: bool) -> dict:
-    """After the last round: its student trained on with its aggregate (a killed training resumes)."""
-    from diffusion.train import train
-
-    assert config.consolidate is not None
-    folder = rnd.folder / "consolidate"
-    resume = folder / "latest.pt"
-    return train(
-        rnd.folder / "aggregate.h5",
-        folder,
-        replace(config.consolidate, seed=config.seed),  # as `birodiff train --init ... --seed SEED`
-        kind=rnd.student_kind,
-        resume=str(resume) if resume.exists() else None,
-        init=None if resume.exists() else str(rnd.folder / "train" / "latest.pt"),
-        progress=progress,
+    """Stage 3: the round's student trained on the aggregate."""
+    train_cfg = replace(config.train, seed=config.seed + rnd.number)
+    return fine_tune(
+        rnd.folder / "aggregate.h5", rnd.folder / "train", train_cfg, rnd.student, rnd.student_kind, progress
     )
 
 
@@ -385,9 +368,13 @@ def _consolidation(run: DaggerRun, last: _Round, config: DaggerConfig, progress:
     """The consolidation stages after the last round: train, then the report on the recipe's cells
     under the recipe's perturbations (both speeds, where a push round's report has its own)."""
     r = last.number
-    if not run.done(f"{r}/consolidate"):
-        run.finish(f"{r}/consolidate", _consolidate(last, config, progress))
     folder = last.folder / "consolidate"
+    if not run.done(f"{r}/consolidate"):
+        assert config.consolidate is not None
+        train_cfg = replace(config.consolidate, seed=config.seed)  # as `birodiff train --init ... --seed SEED`
+        student = str(last.folder / "train" / "latest.pt")
+        summary = fine_tune(last.folder / "aggregate.h5", folder, train_cfg, student, last.student_kind, progress)
+        run.finish(f"{r}/consolidate", summary)
     if not run.done(f"{r}/consolidate_report"):
         recipe = replace(last, env=config.env(1))
         walk = WalkConfig(perturb=parse_perturbations(recipe.env.perturb))

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from biro_model.atomic import write_json
 from diffusion.config import TrainConfig
-from eval.dagger import DaggerConfig, PushRounds, dagger
+from eval.dagger import DaggerConfig, PushRounds, dagger, fine_tune
 
 # Every perturbation of the robustness table at once, pushed every 1.5 s in place of 5, with 1-2
 # steps of delay in place of 0-2.
@@ -70,8 +70,6 @@ def run_delay_stage(
     ``out``/dagger/ and ``out``/consolidate/; -> a summary with the final checkpoint. A killed run
     continues: the DAgger rounds as ``birodiff dagger`` does, the consolidation from its
     ``latest.pt``; a finished consolidation (``done.json``) is kept."""
-    from diffusion.train import train
-
     stage = stage or DelayStage()
     out = Path(out)
     student, aggregate = first_run_outputs(first, rounds)
@@ -81,15 +79,8 @@ def run_delay_stage(
     folder = out / "consolidate"
     done = folder / "done.json"
     if not done.exists():
-        latest = folder / "latest.pt"
-        resume = str(latest) if latest.exists() else None
-        summary = train(
-            delayed_aggregate,
-            folder,
-            replace(stage.consolidate, seed=seed),
-            resume=resume,
-            init=None if resume else str(delayed),
-            progress=progress,
+        summary = fine_tune(
+            delayed_aggregate, folder, replace(stage.consolidate, seed=seed), str(delayed), "diffusion", progress
         )
         write_json(done, {"train": summary, "config": asdict(stage.consolidate), "seed": seed})
     return {"out_dir": str(out), "student": str(consolidated(out)), "rounds": rounds_summary["rounds"]}

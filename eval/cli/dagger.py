@@ -58,13 +58,13 @@ def dagger_config(args) -> DaggerConfig:
         seed=args.seed,
         push=push,
         student_options=args.student_options,
-        consolidate=consolidation(args.consolidate, args.consolidate_noise, rounds_train),
+        consolidate=consolidation(args.consolidate, args.consolidate_noise, rounds_train.lr),
     )
 
 
-def consolidation(epochs: int, noise: float | None, rounds_train: TrainConfig) -> TrainConfig | None:
+def consolidation(epochs: int, noise: float | None, lr: float) -> TrainConfig | None:
     """--consolidate EPOCHS --consolidate-noise X: `birodiff train --init`'s settings with these epochs,
-    the rounds' learning rate and this observation noise (the env's scale by default; None for no
+    the rounds' learning rate ``lr`` and this observation noise (the env's scale by default; None for no
     consolidation), checked before any work."""
     from diffusion.config import TrainConfig
 
@@ -72,7 +72,7 @@ def consolidation(epochs: int, noise: float | None, rounds_train: TrainConfig) -
         raise ConfigError("--consolidate-noise applies to a consolidation: give --consolidate EPOCHS as well")
     if epochs < 0 or (noise is not None and noise < 0):
         raise ConfigError(f"--consolidate {epochs} --consolidate-noise {noise}: expected both >= 0")
-    return TrainConfig(epochs=epochs, lr=rounds_train.lr, obs_noise=1.0 if noise is None else noise) if epochs else None
+    return TrainConfig(epochs=epochs, lr=lr, obs_noise=1.0 if noise is None else noise) if epochs else None
 
 
 def _dagger(args) -> int:

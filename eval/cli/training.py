@@ -133,7 +133,7 @@ def _seed_study(args) -> int:
     push = PushRounds(rounds=defaults.push.rounds if args.push_rounds is None else args.push_rounds)
     noise = defaults.train.obs_noise if args.dagger_obs_noise is None else args.dagger_obs_noise
     rounds_train = replace(defaults.train, obs_noise=noise)
-    consolidate = dagger_cli.consolidation(args.consolidate, args.consolidate_noise, rounds_train)
+    consolidate = dagger_cli.consolidation(args.consolidate, args.consolidate_noise, rounds_train.lr)
     dagger_cfg = None
     if args.dagger:
         dagger_cfg = DaggerConfig(rounds=rounds, push=push, train=rounds_train, consolidate=consolidate)
