@@ -57,6 +57,7 @@ from biro_model.controller import Controller
 from biro_model.data.io import DatasetReader
 from biro_model.data.recorder import Mixing, RecordConfig, record_demos
 from biro_model.errors import ConfigError
+from biro_model.log import log_line
 from biro_model.perturbations import parse_perturbations
 from biro_model.provenance import code_revision, file_fingerprint
 from biro_model.shipped import portable_path
@@ -305,7 +306,7 @@ def dagger(
     out: str | Path,
     config: DaggerConfig | None = None,
     progress: bool = True,
-    log=print,
+    log=log_line,
 ) -> dict:
     """Run (or continue) the rounds; -> the summary (also in ``out``/dagger.json)."""
     from biro_model.data.merge import merge_datasets

@@ -20,6 +20,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from biro_model.atomic import write_json
+from biro_model.log import log_line
 from diffusion.config import TrainConfig
 from eval.dagger import DaggerConfig, PushRounds, dagger, fine_tune
 
@@ -64,7 +65,7 @@ def run_delay_stage(
     stage: DelayStage | None = None,
     seed: int = 0,
     progress: bool = True,
-    log=print,
+    log=log_line,
 ) -> dict:
     """Run (or continue) the stage from the DAgger run ``first`` after its ``rounds`` rounds, into
     ``out``/dagger/ and ``out``/consolidate/; -> a summary with the final checkpoint. A killed run

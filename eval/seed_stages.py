@@ -7,6 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from biro_model.log import log_line
 from biro_model.parallel import Backend, run_tasks, threads_per_worker
 from eval.dagger import DaggerConfig
 from eval.delay_stage import DelayStage, consolidated
@@ -37,7 +38,7 @@ class RecipeSeed:
         folder = Path(self.out) / f"seed_{seed}"
 
         def log(*parts) -> None:  # the seeds' lines interleave when they run side by side
-            print(f"seed {seed}:", *parts, flush=True)
+            log_line(f"seed {seed}:", *parts)
 
         student = str(stage_checkpoint(Path(self.out), seed, "student"))
         config = replace(self.dagger, seed=seed)

@@ -104,7 +104,7 @@ def test_a_known_seed_is_read_under_the_studys_protocol_or_refused(tmp_path):
 
 
 @pytest.mark.slow
-def test_seed_study_with_dagger_trains_labels_evaluates_and_resumes(tmp_path, tiny_dagger, monkeypatch):
+def test_seed_study_with_dagger_trains_labels_evaluates_and_resumes(tmp_path, tiny_dagger, monkeypatch, capsys):
     data = synthetic_dataset(tmp_path / "demos.h5", 3000, "rl", 0, episode_steps=300)
     train_cfg = TrainConfig(epochs=1, batch_size=500, save_every=1)
     dagger_cfg = tiny_dagger
@@ -118,6 +118,9 @@ def test_seed_study_with_dagger_trains_labels_evaluates_and_resumes(tmp_path, ti
         )  # fmt: skip
 
     record = study()
+    # Each seed's log lines go to stderr: stdout stays the command's result (`--json`'s document).
+    printed = capsys.readouterr()
+    assert printed.out == "" and "seed 0: round 1: labelled" in printed.err and "seed 1: round 1:" in printed.err
     for seed in (0, 1):
         folder = out / f"seed_{seed}"
         assert (folder / "done.json").exists() and (folder / "dagger" / "rounds" / "1" / "train" / "latest.pt").exists()

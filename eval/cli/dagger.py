@@ -87,8 +87,7 @@ def _dagger(args) -> int:
         args.demos,
         args.out,
         config,
-        progress=not args.json,
-        log=(lambda *a, **k: None) if args.json else print,
+        progress=not args.json,  # the rounds' log lines on stderr either way
     )
     if args.json:
         print(json_text(summary, indent=2))
