@@ -85,6 +85,11 @@ $(DEMOS): $(or $(RL_TEACHER),checkpoints/rl/policy.pt) | $(STAMP)
 	@$(MAKE) --no-print-directory data
 
 TRAIN := --epochs 150 --lr 1e-3 --seed 0
+# NET=KEY=VALUE,... gives the three diffusion students other network sizes (`train --net`; the BC
+# baseline keeps its own), e.g. NET=latent_hidden=128,latent_dim=128, the wider latent of
+# docs/2026-12-21-wider-latent-student.md; with RUNS=DIR beside the shipped runs. Empty: the paper's.
+NET ?=
+NET_ARGS = $(if $(strip $(NET)), --net $(strip $(NET)))
 # Train one model and ship it with the exact command in its manifest: $(1) name, $(2) data options,
 # $(3) ship options. `ship` first runs the start-up check (10 robots x 3 s on flat at 0.3 and 1 m/s)
 # and refuses a policy that falls; the BC baseline is shipped with its falls recorded, as a baseline.
@@ -92,9 +97,9 @@ train_and_ship = $(BIN)/birodiff train $(2) $(TRAIN) --out $(RUNS)/$(1) --overwr
   $(BIN)/birodiff ship --run $(RUNS)/$(1) --out checkpoints/$(1) --overwrite $(3) \
     --command-line "make checkpoints (birodiff train $(2) $(TRAIN) --out $(RUNS)/$(1))"
 checkpoints: $(DEMOS) | $(STAMP)
-	$(call train_and_ship,diffusion_merged,--data $(DATA)/merged.h5)
-	$(call train_and_ship,diffusion_rl,--data $(DATA)/rl.h5)
-	$(call train_and_ship,diffusion_mpc,--data $(DATA)/mpc.h5)
+	$(call train_and_ship,diffusion_merged,--data $(DATA)/merged.h5$(NET_ARGS))
+	$(call train_and_ship,diffusion_rl,--data $(DATA)/rl.h5$(NET_ARGS))
+	$(call train_and_ship,diffusion_mpc,--data $(DATA)/mpc.h5$(NET_ARGS))
 	$(call train_and_ship,bc_merged,--kind bc --data $(DATA)/merged.h5,--startup-max-falls 10)
 
 # The robustness recipe (docs/2026-12-16-dagger-recipe.md, docs/2026-12-18-push-recovery.md): DAgger

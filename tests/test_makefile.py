@@ -153,3 +153,15 @@ def test_make_data_records_the_rl_teacher_asked_and_starts_the_mpc_on_its_demos_
     assert calls["rl-demos"].checkpoint == teacher  # None: the shipped teacher
     assert calls["mpc-demos"].first_swing_of == calls["rl-demos"].out  # the foot those demos lift first
     assert calls["mpc-demos"].first_swing is None
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
+@pytest.mark.parametrize("net", ["", "latent_hidden=128,latent_dim=128"])
+def test_make_checkpoints_trains_the_diffusion_students_with_the_network_asked(net, tmp_path):
+    parser = build_parser()
+    extra = [f"NET={net}"] if net else []
+    trainings = [
+        parser.parse_args(a) for a in _recorded_calls("checkpoints", tmp_path, 1e12, extra=extra) if a[0] == "train"
+    ]
+    assert [a.kind for a in trainings] == ["diffusion"] * 3 + ["bc"]
+    assert [a.net for a in trainings] == [net] * 3 + [""]  # the BC baseline keeps its own network
