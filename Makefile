@@ -85,9 +85,10 @@ $(DEMOS): $(or $(RL_TEACHER),checkpoints/rl/policy.pt) | $(STAMP)
 	@$(MAKE) --no-print-directory data
 
 TRAIN := --epochs 150 --lr 1e-3 --seed 0
-# NET=KEY=VALUE,... gives the three diffusion students other network sizes (`train --net`; the BC
-# baseline keeps its own), e.g. NET=latent_hidden=128,latent_dim=128, the wider latent of
-# docs/2026-12-21-wider-latent-student.md; with RUNS=DIR beside the shipped runs. Empty: the paper's.
+# NET=KEY=VALUE,... trains the three diffusion students with other network sizes (`train --net`; the
+# BC baseline keeps its own) and ships them in place of the paper-size ones, e.g.
+# NET=latent_hidden=128,latent_dim=128, the wider latent of docs/2026-12-21-wider-latent-student.md.
+# Empty: the paper's sizes, the shipped checkpoints' recipe.
 NET ?=
 NET_ARGS = $(if $(strip $(NET)), --net $(strip $(NET)))
 # Train one model and ship it with the exact command in its manifest: $(1) name, $(2) data options,
