@@ -40,8 +40,9 @@ from its new last round.
 
 Every artefact is written atomically; ``dagger.json`` lists the finished stages, and a run
 started again with the same ``--out`` and options continues after the last finished one (a
-killed training resumes from its ``latest.pt``); with a larger ``--rounds`` or ``--push-rounds``
-it adds rounds (``--rounds`` no longer grows once a push round follows it).
+killed labelling after its last finished cell, a killed training from its ``latest.pt``); with a
+larger ``--rounds`` or ``--push-rounds`` it adds rounds (``--rounds`` no longer grows once a push
+round follows it).
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ from pathlib import Path
 
 from biro_model.atomic import write_json
 from biro_model.controller import Controller
-from biro_model.data.io import DatasetReader
+from biro_model.data.io import DatasetError, DatasetReader, discard_partials, partial_paths
 from biro_model.data.recorder import Mixing, RecordConfig, record_demos
 from biro_model.errors import ConfigError
 from biro_model.log import log_line
@@ -208,8 +209,10 @@ class _Round:
         return f"{spec}?{self.student_options}" if self.student_options else spec
 
 
-def _label(rnd: _Round, teacher: str, config: DaggerConfig, walk: WalkConfig, progress: bool) -> dict:
-    """Stage 1: the (mixed) student walks the training cells, the teacher labels every step."""
+def _label(rnd: _Round, teacher: str, config: DaggerConfig, walk: WalkConfig, progress: bool, log) -> dict:
+    """Stage 1: the (mixed) student walks the training cells, the teacher labels every step. A
+    killed labelling continues after its last finished cell (every cell is seeded on its own, so
+    the labels are the uninterrupted run's); a partial file it cannot continue is started again."""
     record = RecordConfig(
         speeds=rnd.env.speeds,
         terrains=config.terrains,
@@ -227,16 +230,31 @@ def _label(rnd: _Round, teacher: str, config: DaggerConfig, walk: WalkConfig, pr
         round=rnd.number,
         push_round=rnd.env.push,
     )
-    report = record_demos(
-        partial(_sized, parse_controller(f"rl:{teacher}")[1]),
-        record,
-        rnd.folder / "labels.h5",
-        source,
-        overwrite=True,
-        progress=progress,
-        walk=walk,
-        mixing=mixing,
-    )
+    out = rnd.folder / "labels.h5"
+
+    def labelling(resume: bool) -> dict:
+        return record_demos(
+            partial(_sized, parse_controller(f"rl:{teacher}")[1]),
+            record,
+            out,
+            source,
+            overwrite=True,
+            progress=progress,
+            walk=walk,
+            mixing=mixing,
+            resume=resume,
+        )
+
+    if partial_paths(out):
+        try:
+            report = labelling(resume=True)
+        except DatasetError as error:  # unreadable (killed mid-write) or of other settings
+            log(f"round {rnd.number}: {error}; labelling from the first cell")
+            discard_partials(out)
+            report = labelling(resume=False)
+    else:
+        report = labelling(resume=False)
+    discard_partials(out)  # older ones a resumed labelling did not continue
     return {"steps": report["steps"], "fallen_episodes": sum(c["fallen_episodes"] for c in report["cells"])}
 
 
@@ -338,7 +356,7 @@ def dagger(
         )
         walk = WalkConfig(perturb=parse_perturbations(rnd.env.perturb))
         if not run.done(f"{r}/labels"):
-            labelled = _label(rnd, teacher, config, walk, progress)
+            labelled = _label(rnd, teacher, config, walk, progress, log)
             run.finish(f"{r}/labels", labelled)
             log(
                 f"{'push ' * rnd.env.push}round {r}: labelled {labelled['steps']} steps (beta {rnd.beta:.3g}, "
@@ -346,6 +364,7 @@ def dagger(
             )
         labels.append(str(rnd.folder / "labels.h5"))
         if not run.done(f"{r}/aggregate"):
+            discard_partials(rnd.folder / "aggregate.h5")  # a killed merge's
             merged = merge_datasets([*demos, *labels], rnd.folder / "aggregate.h5", overwrite=True)
             run.finish(f"{r}/aggregate", {"episodes": merged.episodes, "steps": merged.steps})
             log(f"round {r}: aggregate of {merged.steps} steps")

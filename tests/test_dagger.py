@@ -211,3 +211,55 @@ def test_a_consolidation_after_clean_rounds_is_the_final_student_and_resumes(tmp
         dagger(first, TEACHER, [str(demos)], out, replace(config, consolidate=replace(noisy, epochs=3)), progress=False)
     # Without a consolidation the run's final student is its last round's.
     assert clean.final_student(out) == round_dir / "train" / "latest.pt"
+
+
+def test_a_killed_labelling_continues_after_its_last_cell_to_the_same_labels(tmp_path, tiny_dagger, monkeypatch):
+    """Interrupted in its second cell, a round's labelling keeps the first in its partial file; run
+    again it records only the second, to the labels of an uninterrupted run; a partial file it cannot
+    read is started again, and no partial file is left behind."""
+    from dataclasses import replace
+
+    from biro_model.data import recorder
+    from biro_model.data.io import partial_paths
+
+    demos = synthetic_dataset(tmp_path / "demos.h5", 3000, "rl", 0, episode_steps=300)
+    student = tmp_path / "student"
+    train(demos, student, TrainConfig(epochs=1, batch_size=500, save_every=1), model_cfg=SMALL_CONTRACT, progress=False)
+    first, config = str(student / "latest.pt"), replace(tiny_dagger, speeds=(0.3, 1.0))
+    dagger(first, TEACHER, [str(demos)], tmp_path / "whole", config, progress=False)
+    whole = _read(tmp_path / "whole" / "rounds" / "1" / "labels.h5")[:2]
+
+    cell_job, calls = recorder._record_cell_job, []
+
+    def interrupted_in_the_second_cell(job):
+        calls.append(job[3])  # the cell's speed
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return cell_job(job)
+
+    monkeypatch.setattr(recorder, "_record_cell_job", interrupted_in_the_second_cell)
+    out = tmp_path / "killed"
+    with pytest.raises(KeyboardInterrupt):
+        dagger(first, TEACHER, [str(demos)], out, config, progress=False)
+    labels = out / "rounds" / "1" / "labels.h5"
+    (kept,) = partial_paths(labels)
+    with DatasetReader(kept, allow_incomplete=True) as reader:
+        assert [c["speed"] for c in reader.metadata["record_cells"]] == [0.3]
+    calls.clear()
+    monkeypatch.setattr(recorder, "_record_cell_job", lambda job: calls.append(job[3]) or cell_job(job))
+    dagger(first, TEACHER, [str(demos)], out, config, progress=False)
+    assert calls == [1.0] and not partial_paths(labels)  # only the unfinished cell walked again
+    for a, b in zip(whole, _read(labels)[:2], strict=True):
+        np.testing.assert_array_equal(a, b)
+
+    # A partial file cut short (killed in the middle of a write) is started again, with a line saying so.
+    out = tmp_path / "cut"
+    (out / "rounds" / "1").mkdir(parents=True)
+    (out / "rounds" / "1" / ".labels.h5.x.partial").write_bytes(b"not an HDF5 file")
+    lines: list[str] = []
+    calls.clear()
+    dagger(first, TEACHER, [str(demos)], out, config, progress=False, log=lines.append)
+    assert calls == [0.3, 1.0] and any("labelling from the first cell" in line for line in lines)
+    assert not partial_paths(out / "rounds" / "1" / "labels.h5")
+    for a, b in zip(whole, _read(out / "rounds" / "1" / "labels.h5")[:2], strict=True):
+        np.testing.assert_array_equal(a, b)

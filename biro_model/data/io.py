@@ -60,8 +60,23 @@ class DatasetError(ConfigError):
 
 
 def partial_paths(path: Path) -> list[Path]:
-    """The partial files writers of ``path`` left (a killed job's)."""
-    return sorted(path.parent.glob(f".{path.name}.*.partial"))
+    """The partial files writers of ``path`` left (a killed job's), the most recently written last."""
+    found = []
+    for partial in path.parent.glob(f".{path.name}.*.partial"):
+        try:
+            found.append((partial.stat().st_mtime_ns, partial.name, partial))
+        except FileNotFoundError:  # its writer finished meanwhile
+            continue
+    return [partial for *_, partial in sorted(found)]
+
+
+def discard_partials(path: Path) -> int:
+    """Remove the partial files killed writers of ``path`` left; -> how many. For a job that owns
+    ``path``'s folder (a DAgger round) and starts ``path`` again from nothing."""
+    partials = partial_paths(path)
+    for partial in partials:
+        partial.unlink(missing_ok=True)
+    return len(partials)
 
 
 class DatasetWriter:
