@@ -94,7 +94,9 @@ NET_ARGS = $(if $(strip $(NET)), --net $(strip $(NET)))
 # Train one model and ship it with the exact command in its manifest: $(1) name, $(2) data options,
 # $(3) ship options. `ship` first runs the start-up check (10 robots x 3 s on flat at 0.3 and 1 m/s)
 # and refuses a policy that falls; the BC baseline is shipped with its falls recorded, as a baseline.
-train_and_ship = $(BIN)/birodiff train $(2) $(TRAIN) --out $(RUNS)/$(1) --overwrite && \
+# `train --continue --overwrite`: a training killed on the way goes on from its last save (to the
+# same weights), a finished one of the same recipe is kept, one of another recipe is trained again.
+train_and_ship = $(BIN)/birodiff train $(2) $(TRAIN) --out $(RUNS)/$(1) --continue --overwrite && \
   $(BIN)/birodiff ship --run $(RUNS)/$(1) --out checkpoints/$(1) --overwrite $(3) \
     --command-line "make checkpoints (birodiff train $(2) $(TRAIN) --out $(RUNS)/$(1))"
 checkpoints: $(DEMOS) | $(STAMP)

@@ -260,12 +260,10 @@ def _label(rnd: _Round, teacher: str, config: DaggerConfig, walk: WalkConfig, pr
 
 def fine_tune(data: str | Path, folder: Path, train_cfg: TrainConfig, init: str, kind: str, progress: bool) -> dict:
     """``init``'s weights, EMA and normaliser trained on ``data`` into ``folder``: a round's fine-tune,
-    a consolidation; a killed training resumes from the folder's ``latest.pt``."""
-    from diffusion.train import train
+    a consolidation; a killed training continues from the folder's ``latest.pt``."""
+    from diffusion.train import continue_training
 
-    latest = folder / "latest.pt"
-    resume = str(latest) if latest.exists() else None
-    return train(data, folder, train_cfg, kind=kind, resume=resume, init=None if resume else init, progress=progress)
+    return continue_training(data, folder, train_cfg, kind=kind, init=init, progress=progress)
 
 
 def _fine_tune(rnd: _Round, config: DaggerConfig, progress: bool) -> dict:

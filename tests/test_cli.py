@@ -403,3 +403,53 @@ def test_train_net_sets_a_new_runs_sizes_and_a_continued_run_keeps_them(tmp_path
         err = capsys.readouterr().err
         assert text in err and err.count("\n") == 1, err
         assert not (tmp_path / "ft").exists()
+
+
+def test_train_continue_goes_on_after_a_kill_keeps_a_finished_run_and_names_another(tmp_path, capsys, monkeypatch):
+    """Killed in its third epoch, `train --continue` goes on from the last save to the weights of an
+    uninterrupted run; run again it keeps the finished run untouched; other settings are refused in
+    one line naming them, or trained again over with --overwrite."""
+    import json
+
+    import torch
+
+    from biro_model.data.synthetic import synthetic_dataset
+    from diffusion import checkpoint
+    from diffusion import train as training
+
+    data = synthetic_dataset(tmp_path / "d.h5", 3000, "rl", 0, episode_steps=300)
+    recipe = ["train", "--data", str(data), "--epochs", "3", "--batch", "500", "--save-every", "1", "--continue"]
+    whole, killed = tmp_path / "whole", tmp_path / "killed"
+    assert main([*recipe, "--out", str(whole), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["continued"] == "started"
+    epoch = training._train_epoch
+
+    def killed_in_the_third_epoch(run, objective, train_set, cfg, k, data):
+        if k == 2:
+            raise KeyboardInterrupt
+        return epoch(run, objective, train_set, cfg, k, data)
+
+    monkeypatch.setattr(training, "_train_epoch", killed_in_the_third_epoch)
+    assert main([*recipe, "--out", str(killed)]) == 130
+    assert "--continue" in capsys.readouterr().err and checkpoint.load(killed / "latest.pt")[3]["epoch"] == 2
+    monkeypatch.undo()
+    assert main([*recipe, "--out", str(killed), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["continued"] == "from epoch 2"
+    a, b = (checkpoint.load(run / "latest.pt")[1].state_dict() for run in (whole, killed))
+    for name in a:
+        torch.testing.assert_close(a[name], b[name], rtol=0, atol=0)
+    stamp = (killed / "latest.pt").stat().st_mtime_ns
+    assert main([*recipe, "--out", str(killed), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["continued"] == "finished"
+    assert (killed / "latest.pt").stat().st_mtime_ns == stamp  # nothing trained or written
+    assert main([*recipe, "--lr", "5e-4", "--out", str(killed)]) == 2
+    err = capsys.readouterr().err
+    assert "other settings (lr 0.001)" in err and "--overwrite" in err and err.count("\n") == 1, err
+    assert (killed / "latest.pt").stat().st_mtime_ns == stamp
+    assert main([*recipe, "--lr", "5e-4", "--out", str(killed), "--overwrite", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["continued"] == "started"
+    assert checkpoint.load(killed / "latest.pt")[3]["train_config"]["lr"] == 5e-4
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("not a run")
+    assert main([*recipe, "--out", str(tmp_path / "other")]) == 2
+    assert "holds no run" in capsys.readouterr().err

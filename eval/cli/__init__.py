@@ -25,7 +25,7 @@ from eval.cli import bench, data, evaluation, interop, model, teachers, training
 GROUPS = (model, data, teachers, training, evaluation, interop, bench)
 # What an interrupted job kept, and how it goes on (every job writes its artefacts atomically).
 RESUME = {
-    "train": "checkpoints up to the last save are kept: continue with --resume OUT/latest.pt",
+    "train": "checkpoints up to the last save are kept: the same command with --continue goes on from there",
     "rl-train": "checkpoints up to the last save are kept: continue with --resume OUT/latest.pt",
     "dagger": "finished stages are kept: the same command continues after them",
     "rl-demos": "finished cells are kept in OUT's partial file: the same command with --resume continues",

@@ -43,29 +43,15 @@ def _train(args) -> int:
     check_precision(args.precision, resolve_device(args.device))  # before any work
     if args.seeds:
         return _train_seeds(args, config)
+    if args.continue_run:
+        return _continue(args, config)
     if not args.resume:
         fresh_output(args.out, args.overwrite, "--resume OUT/latest.pt to continue, or --overwrite")
     if args.resume and args.init:
         raise ConfigError("train: --resume continues a run, --init starts a new one from weights; give one")
     if args.other_data and not args.resume:
         raise ConfigError("train: --other-data only applies with --resume")
-    # A new run: the network asked for. A continued or fine-tuned run keeps its checkpoint's, sizes
-    # and chunks: --net is refused with it, and chunk flags given must agree with the checkpoint's.
-    base = args.resume or args.init
-    if base and args.net:
-        raise ConfigError(f"train: --net sets a new network; {base} keeps its own (drop --net)")
-    if not base:
-        model_cfg = network_config(args)
-    elif (args.horizon, args.execute) != (1, 1):
-        from dataclasses import replace
-
-        from diffusion import checkpoint
-
-        model_cfg = replace(
-            checkpoint.config_of(checkpoint.read_payload(base)), horizon=args.horizon, execute=args.execute
-        )
-    else:
-        model_cfg = None
+    model_cfg = _asked_network(args, args.resume or args.init)
     summary = train(
         args.data,
         args.out,
@@ -82,12 +68,54 @@ def _train(args) -> int:
     return 0
 
 
+def _asked_network(args, base: str | None):
+    """A new run: the network asked for. A continued or fine-tuned run (from ``base``) keeps its
+    checkpoint's sizes and chunks (None): --net is refused with it, and chunk flags given must
+    agree with the checkpoint's."""
+    if base and args.net:
+        raise ConfigError(f"train: --net sets a new network; {base} keeps its own (drop --net)")
+    if not base:
+        return network_config(args)
+    if (args.horizon, args.execute) != (1, 1):
+        from dataclasses import replace
+
+        from diffusion import checkpoint
+
+        return replace(checkpoint.config_of(checkpoint.read_payload(base)), horizon=args.horizon, execute=args.execute)
+    return None
+
+
+def _continue(args, config) -> int:
+    """train --continue: OUT's run of these settings continued, kept when finished, or started."""
+    from diffusion.train import continue_training
+
+    if args.resume or args.other_data:
+        raise ConfigError("train --continue: finds OUT's run itself; drop --resume / --other-data")
+    model_cfg = _asked_network(args, args.init)
+    summary = continue_training(
+        args.data,
+        args.out,
+        config,
+        kind=args.kind,
+        model_cfg=model_cfg,
+        init=args.init,
+        progress=not args.json,
+        tensorboard=args.tensorboard,
+        replace_other=args.overwrite,
+    )
+    print(json_text(summary, indent=2) if args.json else f"done ({summary['continued']}): {summary}")
+    return 0
+
+
 def _train_seeds(args, config) -> int:
     """train --seeds: the same recipe under each seed, into OUT/seed_<s>/ (a done seed is kept)."""
     from eval.seed_study import parse_seeds, train_seeds
 
-    if args.resume or args.init or args.tensorboard:
-        raise ConfigError("train --seeds: trains new runs; --resume, --init and --tensorboard apply to one run")
+    if args.resume or args.init or args.tensorboard or args.continue_run:
+        raise ConfigError(
+            "train --seeds: trains new runs (a done seed is kept); --resume, --continue, --init and --tensorboard "
+            "apply to one run"
+        )
     seeds = parse_seeds(args.seeds)
     model = network_config(args)
     summaries = train_seeds(args.data, args.out, seeds, config, args.kind, model, backend_of(args), not args.json)
@@ -315,6 +343,13 @@ def _register_train(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", required=True, help="run folder (latest.pt, best.pt, curve.csv/png)")
     p.add_argument("--resume", help="continue this run's checkpoint (OUT/latest.pt)")
+    p.add_argument(
+        "--continue",
+        dest="continue_run",
+        action="store_true",
+        help="continue OUT's run of these settings where it stopped (a finished one is kept), or start it; "
+        "with --overwrite, a run of other settings in OUT is trained again from the start",
+    )
     p.add_argument(
         "--other-data",
         action="store_true",
