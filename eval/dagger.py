@@ -48,25 +48,23 @@ round follows it).
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
-from functools import partial
 from pathlib import Path
 
 from biro_model.atomic import write_json
-from biro_model.controller import Controller
-from biro_model.data.io import DatasetError, DatasetReader, discard_partials, partial_paths
-from biro_model.data.recorder import Mixing, RecordConfig, record_demos
+from biro_model.data.io import DatasetReader, discard_partials
+from biro_model.data.recorder import RecordConfig
 from biro_model.errors import ConfigError
 from biro_model.log import log_line
 from biro_model.perturbations import parse_perturbations
-from biro_model.provenance import code_revision, file_fingerprint
+from biro_model.provenance import file_fingerprint
 from biro_model.shipped import portable_path
 from biro_model.walk_batch import WalkConfig
 from diffusion import checkpoint
 from diffusion.config import TrainConfig
-from eval.controllers import by_value, parse_controller, resolve
+from eval.controllers import parse_controller
 from eval.dagger_run import DaggerRun
+from eval.relabel import record_labels, relabelling
 from eval.robustness import PERTURBATIONS
 
 
@@ -161,36 +159,6 @@ class DaggerConfig:
         return RoundEnv(self.push.speeds, self.push.steps_per_cell, self.push.perturb, push=True)
 
 
-def _sized(make: Callable[[], Controller], n: int, rate) -> Controller:
-    """The recorder's factory signature (robots, rate) over a registry factory, which needs neither."""
-    return make()
-
-
-def relabelling(
-    teacher: str, actor: str, beta: float, seed: int, carry_files: bool = False, **about
-) -> tuple[Mixing, dict]:
-    """A recording where the controller ``actor`` (a spec) walks and the RL teacher checkpoint
-    ``teacher`` labels every state it visits from the clean observation, the teacher executing its
-    own action with probability ``beta``: -> (the recorder's mixing, the dataset's source, kind
-    ``rl_dagger``, with the labeller, the actor and ``about`` in it). A DAgger round's labels, and
-    ``rl-demos --actor``'s. ``carry_files``: the actor's factory carries its checkpoint (Ray)."""
-    _, kind, path, options = resolve(actor)
-    source = {
-        "kind": "rl_dagger",
-        "labeller": {"kind": "rl", "checkpoint": portable_path(teacher)},
-        "actor": {
-            "kind": kind.checkpoint_kind or actor,
-            "checkpoint": portable_path(path) if path else None,
-            "beta": beta,
-            **({"options": options} if options else {}),
-            **about,
-        },
-        "code": code_revision(),
-    }
-    make = parse_controller(actor, seed)[1]
-    return Mixing(partial(_sized, by_value(make) if carry_files else make), beta), source
-
-
 @dataclass(frozen=True)
 class _Round:
     """One round's inputs: its number, teacher share, folder, the student it starts from, its walk."""
@@ -230,38 +198,14 @@ def _label(rnd: _Round, teacher: str, config: DaggerConfig, walk: WalkConfig, pr
         round=rnd.number,
         push_round=rnd.env.push,
     )
-    out = rnd.folder / "labels.h5"
-
-    def labelling(resume: bool) -> dict:
-        return record_demos(
-            partial(_sized, parse_controller(f"rl:{teacher}")[1]),
-            record,
-            out,
-            source,
-            overwrite=True,
-            progress=progress,
-            walk=walk,
-            mixing=mixing,
-            resume=resume,
-        )
-
-    if partial_paths(out):
-        try:
-            report = labelling(resume=True)
-        except DatasetError as error:  # unreadable (killed mid-write) or of other settings
-            log(f"round {rnd.number}: {error}; labelling from the first cell")
-            discard_partials(out)
-            report = labelling(resume=False)
-    else:
-        report = labelling(resume=False)
-    discard_partials(out)  # older ones a resumed labelling did not continue
+    report = record_labels(teacher, record, rnd.folder / "labels.h5", source, mixing, walk, progress, log)
     return {"steps": report["steps"], "fallen_episodes": sum(c["fallen_episodes"] for c in report["cells"])}
 
 
 def fine_tune(data: str | Path, folder: Path, train_cfg: TrainConfig, init: str, kind: str, progress: bool) -> dict:
     """``init``'s weights, EMA and normaliser trained on ``data`` into ``folder``: a round's fine-tune,
     a consolidation; a killed training continues from the folder's ``latest.pt``."""
-    from diffusion.train import continue_training
+    from diffusion.continuation import continue_training
 
     return continue_training(data, folder, train_cfg, kind=kind, init=init, progress=progress)
 

@@ -272,10 +272,10 @@ def test_an_interrupted_training_resumes_to_the_uninterrupted_weights(tmp_path):
     _, err = proc.communicate(timeout=60)
     lines = [line for line in err.splitlines() if "train diffusion" not in line and line.strip()]
     ended = proc.returncode == -signal.SIGINT
-    assert ended and len(lines) == 1 and "--resume OUT/latest.pt" in lines[0], (proc.returncode, err)
+    assert ended and len(lines) == 1 and "the same command with --continue" in lines[0], (proc.returncode, err)
     kept = json.loads(torch.load(cut / "latest.pt", weights_only=True)["info_json"])
     assert 1 <= kept["epoch"] < 40 and "Traceback" not in err, (kept["epoch"], err)  # stopped part-way, last save whole
-    subprocess.run([*argv, "--out", str(cut), "--resume", str(cut / "latest.pt"), "--json"], check=True)
+    subprocess.run([*argv, "--out", str(cut), "--continue", "--json"], check=True)  # as the line says
     a = torch.load(tmp_path / "whole" / "latest.pt", weights_only=True)
     b = torch.load(cut / "latest.pt", weights_only=True)
     for part in ("model", "ema"):

@@ -107,7 +107,7 @@ def _rl_demos(args) -> int:
     record, mixing = _record_config(args), None
     source = {"kind": "rl", "checkpoint": portable_path(checkpoint), "code": code_revision()}
     if args.actor is not None:
-        from eval.dagger import relabelling
+        from eval.relabel import relabelling
 
         # Another controller walks, the teacher labels: a DAgger round's data, episodes to the fall.
         share = 0.0 if args.teacher_share is None else args.teacher_share

@@ -87,7 +87,7 @@ def _asked_network(args, base: str | None):
 
 def _continue(args, config) -> int:
     """train --continue: OUT's run of these settings continued, kept when finished, or started."""
-    from diffusion.train import continue_training
+    from diffusion.continuation import continue_training
 
     if args.resume or args.other_data:
         raise ConfigError("train --continue: finds OUT's run itself; drop --resume / --other-data")
