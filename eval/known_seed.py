@@ -28,9 +28,11 @@ class KnownSeed:
 
 
 def parse_known(text: str) -> KnownSeed:
-    """``SEED:RESULTS.json:student=NAME,dagger=NAME,delay=NAME`` -> KnownSeed."""
+    """``SEED:RESULTS.json:student=NAME,dagger=NAME,delay=NAME`` -> KnownSeed. A name is a controller
+    label of the results, which may hold colons and options (``diffusion:runs/x/best.pt?steps=10``)."""
     head, _, rest = text.partition(":")
-    path, _, pairs = rest.rpartition(":")
+    path, found, pairs = rest.partition(":student=")
+    pairs = f"student={pairs}" if found else ""
     names = dict(pair.split("=", 1) for pair in pairs.split(",") if "=" in pair)
     if not head.strip().lstrip("-").isdigit() or not path or not names or len(names) != len(pairs.split(",")):
         raise ConfigError(f"--known {text!r}: expected SEED:RESULTS.json:student=NAME[,dagger=NAME[,delay=NAME]]")

@@ -72,6 +72,8 @@ def test_a_known_seed_is_read_under_the_studys_protocol_or_refused(tmp_path):
     path = _results_file(tmp_path / "table.json", config, [*cells, _cell("rl", "flat", 1.0, 60.0)], sweeps)
     known = parse_known(f"0:{path}:student=shipped,dagger=shipped_dagger")
     assert known == KnownSeed(0, path, {"student": "shipped", "dagger": "shipped_dagger"})
+    labels = {"student": "diffusion:runs/a/best.pt", "dagger": "diffusion:runs/b/latest.pt?sampler=ddim&steps=10"}
+    assert parse_known(f"1:{path}:student={labels['student']},dagger={labels['dagger']}").names == labels
     read = known_results(known, ("student", "dagger"), config, ("slope:deg=12..24:2",))
     assert read["names"] == {"student": "shipped (seed 0)", "dagger": "shipped_dagger (seed 0)"}
     assert sorted({c["controller"] for c in read["cells"]}) == ["shipped (seed 0)", "shipped_dagger (seed 0)"]
