@@ -12,7 +12,7 @@ from pathlib import Path
 from biro_model.errors import ConfigError
 from diffusion import checkpoint
 from diffusion.config import ARCHITECTURE, DiffusionConfig, TrainConfig
-from diffusion.train import arrays_digest, train
+from diffusion.train import arrays_digest, run_summary, train
 
 
 def continue_training(
@@ -40,16 +40,7 @@ def continue_training(
         done_kind, _, _, info, payload = checkpoint.load(latest, use_ema=False)
         differ = _other_run(done_kind, info, checkpoint.config_of(payload), data, kind, model_cfg, cfg)
         if not differ and info["epoch"] >= cfg.epochs:  # finished: nothing to do
-            rows = info["curve"]
-            return {
-                "out_dir": str(out),
-                "epochs": cfg.epochs,
-                "wall_s": rows[-1]["wall_s"] if rows else 0.0,
-                "final_train_mse": rows[-1]["train_mse"] if rows else None,
-                "final_val_mse": rows[-1]["val_mse"] if rows else None,
-                "best_val_mse": info["best_val"],
-                "continued": "finished",
-            }
+            return {**run_summary(out, cfg.epochs, info["curve"], info["best_val"]), "continued": "finished"}
         if not differ:
             summary = train(data, out, cfg, kind, resume=str(latest), progress=progress, tensorboard=tensorboard)
             return {**summary, "continued": f"from epoch {info['epoch']}"}

@@ -352,14 +352,18 @@ def train(
         board.close()
     train_set.close()
     val_set.close()
-    rows = run.rows
+    return run_summary(out, cfg.epochs, run.rows, run.best)
+
+
+def run_summary(out: Path, epochs: int, rows: list[dict], best: float) -> dict:
+    """What a training returns (and ``train --json`` prints): its folder, length and losses."""
     return {
         "out_dir": str(out),
-        "epochs": cfg.epochs,
+        "epochs": epochs,
         "wall_s": rows[-1]["wall_s"] if rows else 0.0,
         "final_train_mse": rows[-1]["train_mse"] if rows else None,
         "final_val_mse": rows[-1]["val_mse"] if rows else None,
-        "best_val_mse": run.best,
+        "best_val_mse": best,
     }
 
 
