@@ -70,13 +70,11 @@ def partial_paths(path: Path) -> list[Path]:
     return [partial for *_, partial in sorted(found)]
 
 
-def discard_partials(path: Path) -> int:
-    """Remove the partial files killed writers of ``path`` left; -> how many. For a job that owns
-    ``path``'s folder (a DAgger round) and starts ``path`` again from nothing."""
-    partials = partial_paths(path)
-    for partial in partials:
+def discard_partials(path: Path) -> None:
+    """Remove the partial files killed writers of ``path`` left. For a job that owns ``path``'s
+    folder (a DAgger round) and starts ``path`` again from nothing."""
+    for partial in partial_paths(path):
         partial.unlink(missing_ok=True)
-    return len(partials)
 
 
 class DatasetWriter:
