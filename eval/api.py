@@ -53,7 +53,7 @@ class Policy:
 
 
 def load_controller(name_or_path: str | Path, seed: int = 0, clip: bool = True) -> Policy:
-    """A shipped name (diffusion, diffusion_rl, diffusion_mpc, diffusion_dagger[_push|_delay], bc, rl, mpc,
+    """A shipped name (diffusion, diffusion_rl, diffusion_mpc, diffusion_dagger, bc, rl, mpc,
     stand), a checkpoint or MPC config path, or a ``NAME:PATH?options`` spec -> a Policy. ``seed`` seeds a diffusion
     policy's sampling noise."""
     spec = str(name_or_path)

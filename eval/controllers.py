@@ -60,6 +60,13 @@ class ControllerKind:
 
 REGISTRY: dict[str, ControllerKind] = {}
 
+# Names once shipped, and what replaced them.
+_WIDE_RECIPE = (
+    "no longer shipped: diffusion_dagger is the one DAgger student now, after five rounds and a noisy "
+    "consolidation (docs/2026-12-24-wide-recipe-shipped.md)"
+)
+RETIRED: dict[str, str] = {"diffusion_dagger_push": _WIDE_RECIPE, "diffusion_dagger_delay": _WIDE_RECIPE}
+
 
 def register(name: str, kind: ControllerKind) -> None:
     """Add a controller kind under ``name`` (a later registration of the same name replaces it)."""
@@ -92,6 +99,8 @@ def resolve(spec: str) -> tuple[str, ControllerKind, str | None, dict[str, str]]
     """``spec`` -> (name, kind, checkpoint path or None, options), every part checked."""
     head, _, query = spec.partition("?")
     name, _, path = head.partition(":")
+    if name in RETIRED:
+        raise ConfigError(f"controller {spec!r}: {RETIRED[name]}")
     if name not in REGISTRY:
         choices = ", ".join(sorted(REGISTRY))
         raise ConfigError(f"controller {spec!r}: expected one of {choices} (with :PATH and ?options)")
@@ -253,12 +262,10 @@ for _name, _default, _text in (
     ("diffusion", "diffusion_merged", "the student trained on both teachers' demos"),
     ("diffusion_rl", "diffusion_rl", "the student trained on RL demos only"),
     ("diffusion_mpc", "diffusion_mpc", "the student trained on MPC demos only"),
-    ("diffusion_dagger", "diffusion_dagger", "the merged-data student after DAgger under every perturbation"),
-    ("diffusion_dagger_push", "diffusion_dagger_push", "diffusion_dagger after two more DAgger rounds under pushes"),
     (
-        "diffusion_dagger_delay",
-        "diffusion_dagger_delay",
-        "diffusion_dagger_push after two DAgger rounds of delayed starts (delay, then every perturbation)",
+        "diffusion_dagger",
+        "diffusion_dagger",
+        "the merged-data student after DAgger (five rounds, then a noisy consolidation; make dagger)",
     ),
 ):
     register(_name, ControllerKind(_build_diffusion, "diffusion", _default, DIFFUSION_OPTIONS, _text, _check_diffusion))

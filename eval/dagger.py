@@ -23,20 +23,24 @@ student visited is exactly what it would do there. The MPC teacher cannot: its a
 its own gait state (stance foot, phase, planned step) built up over the episode it walked, which
 a state visited by another controller does not carry.
 
+The defaults are the shipped recipe (``make dagger``, ``diffusion_dagger``;
+docs/2026-12-24-wide-recipe-shipped.md): three rounds under every perturbation of the env at once,
+two push rounds, each fine-tuned on clean observations, then the consolidation.
+
 Push rounds (``DaggerConfig.push``) follow the ``rounds``: numbered on after them, each walks the
 training terrains at 0.3 m/s only, pushed every 2 s with the env's observation noise, where the
-recipe's student still falls and its teacher does not (docs/2026-12-18-push-recovery.md); the
+recipe's student still fell and its teacher did not (docs/2026-12-18-push-recovery.md); the
 teacher share continues the same decay, and everything else (labels, aggregate, fine-tune, report)
 is a round like the others.
 
 A consolidation (``DaggerConfig.consolidate``, ``--consolidate EPOCHS``) follows the last round: its
 student trained on with the last aggregate under its own settings, into ``rounds/<last>/consolidate/``
 (with the start-up check and the short table of the recipe's cells, ``report.json``), and the run's
-final student is that one. With clean fine-tunes in the rounds (``--obs-noise 0``) and noisy
-observations only here, a wider student walked rough ground at 1 m/s about as often as its teacher
-(54-55 of 80 against 56; noisy rounds 43) with the noisy rounds' robustness to observation noise
-(docs/2026-12-21-wider-latent-student.md). A run grown by a round consolidates again
-from its new last round.
+final student is that one. With clean fine-tunes in the rounds and noisy observations only here, a
+wider student walked rough ground at 1 m/s about as often as its teacher (48-55 of 80 over three
+seeds against 56; the earlier recipe of noisy rounds and a delay stage 43) with the noisy rounds' robustness to
+observation noise (docs/2026-12-21-wider-latent-student.md). A run grown by a round consolidates
+again from its new last round.
 
 Every artefact is written atomically; ``dagger.json`` lists the finished stages, and a run
 started again with the same ``--out`` and options continues after the last finished one (a
@@ -78,7 +82,7 @@ class PushRounds:
     episodes on unseen terrain (docs/2026-12-18-push-recovery.md).
     """
 
-    rounds: int = 0  # `make dagger` walks 2 (diffusion_dagger_push)
+    rounds: int = 2  # after the recipe's three (diffusion_dagger's five)
     perturb: str = "obs_noise=1,push=0.5,push_every=2"
     speeds: tuple[float, ...] = (0.3,)
     steps_per_cell: int = 20_000  # labelled steps per cell and round
@@ -114,9 +118,9 @@ class DaggerConfig:
     num_envs: int = 16
     # The rounds' env: every perturbation of the robustness table at once ("" for none).
     perturb: str = PERTURBATIONS["all"]
-    # Fine-tuning on each aggregate, with noisy observations and clean labels (the env's scale).
+    # Fine-tuning on each aggregate, on clean observations (noise comes with the consolidation).
     train: TrainConfig = field(
-        default_factory=lambda: TrainConfig(epochs=30, lr=3e-4, lr_warmup_steps=10, obs_noise=1.0)
+        default_factory=lambda: TrainConfig(epochs=30, lr=3e-4, lr_warmup_steps=10, obs_noise=0.0)
     )
     report_episodes: int = 3
     report_duration: float = 20.0
@@ -125,9 +129,10 @@ class DaggerConfig:
     # The controller options the student acts with in the rounds and reports ("": the defaults),
     # e.g. "sampler=ddim&steps=10&eta=1"; a spec's options as `eval --controller` takes them.
     student_options: str = ""
-    # After the last round: its student trained on with the last aggregate (None: no consolidation),
-    # e.g. TrainConfig(epochs=30, lr=3e-4, obs_noise=1.0) after clean rounds; seeded with ``seed``.
-    consolidate: TrainConfig | None = None
+    # After the last round: its student trained on with the last aggregate, with noisy observations
+    # (half the env's scale) and clean labels, as `birodiff train --init ... --seed SEED` (None: no
+    # consolidation, the last round's student is the final one).
+    consolidate: TrainConfig | None = field(default_factory=lambda: TrainConfig(epochs=30, lr=3e-4, obs_noise=0.5))
 
     def __post_init__(self) -> None:
         if self.rounds < 1:

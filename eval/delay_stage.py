@@ -1,4 +1,5 @@
-"""The stage after the DAgger recipe's rounds that gives ``diffusion_dagger_delay``.
+"""The delay stage: the recipe that gave ``diffusion_dagger_delay`` (shipped 2026-12-20 to 2026-12-24)
+after the DAgger rounds of ``first_rounds``.
 
 1. A second ``birodiff dagger`` run from the first run's last student and aggregate: short episodes
    (3 s) from rest at both speeds, the student alone acting (beta 0), so that its rounds hold some
@@ -9,9 +10,9 @@
    with noisy observations and clean labels (``birodiff train --init``). A DAgger round's 30 epochs
    end with the learning rate decayed to zero while the validation loss still falls.
 
-`make dagger` runs these as two commands (``DAGGER_DELAY_CMD`` and ``CONSOLIDATE_CMD``); a test holds
-them equal to ``DelayStage()``. ``birodiff seed-study --dagger --delay-stage`` runs it per seed.
-Measured in docs/2026-12-20-dagger-delay-shipped.md.
+``birodiff seed-study --dagger --delay-stage`` runs it per seed after ``first_rounds``. Measured in
+docs/2026-12-20-dagger-delay-shipped.md; the shipped recipe since is ``birodiff dagger``'s defaults
+(docs/2026-12-24-wide-recipe-shipped.md).
 """
 
 from __future__ import annotations
@@ -29,9 +30,18 @@ from eval.dagger import DaggerConfig, PushRounds, dagger, fine_tune
 EVERY_PERTURBATION_FAST = "obs_noise=1,push=0.5,push_every=1.5,delay=1:2,mass=-0.123:0.123,friction=0.4:1.5"
 
 
+def first_rounds() -> DaggerConfig:
+    """The DAgger run the stage starts from: three rounds under every perturbation and two push
+    rounds, each fine-tuned with noisy observations (the env's scale), no consolidation (the
+    recipe of ``birodiff dagger`` before 2026-12-24)."""
+    noisy = replace(DaggerConfig().train, obs_noise=1.0)
+    return DaggerConfig(train=noisy, consolidate=None)
+
+
 def _delayed_starts() -> DaggerConfig:
-    # Each round's fine-tune is `birodiff dagger`'s (30 epochs, lr 3e-4, observation noise 1).
-    return DaggerConfig(
+    # Each round's fine-tune is first_rounds' (30 epochs, lr 3e-4, observation noise 1).
+    return replace(
+        first_rounds(),
         rounds=1,
         beta0=0.0,
         perturb="delay=2",

@@ -12,7 +12,7 @@ trained again: the same command continues a killed study. With DAgger (the robus
 then goes through ``birodiff dagger`` with the same seed into ``OUT/seed_<s>/dagger/`` (resumed like
 any DAgger run; with ``--workers`` > 1 the seeds' rounds run side by side in local processes,
 ``eval/seed_stages.py``), and both stages are evaluated: the student before and after its rounds. With the
-delay stage (``eval/delay_stage.py``, ``diffusion_dagger_delay``'s) each seed's DAgger run then
+delay stage (``eval/delay_stage.py``, the retired ``diffusion_dagger_delay``'s recipe) each seed's DAgger run then
 goes on into ``OUT/seed_<s>/delay/``, a third stage evaluated beside the other two. The
 evaluation runs every stage's checkpoint on the backend as ``birodiff eval`` would, each after the
 start-up check, and keeps each stage's results beside its checkpoint, so a study run again or grown

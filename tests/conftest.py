@@ -7,7 +7,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 @pytest.fixture
 def tiny_dagger():
-    """One DAgger round of seconds: flat ground at 1 m/s, two robots, a one-epoch fine-tune, no push round."""
+    """One DAgger round of seconds: flat ground at 1 m/s, two robots, a one-epoch fine-tune, no push round,
+    no consolidation."""
     from diffusion.config import TrainConfig
     from eval.dagger import DaggerConfig, PushRounds
 
@@ -23,4 +24,5 @@ def tiny_dagger():
         report_episodes=1,
         report_duration=0.5,
         push=PushRounds(rounds=0),
+        consolidate=None,
     )

@@ -191,6 +191,7 @@ def test_every_cli_default_is_its_config_dataclass_default():
             "seed": dg.seed,
             "push_rounds": dg.push.rounds,
             "push_steps": dg.push.steps_per_cell,
+            "obs_noise": dg.train.obs_noise,
         },
         ("eval", "--controller", "rl", "--out", "o"): {
             "episodes": EvalConfig().episodes,
@@ -266,9 +267,9 @@ MISTAKES = {
     "tune_population_2": (["mpc-tune", "--population", "2"], "--population"),
     "rl_train_randomisation_unknown": (["rl-train", "--randomisation", "pushes=1"], "unknown key 'pushes'"),
     "rl_train_randomisation_bad": (["rl-train", "--randomisation", "push_every=0"], "push_every > 0"),
-    "dagger_consolidate_noise_alone": (
-        ["dagger", "--demos", "D", "--consolidate-noise", "0.5"],
-        "give --consolidate EPOCHS",
+    "dagger_consolidate_noise_without_one": (
+        ["dagger", "--demos", "D", "--consolidate", "0", "--consolidate-noise", "0.5"],
+        "--consolidate 0 has none",
     ),
     "dagger_consolidate_negative": (["dagger", "--demos", "D", "--consolidate", "-1"], "expected both >= 0"),
     "study_consolidate_without_dagger": (["seed-study", "--data", "D", "--consolidate", "30"], "only with --dagger"),
@@ -277,6 +278,37 @@ MISTAKES = {
         "drop --consolidate or --delay-stage",
     ),
 }
+
+
+def test_dagger_and_the_seed_study_follow_the_recipe_of_the_code_a_consolidation_or_none():
+    """birodiff dagger's and seed-study --dagger's defaults are DaggerConfig() (clean rounds, then the
+    consolidation); --consolidate 0 drops it, --consolidate-noise changes its noise only; seed-study
+    --delay-stage starts from the noisy rounds of the retired recipe, without a consolidation."""
+    from dataclasses import replace
+
+    from eval.cli import build_parser
+    from eval.cli.dagger import dagger_config
+    from eval.cli.training import study_dagger_config
+    from eval.dagger import DaggerConfig
+    from eval.delay_stage import first_rounds
+
+    parser = build_parser()
+    recipe = DaggerConfig()
+    assert recipe.consolidate is not None and recipe.train.obs_noise == 0 and recipe.total_rounds == 5
+
+    def dagger(*extra):
+        return dagger_config(parser.parse_args(["dagger", "--demos", "d.h5", "--out", "o", *extra]))
+
+    def study(*extra):
+        return study_dagger_config(parser.parse_args(["seed-study", "--data", "d.h5", "--out", "o", *extra]))
+
+    assert dagger() == recipe == study("--dagger")
+    assert dagger("--consolidate", "0") == replace(recipe, consolidate=None) == study("--dagger", "--consolidate", "0")
+    noisier = replace(recipe, consolidate=replace(recipe.consolidate, obs_noise=1.0))
+    assert dagger("--consolidate-noise", "1") == noisier == study("--dagger", "--consolidate-noise", "1")
+    assert study("--dagger", "--delay-stage") == first_rounds()
+    assert first_rounds().consolidate is None and first_rounds().train.obs_noise == 1
+    assert study() is None
 
 
 @pytest.mark.parametrize("case", sorted(MISTAKES))

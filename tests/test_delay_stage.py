@@ -1,15 +1,11 @@
-"""The delay stage after the DAgger recipe: `make dagger` runs the code's stage, which starts from the
-first run's last round, consolidates on its own last aggregate and resumes; the seed study runs it
-as a third stage."""
+"""The delay stage (the retired diffusion_dagger_delay's recipe): it starts from the first run's last
+round, consolidates on its own last aggregate and resumes; the seed study runs it as a third stage
+after the noisy rounds it started from."""
 
 from __future__ import annotations
 
 import json
-import shlex
-import shutil
-import subprocess
 from dataclasses import replace
-from pathlib import Path
 
 import pytest
 import torch
@@ -24,41 +20,10 @@ from eval.controllers import DEFAULTS
 from eval.dagger import PushRounds, dagger
 from eval.delay_stage import DelayStage, consolidated, first_run_outputs, run_delay_stage
 
-ROOT = Path(__file__).resolve().parents[1]
 TEACHER = str(DEFAULTS["rl"])
 TINY = DiffusionConfig(latent_hidden=16, latent_dim=8, denoiser_hidden=32, denoiser_layers=2, time_embedding=16)
 
 
-@pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
-def test_make_dagger_runs_the_delay_stage_of_the_code():
-    """The Makefile's two commands parse to DelayStage()'s settings, chained through the same folders."""
-    from eval.cli import build_parser
-    from eval.cli.dagger import dagger_config
-    from eval.cli.training import _train_config
-
-    printed = subprocess.run(
-        ["make", "-n", "dagger", "SEED=3"], cwd=ROOT, capture_output=True, text=True, check=True
-    ).stdout.replace("\\\n", " ")
-    lines = [shlex.split(line) for line in printed.splitlines() if "birodiff" in line]
-    first = next(w for w in lines if w[1] == "dagger" and "--push-rounds" in w and "--beta0" not in w)
-    second = next(w for w in lines if w[1] == "dagger" and "--beta0" in w)
-    consolidate = next(w for w in lines if w[1] == "train" and "--init" in w)
-    parser = build_parser()
-    first_args, args, train_args = (parser.parse_args(w[1:]) for w in (first, second, consolidate))
-    stage = DelayStage()
-    assert dagger_config(args) == replace(stage.dagger, seed=3)
-    assert _train_config(train_args, seed=train_args.seed, save_every=train_args.save_every) == replace(
-        stage.consolidate, seed=3
-    )
-    last_round = dagger_config(first_args).total_rounds
-    assert [args.student, *args.demos] == [str(p) for p in first_run_outputs(first_args.out, last_round)]
-    total = stage.dagger.total_rounds
-    assert [train_args.init, train_args.data] == [str(p) for p in first_run_outputs(args.out, total)]
-    shipped = next(w for w in lines if w[1] == "ship" and "checkpoints/diffusion_dagger_delay" in w)
-    assert shipped[shipped.index("--run") + 1] == str(Path(train_args.out) / "latest.pt")
-
-
-@pytest.mark.slow
 def test_the_stage_starts_from_the_first_runs_last_round_consolidates_and_resumes(tmp_path, tiny_dagger):
     demos = synthetic_dataset(tmp_path / "demos.h5", 3000, "rl", 0, episode_steps=300)
     student = tmp_path / "student"

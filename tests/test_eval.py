@@ -230,6 +230,16 @@ def test_a_registered_controller_kind_runs_through_the_cli(tmp_path, capsys):
         REGISTRY.pop("toy")
 
 
+@pytest.mark.parametrize("name", ["diffusion_dagger_push", "diffusion_dagger_delay"])
+def test_a_retired_name_says_what_replaced_it(name):
+    """Names once shipped are refused in one line that points to diffusion_dagger and the page."""
+    from eval.controllers import REGISTRY, resolve
+
+    assert name not in REGISTRY
+    with pytest.raises(ConfigError, match=r"no longer shipped: diffusion_dagger .*wide-recipe-shipped\.md"):
+        resolve(f"{name}?sampler=ddim")
+
+
 def test_every_shipped_name_resolves_to_its_checkpoint_of_the_expected_kind():
     """Each registered name with a shipped checkpoint finds it and reads the kind it expects."""
     from eval.controllers import REGISTRY, resolve
@@ -240,8 +250,6 @@ def test_every_shipped_name_resolves_to_its_checkpoint_of_the_expected_kind():
         "diffusion_rl",
         "diffusion_mpc",
         "diffusion_dagger",
-        "diffusion_dagger_push",
-        "diffusion_dagger_delay",
         "bc",
         "rl",
     } <= set(shipped)

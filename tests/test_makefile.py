@@ -9,6 +9,7 @@ import os
 import shutil
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -118,7 +119,7 @@ def test_every_command_a_make_target_runs_parses(target, tmp_path):
     if target == "chunks":  # the shell loop: one seed study per (H, k), the recipe only for DAGGER_CHUNKS
         studies = [parser.parse_args(argv) for argv in calls if argv[0] == "seed-study"]
         assert [(a.horizon, a.execute, a.dagger) for a in studies] == [(4, 2, True), (8, 4, False), (16, 8, False)]
-        assert studies[0].delay_stage and studies[0].push_rounds == 2
+        assert not studies[0].delay_stage and studies[0].push_rounds is None  # birodiff dagger's recipe
 
 
 @pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
@@ -156,12 +157,43 @@ def test_make_data_records_the_rl_teacher_asked_and_starts_the_mpc_on_its_demos_
 
 
 @pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
-@pytest.mark.parametrize("net", ["", "latent_hidden=128,latent_dim=128"])
-def test_make_checkpoints_trains_the_diffusion_students_with_the_network_asked(net, tmp_path):
+@pytest.mark.parametrize(
+    ("extra", "net"),
+    [
+        ((), "latent_hidden=128,latent_dim=128"),  # the shipped recipe: the wider latent
+        (("NET=",), ""),  # the paper's sizes
+        (("NET=latent_hidden=64",), "latent_hidden=64"),
+    ],
+)
+def test_make_checkpoints_trains_the_diffusion_students_with_the_network_asked(extra, net, tmp_path):
     parser = build_parser()
-    extra = [f"NET={net}"] if net else []
     trainings = [
         parser.parse_args(a) for a in _recorded_calls("checkpoints", tmp_path, 1e12, extra=extra) if a[0] == "train"
     ]
     assert [a.kind for a in trainings] == ["diffusion"] * 3 + ["bc"]
     assert [a.net for a in trainings] == [net] * 3 + [""]  # the BC baseline keeps its own network
+    studies = [parser.parse_args(a) for a in _recorded_calls("seed-study", tmp_path, 1e12, extra=extra)]
+    assert [a.net for a in studies] == [net]  # the study trains the shipped students' network
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
+def test_make_dagger_runs_birodiff_daggers_recipe_from_make_checkpoints_student_and_ships_its_final_one(tmp_path):
+    """make dagger: make checkpoints' merged-data training (kept when finished), then one `birodiff
+    dagger` with its defaults (the DaggerConfig() of the code) from that run's best.pt, whose final
+    student (the consolidation's) is shipped as diffusion_dagger."""
+    from eval.cli.dagger import dagger_config
+    from eval.dagger import DaggerConfig
+
+    parser = build_parser()
+    calls = _recorded_calls("dagger", tmp_path, 1e12, extra=["SEED=3"])
+    train = next(parser.parse_args(a) for a in calls if a[0] == "train")
+    merged = next(parser.parse_args(a) for a in _recorded_calls("checkpoints", tmp_path, 1e12) if a[0] == "train")
+    assert vars(train) == vars(merged) and train.continue_run and train.overwrite  # the same training, continued
+    dagger_args = next(parser.parse_args(a) for a in calls if a[0] == "dagger")
+    assert dagger_config(dagger_args) == replace(DaggerConfig(), seed=3)
+    assert dagger_args.student == str(Path(train.out) / "best.pt")
+    shipped = next(a for a in calls if a[0] == "ship")
+    final = DaggerConfig().final_student(dagger_args.out)
+    assert final.parts[-2] == "consolidate"
+    assert shipped[shipped.index("--run") + 1] == str(final)
+    assert shipped[shipped.index("--out") + 1] == "checkpoints/diffusion_dagger"

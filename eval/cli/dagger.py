@@ -62,17 +62,28 @@ def dagger_config(args) -> DaggerConfig:
     )
 
 
-def consolidation(epochs: int, noise: float | None, lr: float) -> TrainConfig | None:
+def consolidation(epochs: int | None, noise: float | None, lr: float) -> TrainConfig | None:
     """--consolidate EPOCHS --consolidate-noise X: `birodiff train --init`'s settings with these epochs,
-    the rounds' learning rate ``lr`` and this observation noise (the env's scale by default; None for no
-    consolidation), checked before any work."""
-    from diffusion.config import TrainConfig
+    the rounds' learning rate ``lr`` and this observation noise; the recipe's (``DaggerConfig``'s) for
+    each one not given, None for ``--consolidate 0`` (no consolidation); checked before any work."""
+    from dataclasses import replace
 
-    if noise is not None and not epochs:
-        raise ConfigError("--consolidate-noise applies to a consolidation: give --consolidate EPOCHS as well")
-    if epochs < 0 or (noise is not None and noise < 0):
+    from eval.dagger import DaggerConfig
+
+    recipe = DaggerConfig().consolidate
+    assert recipe is not None
+    if noise is not None and epochs == 0:
+        raise ConfigError("--consolidate-noise applies to a consolidation: --consolidate 0 has none")
+    if (epochs is not None and epochs < 0) or (noise is not None and noise < 0):
         raise ConfigError(f"--consolidate {epochs} --consolidate-noise {noise}: expected both >= 0")
-    return TrainConfig(epochs=epochs, lr=lr, obs_noise=1.0 if noise is None else noise) if epochs else None
+    if epochs == 0:
+        return None
+    return replace(
+        recipe,
+        epochs=recipe.epochs if epochs is None else epochs,
+        lr=lr,
+        obs_noise=recipe.obs_noise if noise is None else noise,
+    )
 
 
 def _dagger(args) -> int:
@@ -115,7 +126,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--perturb", default=dg.perturb, help="perturbations of the rounds, e.g. obs_noise=1,push=0.5")
     p.add_argument("--epochs", type=int, default=dg.train.epochs, help="fine-tune epochs per round (%(default)s)")
     p.add_argument("--lr", type=float, default=dg.train.lr, help="fine-tune learning rate (%(default)s)")
-    p.add_argument("--obs-noise", type=float, default=dg.train.obs_noise, help="training noise augmentation")
+    p.add_argument(
+        "--obs-noise",
+        type=float,
+        default=dg.train.obs_noise,
+        help="the rounds' fine-tune observation noise, as the env's obs_noise (default %(default)g: clean; the "
+        "consolidation adds its own)",
+    )
     p.add_argument(
         "--push-rounds",
         type=int,
@@ -140,17 +157,21 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def add_consolidation_options(p: argparse.ArgumentParser, prefix: str = "") -> None:
     """--consolidate EPOCHS and --consolidate-noise, for `birodiff dagger` and the seed study."""
+    from eval.dagger import DaggerConfig
+
+    recipe = DaggerConfig().consolidate
+    assert recipe is not None
     p.add_argument(
         "--consolidate",
         type=int,
-        default=0,
+        default=None,
         metavar="EPOCHS",
         help=f"{prefix}after the last round, train its student on for EPOCHS more on the last aggregate, the "
-        "final student (default 0: none); e.g. 30 after clean rounds (--obs-noise 0)",
+        f"final student (default {recipe.epochs}; 0: none, the last round's student is the final one)",
     )
     p.add_argument(
         "--consolidate-noise",
         type=float,
         default=None,
-        help=f"{prefix}the consolidation's observation noise, as the env's obs_noise (default 1 with --consolidate)",
+        help=f"{prefix}the consolidation's observation noise, as the env's obs_noise (default {recipe.obs_noise:g})",
     )

@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from biro_model.atomic import json_text
 from biro_model.errors import ConfigError
 from eval.cli import dagger as dagger_cli
 from eval.cli.common import add_backend, add_network_option, backend_of, floats, fresh_output, specs
+
+if TYPE_CHECKING:
+    from eval.dagger import DaggerConfig
 
 
 def _train_config(args, **fields):
@@ -129,10 +133,36 @@ def _train_seeds(args, config) -> int:
     return 0
 
 
-def _seed_study(args) -> int:
+def study_dagger_config(args) -> DaggerConfig | None:
+    """seed-study's --dagger options as the DaggerConfig each seed's rounds follow (None without
+    --dagger): `birodiff dagger`'s recipe, or with --delay-stage the rounds that stage starts from."""
     from dataclasses import replace
 
     from eval.dagger import DaggerConfig, PushRounds
+    from eval.delay_stage import first_rounds
+
+    dagger_only = (
+        args.rounds, args.teacher, args.push_rounds, args.dagger_obs_noise, args.consolidate, args.consolidate_noise
+    )  # fmt: skip
+    if not args.dagger:
+        if any(v is not None for v in dagger_only) or args.delay_stage:
+            raise ConfigError(
+                "seed-study: --rounds, --push-rounds, --dagger-obs-noise, --consolidate(-noise), --delay-stage and "
+                "--teacher apply only with --dagger"
+            )
+        return None
+    defaults = first_rounds() if args.delay_stage else DaggerConfig()
+    rounds = defaults.rounds if args.rounds is None else args.rounds
+    push = PushRounds(rounds=defaults.push.rounds if args.push_rounds is None else args.push_rounds)
+    noise = defaults.train.obs_noise if args.dagger_obs_noise is None else args.dagger_obs_noise
+    rounds_train = replace(defaults.train, obs_noise=noise)
+    consolidate = defaults.consolidate
+    if args.consolidate is not None or args.consolidate_noise is not None:
+        consolidate = dagger_cli.consolidation(args.consolidate, args.consolidate_noise, rounds_train.lr)
+    return replace(defaults, rounds=rounds, push=push, train=rounds_train, consolidate=consolidate)
+
+
+def _seed_study(args) -> int:
     from eval.delay_stage import DelayStage
     from eval.evaluate import TERRAIN_SETS, EvalConfig, sweeps_for
     from eval.known_seed import parse_known
@@ -150,21 +180,7 @@ def _seed_study(args) -> int:
     )
     backend = backend_of(args)
     model = network_config(args)
-    dagger_only = (args.rounds, args.teacher, args.push_rounds, args.dagger_obs_noise, args.consolidate_noise)
-    if not args.dagger and (any(v is not None for v in dagger_only) or args.delay_stage or args.consolidate):
-        raise ConfigError(
-            "seed-study: --rounds, --push-rounds, --dagger-obs-noise, --consolidate(-noise), --delay-stage and "
-            "--teacher apply only with --dagger"
-        )
-    defaults = DaggerConfig()
-    rounds = defaults.rounds if args.rounds is None else args.rounds
-    push = PushRounds(rounds=defaults.push.rounds if args.push_rounds is None else args.push_rounds)
-    noise = defaults.train.obs_noise if args.dagger_obs_noise is None else args.dagger_obs_noise
-    rounds_train = replace(defaults.train, obs_noise=noise)
-    consolidate = dagger_cli.consolidation(args.consolidate, args.consolidate_noise, rounds_train.lr)
-    dagger_cfg = None
-    if args.dagger:
-        dagger_cfg = DaggerConfig(rounds=rounds, push=push, train=rounds_train, consolidate=consolidate)
+    dagger_cfg = study_dagger_config(args)
     teacher = dagger_cli.labelling_teacher(args.teacher or "rl") if args.dagger else None
     if not Path(args.data).is_file():
         raise ConfigError(f"--data {args.data}: no such file")
@@ -291,18 +307,20 @@ def _register_seed_study(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--teacher", help="with --dagger: the labelling teacher, rl[:CKPT] (default rl: the shipped one)")
     p.add_argument("--rounds", type=int, help="with --dagger: DAgger rounds (birodiff dagger's, 3)")
-    p.add_argument("--push-rounds", type=int, help="with --dagger: push rounds after them (birodiff dagger's)")
+    p.add_argument("--push-rounds", type=int, help="with --dagger: push rounds after them (birodiff dagger's, 2)")
     p.add_argument(
         "--dagger-obs-noise",
         type=float,
-        help="with --dagger: the rounds' fine-tune observation noise (birodiff dagger's --obs-noise, 1)",
+        help="with --dagger: the rounds' fine-tune observation noise (birodiff dagger's --obs-noise, 0; "
+        "1 with --delay-stage)",
     )
     dagger_cli.add_consolidation_options(p, "with --dagger: ")
     p.add_argument(
         "--delay-stage",
         action="store_true",
-        help="with --dagger: then make dagger's last stage (delayed-start rounds, 60 epochs on their aggregate: "
-        "diffusion_dagger_delay's), evaluated as a third stage",
+        help="with --dagger: rounds fine-tuned with noisy observations and no consolidation, then the delay "
+        "stage (delayed-start rounds, 60 epochs on their aggregate: the retired diffusion_dagger_delay's "
+        "recipe), evaluated as a third stage",
     )
     p.add_argument(
         "--known",
