@@ -60,8 +60,8 @@ teacher: $(STAMP)
 # flat and 5.7/10.2 deg slopes at 0.3 and 1.0 m/s, both teachers in every cell), the MPC's starting
 # from rest on the foot the RL teacher's demos lift first (the shipped teacher's: the right;
 # docs/2026-12-17-curriculum-student.md), merged with checks, then the four trainings (measured on
-# the 2-core AMD EPYC: data 5 min and mpc-only 13 on 2026-12-17; merged 21 min, rl-only 8, bc 15 on
-# 2026-12-18). RL_TEACHER=CKPT records the RL demos with another teacher than the shipped one (e.g.
+# the 2-core AMD EPYC: data 5 min, bc 15 on 2026-12-18; on the newer EPYC of 2026-12-24, with the
+# wider latent: data 1 min, merged 18, rl-only 6, mpc-only 6). RL_TEACHER=CKPT records the RL demos with another teacher than the shipped one (e.g.
 # make teacher's TEACHER_OUT), best with DATA=DIR beside the shipped data.
 DATA ?= runs/data
 RUNS ?= runs/train
@@ -156,9 +156,8 @@ seed-robustness: $(STAMP)
 # and the GIFs (make gifs). The long evaluations here and above run with --resume: a stopped one
 # continues from its cell journal (OUT/cells.jsonl), and a cell whose checkpoint or protocol changed
 # runs again.
-# 10 episodes x 60 s per cell (seeds 0-9); 44 min for eight on the 2-core AMD EPYC of 2026-12-18
-# (as two runs: the six that depend on the RL teacher 32 min, diffusion_mpc and mpc 12), 13-16 min
-# for one diffusion student with --workers 2 (2026-12-21).
+# 10 episodes x 60 s per cell (seeds 0-9); 20 min for the seven on the 2-core AMD EPYC (family 26)
+# of 2026-12-24 with the test suite beside it; 44 min for eight on the older EPYC of 2026-12-18.
 EPISODES ?= 10
 CONTROLLERS := --controller diffusion --controller diffusion_dagger --controller diffusion_rl \
   --controller diffusion_mpc --controller bc --controller rl --controller mpc
