@@ -113,9 +113,9 @@ checkpoints: $(DEMOS) | $(STAMP)
 # aggregate fine-tuned on clean observations; then 30 epochs on the last aggregate with observation
 # noise at half the env's scale and clean labels, shipped as diffusion_dagger after the start-up
 # check. Then the robustness table beside the teacher and the student it started from. The merged
-# training is make checkpoints' (kept when finished, trained when missing). The rounds took 98 and
-# 130 min, the consolidation 7-8, on the 2-core AMD EPYC with tests beside them (2026-12-21); the
-# robustness table of three controllers about 30.
+# training is make checkpoints' (kept when finished, trained when missing). On the 2-core AMD EPYC
+# (family 26) of 2026-12-24 the rounds and consolidation took 36 min, the robustness table 5 (on the
+# older EPYC of 2026-12-21 the rounds alone 98-130 min with tests beside them).
 SEED ?= 0
 DAGGER_CMD = birodiff dagger --student $(RUNS)/diffusion_merged/best.pt --teacher rl --demos $(DATA)/merged.h5 \
   --seed $(SEED) --out runs/dagger_s$(SEED)
