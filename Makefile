@@ -60,9 +60,10 @@ teacher: $(STAMP)
 # flat and 5.7/10.2 deg slopes at 0.3 and 1.0 m/s, both teachers in every cell), the MPC's starting
 # from rest on the foot the RL teacher's demos lift first (the shipped teacher's: the right;
 # docs/2026-12-17-curriculum-student.md), merged with checks, then the four trainings (measured on
-# the 2-core AMD EPYC: data 5 min, bc 15 on 2026-12-18; on the newer EPYC of 2026-12-24, with the
-# wider latent: data 1 min, merged 18, rl-only 6, mpc-only 6). RL_TEACHER=CKPT records the RL demos with another teacher than the shipped one (e.g.
-# make teacher's TEACHER_OUT), best with DATA=DIR beside the shipped data.
+# the older 2-core AMD EPYC: data 5 min on 2026-12-17, bc 15 on 2026-12-18; on the newer EPYC of
+# 2026-12-24, with the wider latent: data 1 min, merged 18, rl-only 6, mpc-only 6). RL_TEACHER=CKPT
+# records the RL demos with another teacher than the shipped one (e.g. make teacher's TEACHER_OUT),
+# best with DATA=DIR beside the shipped data.
 DATA ?= runs/data
 RUNS ?= runs/train
 RL_TEACHER ?=
@@ -114,7 +115,7 @@ checkpoints: $(DEMOS) | $(STAMP)
 # noise at half the env's scale and clean labels, shipped as diffusion_dagger after the start-up
 # check. Then the robustness table beside the teacher and the student it started from. The merged
 # training is make checkpoints' (kept when finished, trained when missing). On the 2-core AMD EPYC
-# (family 26) of 2026-12-24 the rounds and consolidation took 36 min, the robustness table 5 (on the
+# (family 26) of 2026-12-24 the rounds and consolidation took 33 min, the robustness table 3 (on the
 # older EPYC of 2026-12-21 the rounds alone 98-130 min with tests beside them).
 SEED ?= 0
 DAGGER_CMD = birodiff dagger --student $(RUNS)/diffusion_merged/best.pt --teacher rl --demos $(DATA)/merged.h5 \
@@ -131,8 +132,9 @@ dagger: $(DEMOS) | $(STAMP)
 # rounds and consolidation, each with --seed s; seed 0 is the shipped pair's recipe): both stages of
 # every seed on the paper's evaluation set with the slope sweep, 10 x 60 s per cell after the start-up
 # check, and per cell the minimum and mean over seeds (runs/seed_study/seeds.md). A killed study
-# continues where it stopped. One seed took here about 5 h with tests beside it (training 25 min,
-# rounds and consolidation 2 h 10, evaluations 16; docs/2026-12-21-wider-latent-student.md).
+# continues where it stopped. On the older EPYC one seed took about 3.5 h over two sessions with other
+# jobs beside it (training 60 min, rounds and consolidation 2 h 10, evaluations 16;
+# docs/2026-12-21-wider-latent-student.md).
 # SEEDS=1,2 SEED_STUDY_FLAGS="--known 0:docs/results/table/results.json:student=diffusion,dagger=diffusion_dagger"
 # reads seed 0 (the shipped pair) from make table's results instead of training it again.
 # SEED_STUDY_FLAGS=--delay-stage studies the retired diffusion_dagger_delay's recipe instead (noisy

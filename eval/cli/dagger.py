@@ -62,16 +62,22 @@ def dagger_config(args) -> DaggerConfig:
     )
 
 
+def _recipe_consolidation() -> TrainConfig:
+    """The consolidation of `birodiff dagger`'s recipe (``DaggerConfig().consolidate``)."""
+    from eval.dagger import DaggerConfig
+
+    recipe = DaggerConfig().consolidate
+    assert recipe is not None
+    return recipe
+
+
 def consolidation(epochs: int | None, noise: float | None, lr: float) -> TrainConfig | None:
     """--consolidate EPOCHS --consolidate-noise X: `birodiff train --init`'s settings with these epochs,
     the rounds' learning rate ``lr`` and this observation noise; the recipe's (``DaggerConfig``'s) for
     each one not given, None for ``--consolidate 0`` (no consolidation); checked before any work."""
     from dataclasses import replace
 
-    from eval.dagger import DaggerConfig
-
-    recipe = DaggerConfig().consolidate
-    assert recipe is not None
+    recipe = _recipe_consolidation()
     if noise is not None and epochs == 0:
         raise ConfigError("--consolidate-noise applies to a consolidation: --consolidate 0 has none")
     if (epochs is not None and epochs < 0) or (noise is not None and noise < 0):
@@ -157,10 +163,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def add_consolidation_options(p: argparse.ArgumentParser, prefix: str = "") -> None:
     """--consolidate EPOCHS and --consolidate-noise, for `birodiff dagger` and the seed study."""
-    from eval.dagger import DaggerConfig
-
-    recipe = DaggerConfig().consolidate
-    assert recipe is not None
+    recipe = _recipe_consolidation()
     p.add_argument(
         "--consolidate",
         type=int,
