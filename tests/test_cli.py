@@ -239,6 +239,11 @@ MISTAKES = {
     "seed_study_mpc_labels": (["seed-study", "--data", "D", "--dagger", "--teacher", "mpc"], "only the RL teacher"),
     "seed_study_rounds_without_dagger": (["seed-study", "--data", "D", "--rounds", "2"], "only with --dagger"),
     "seed_study_delay_without_dagger": (["seed-study", "--data", "D", "--delay-stage"], "only with --dagger"),
+    "seed_study_push_perturb_without_dagger": (
+        ["seed-study", "--data", "D", "--push-perturb", "push=0.5"],
+        "only with --dagger",
+    ),
+    "seed_study_push_perturb_bad": (["seed-study", "--data", "D", "--dagger", "--push-perturb", "pushes=1"], "pushes"),
     "seed_study_dagger_rounds_0": (["seed-study", "--data", "D", "--dagger", "--rounds", "0"], "rounds"),
     "steps_not_a_number": (["eval", "--controller", "diffusion?steps=abc"], "steps"),
     "unknown_option": (["eval", "--controller", "diffusion?temperature=2"], "unknown option"),
@@ -282,8 +287,9 @@ MISTAKES = {
 
 def test_dagger_and_the_seed_study_follow_the_recipe_of_the_code_a_consolidation_or_none():
     """birodiff dagger's and seed-study --dagger's defaults are DaggerConfig() (clean rounds, then the
-    consolidation); --consolidate 0 drops it, --consolidate-noise changes its noise only; seed-study
-    --delay-stage starts from the noisy rounds of the retired recipe, without a consolidation."""
+    consolidation); --consolidate 0 drops it, --consolidate-noise changes its noise only, the push
+    rounds' perturbations and speeds are both commands' options; seed-study --delay-stage starts
+    from the noisy rounds of the retired recipe, without a consolidation."""
     from dataclasses import replace
 
     from eval.cli import build_parser
@@ -306,6 +312,9 @@ def test_dagger_and_the_seed_study_follow_the_recipe_of_the_code_a_consolidation
     assert dagger("--consolidate", "0") == replace(recipe, consolidate=None) == study("--dagger", "--consolidate", "0")
     noisier = replace(recipe, consolidate=replace(recipe.consolidate, obs_noise=1.0))
     assert dagger("--consolidate-noise", "1") == noisier == study("--dagger", "--consolidate-noise", "1")
+    every = ("--push-perturb", "obs_noise=1,push=0.5,push_every=2,delay=0:2", "--push-speeds", "0.3,1")
+    pushed = replace(recipe, push=replace(recipe.push, perturb=every[1], speeds=(0.3, 1.0)))
+    assert dagger(*every) == pushed == study("--dagger", *every)
     assert study("--dagger", "--delay-stage") == first_rounds()
     assert first_rounds().consolidate is None and first_rounds().train.obs_noise == 1
     assert study() is None

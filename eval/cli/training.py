@@ -138,22 +138,28 @@ def study_dagger_config(args) -> DaggerConfig | None:
     --dagger): `birodiff dagger`'s recipe, or with --delay-stage the rounds that stage starts from."""
     from dataclasses import replace
 
-    from eval.dagger import DaggerConfig, PushRounds
+    from eval.dagger import DaggerConfig
     from eval.delay_stage import first_rounds
 
     dagger_only = (
-        args.rounds, args.teacher, args.push_rounds, args.dagger_obs_noise, args.consolidate, args.consolidate_noise
+        args.rounds, args.teacher, args.push_rounds, args.push_perturb, args.push_speeds, args.dagger_obs_noise,
+        args.consolidate, args.consolidate_noise,
     )  # fmt: skip
     if not args.dagger:
         if any(v is not None for v in dagger_only) or args.delay_stage:
             raise ConfigError(
-                "seed-study: --rounds, --push-rounds, --dagger-obs-noise, --consolidate(-noise), --delay-stage and "
-                "--teacher apply only with --dagger"
+                "seed-study: --rounds, --push-rounds, --push-perturb, --push-speeds, --dagger-obs-noise, "
+                "--consolidate(-noise), --delay-stage and --teacher apply only with --dagger"
             )
         return None
     defaults = first_rounds() if args.delay_stage else DaggerConfig()
     rounds = defaults.rounds if args.rounds is None else args.rounds
-    push = PushRounds(rounds=defaults.push.rounds if args.push_rounds is None else args.push_rounds)
+    push = replace(
+        defaults.push,
+        rounds=defaults.push.rounds if args.push_rounds is None else args.push_rounds,
+        perturb=defaults.push.perturb if args.push_perturb is None else args.push_perturb,
+        speeds=defaults.push.speeds if args.push_speeds is None else floats(args.push_speeds),
+    )
     noise = defaults.train.obs_noise if args.dagger_obs_noise is None else args.dagger_obs_noise
     rounds_train = replace(defaults.train, obs_noise=noise)
     consolidate = defaults.consolidate
@@ -274,6 +280,7 @@ def _register_seed_study(sub: argparse._SubParsersAction) -> None:
     from diffusion.config import TrainConfig as DiffusionTrainConfig
 
     defaults, net = DiffusionTrainConfig(), DiffusionConfig()
+    from eval.dagger import PushRounds
     from eval.evaluate import EvalConfig
 
     ev = EvalConfig()
@@ -308,6 +315,12 @@ def _register_seed_study(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--teacher", help="with --dagger: the labelling teacher, rl[:CKPT] (default rl: the shipped one)")
     p.add_argument("--rounds", type=int, help="with --dagger: DAgger rounds (birodiff dagger's, 3)")
     p.add_argument("--push-rounds", type=int, help="with --dagger: push rounds after them (birodiff dagger's, 2)")
+    p.add_argument(
+        "--push-perturb",
+        help="with --dagger: the push rounds' perturbations (birodiff dagger's --push-perturb, "
+        f"{PushRounds().perturb})",
+    )
+    p.add_argument("--push-speeds", help="with --dagger: the push rounds' speeds (birodiff dagger's, 0.3)")
     p.add_argument(
         "--dagger-obs-noise",
         type=float,
