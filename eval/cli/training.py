@@ -154,12 +154,9 @@ def study_dagger_config(args) -> DaggerConfig | None:
         return None
     defaults = first_rounds() if args.delay_stage else DaggerConfig()
     rounds = defaults.rounds if args.rounds is None else args.rounds
-    push = replace(
-        defaults.push,
-        rounds=defaults.push.rounds if args.push_rounds is None else args.push_rounds,
-        perturb=defaults.push.perturb if args.push_perturb is None else args.push_perturb,
-        speeds=defaults.push.speeds if args.push_speeds is None else floats(args.push_speeds),
-    )
+    speeds = None if args.push_speeds is None else floats(args.push_speeds)
+    given = {"rounds": args.push_rounds, "perturb": args.push_perturb, "speeds": speeds}  # None: the recipe's
+    push = replace(defaults.push, **{k: v for k, v in given.items() if v is not None})
     noise = defaults.train.obs_noise if args.dagger_obs_noise is None else args.dagger_obs_noise
     rounds_train = replace(defaults.train, obs_noise=noise)
     consolidate = defaults.consolidate
