@@ -33,7 +33,8 @@ test: $(STAMP)
 	$(BIN)/mypy
 	$(BIN)/pytest
 
-# The suite without the closed-loop walks of shipped checkpoints and the wheel test (about a minute).
+# The suite without the closed-loop walks of shipped checkpoints and the wheel test (3.5 min alone on
+# the 2-core AMD EPYC, family 26, of 2026-12-24; make test 6 min there).
 test-fast: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .
 	$(BIN)/pytest -m "not slow and not closed_loop"
