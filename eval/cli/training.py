@@ -317,7 +317,8 @@ def _register_seed_study(sub: argparse._SubParsersAction) -> None:
         help="with --dagger: the push rounds' perturbations (birodiff dagger's --push-perturb, "
         f"{PushRounds().perturb})",
     )
-    p.add_argument("--push-speeds", help="with --dagger: the push rounds' speeds (birodiff dagger's, 0.3)")
+    speeds = ",".join(f"{v:g}" for v in PushRounds().speeds)
+    p.add_argument("--push-speeds", help=f"with --dagger: the push rounds' speeds (birodiff dagger's, {speeds})")
     p.add_argument(
         "--dagger-obs-noise",
         type=float,
