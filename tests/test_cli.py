@@ -189,8 +189,6 @@ def test_every_cli_default_is_its_config_dataclass_default():
             "epochs": dg.train.epochs,
             "lr": dg.train.lr,
             "seed": dg.seed,
-            "push_rounds": dg.push.rounds,
-            "push_steps": dg.push.steps_per_cell,
             "obs_noise": dg.train.obs_noise,
         },
         ("eval", "--controller", "rl", "--out", "o"): {
@@ -239,6 +237,7 @@ MISTAKES = {
     "seed_study_mpc_labels": (["seed-study", "--data", "D", "--dagger", "--teacher", "mpc"], "only the RL teacher"),
     "seed_study_rounds_without_dagger": (["seed-study", "--data", "D", "--rounds", "2"], "only with --dagger"),
     "seed_study_delay_without_dagger": (["seed-study", "--data", "D", "--delay-stage"], "only with --dagger"),
+    "seed_study_push_steps_without_dagger": (["seed-study", "--data", "D", "--push-steps", "9"], "only with --dagger"),
     "seed_study_push_perturb_without_dagger": (
         ["seed-study", "--data", "D", "--push-perturb", "push=0.5"],
         "only with --dagger",
@@ -276,6 +275,8 @@ MISTAKES = {
         ["dagger", "--demos", "D", "--consolidate", "0", "--consolidate-noise", "0.5"],
         "--consolidate 0 has none",
     ),
+    "dagger_push_steps_0": (["dagger", "--demos", "D", "--push-steps", "0"], "steps >= 1"),
+    "dagger_push_speeds_bad": (["dagger", "--demos", "D", "--push-speeds", "fast"], "--push-speeds"),
     "dagger_consolidate_negative": (["dagger", "--demos", "D", "--consolidate", "-1"], "expected both >= 0"),
     "study_consolidate_without_dagger": (["seed-study", "--data", "D", "--consolidate", "30"], "only with --dagger"),
     "study_consolidate_and_delay": (
@@ -315,6 +316,9 @@ def test_dagger_and_the_seed_study_follow_the_recipe_of_the_code_a_consolidation
     every = ("--push-perturb", "obs_noise=1,push=0.5,push_every=2,delay=0:2", "--push-speeds", "0.3,1")
     pushed = replace(recipe, push=replace(recipe.push, perturb=every[1], speeds=(0.3, 1.0)))
     assert dagger(*every) == pushed == study("--dagger", *every)
+    fewer = ("--push-rounds", "1", "--push-steps", "500")
+    shorter = replace(recipe, push=replace(recipe.push, rounds=1, steps_per_cell=500))
+    assert dagger(*fewer) == shorter == study("--dagger", *fewer)
     assert study("--dagger", "--delay-stage") == first_rounds()
     assert first_rounds().consolidate is None and first_rounds().train.obs_noise == 1
     assert study() is None

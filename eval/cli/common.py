@@ -7,11 +7,14 @@ import argparse
 from biro_model.errors import ConfigError
 
 
-def floats(text: str) -> tuple[float, ...]:
+def floats(text: str, option: str = "") -> tuple[float, ...]:
+    """'0.3,1' -> (0.3, 1.0); a bad value is a ConfigError naming ``option`` (e.g. '--speeds') when given."""
     try:
         return tuple(float(v) for v in text.split(",") if v.strip())
     except ValueError as error:
-        raise ConfigError(f"expected comma-separated numbers, found {text!r}") from error
+        raise ConfigError(
+            f"{option + ': ' if option else ''}expected comma-separated numbers, found {text!r}"
+        ) from error
 
 
 def specs(text: str) -> tuple[str, ...]:

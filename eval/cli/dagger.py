@@ -12,7 +12,7 @@ from eval.cli.common import floats, specs
 
 if TYPE_CHECKING:
     from diffusion.config import TrainConfig
-    from eval.dagger import DaggerConfig
+    from eval.dagger import DaggerConfig, PushRounds
 
 
 def labelling_teacher(spec: str) -> str:
@@ -34,15 +34,10 @@ def dagger_config(args) -> DaggerConfig:
     """`birodiff dagger`'s options as a DaggerConfig."""
     from dataclasses import replace
 
-    from eval.dagger import DaggerConfig, PushRounds
+    from eval.dagger import DaggerConfig
 
     defaults = DaggerConfig()
-    push = PushRounds(
-        rounds=args.push_rounds,
-        perturb=args.push_perturb,
-        speeds=floats(args.push_speeds),
-        steps_per_cell=args.push_steps,
-    )
+    push = push_rounds(defaults.push, args)
     rounds_train = replace(defaults.train, epochs=args.epochs, lr=args.lr, obs_noise=args.obs_noise, lr_warmup_steps=10)
     return DaggerConfig(
         rounds=args.rounds,
@@ -139,15 +134,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the rounds' fine-tune observation noise, as the env's obs_noise (default %(default)g: clean; the "
         "consolidation adds its own)",
     )
-    p.add_argument(
-        "--push-rounds",
-        type=int,
-        default=dg.push.rounds,
-        help="rounds after --rounds walked pushed at --push-speeds, where the student still falls (%(default)s)",
-    )
-    p.add_argument("--push-perturb", default=dg.push.perturb, help="the push rounds' perturbations (%(default)s)")
-    p.add_argument("--push-speeds", default=",".join(f"{v:g}" for v in dg.push.speeds), help="%(default)s")
-    p.add_argument("--push-steps", type=int, default=dg.push.steps_per_cell, help="labels per cell (%(default)s)")
+    add_push_options(p)
     p.add_argument(
         "--student-options",
         default=dg.student_options,
@@ -159,6 +146,44 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="run folder; the same --out and options continue a killed run")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_dagger)
+
+
+PUSH_OPTIONS = ("push_rounds", "push_perturb", "push_speeds", "push_steps")
+
+
+def add_push_options(p: argparse.ArgumentParser, prefix: str = "") -> None:
+    """--push-rounds, --push-perturb, --push-speeds and --push-steps, for `birodiff dagger` and the seed
+    study; each left out is the recipe's (``PushRounds``'), see ``push_rounds``."""
+    from eval.dagger import PushRounds
+
+    recipe = PushRounds()
+    speeds = ",".join(f"{v:g}" for v in recipe.speeds)
+    p.add_argument(
+        "--push-rounds",
+        type=int,
+        help=f"{prefix}rounds after --rounds walked pushed at --push-speeds, where the student still falls "
+        f"(default {recipe.rounds})",
+    )
+    p.add_argument("--push-perturb", help=f"{prefix}the push rounds' perturbations (default {recipe.perturb})")
+    p.add_argument("--push-speeds", help=f"{prefix}the push rounds' speeds, m/s (default {speeds})")
+    p.add_argument(
+        "--push-steps", type=int, help=f"{prefix}labels per cell and push round (default {recipe.steps_per_cell})"
+    )
+
+
+def push_rounds(defaults: PushRounds, args) -> PushRounds:
+    """``defaults`` with each of the push options given in ``args`` in its place (checked here, before any
+    work: a bad perturbation or a negative count is one line)."""
+    from dataclasses import replace
+
+    speeds = None if args.push_speeds is None else floats(args.push_speeds, "--push-speeds")
+    given = {
+        "rounds": args.push_rounds,
+        "perturb": args.push_perturb,
+        "speeds": speeds,
+        "steps_per_cell": args.push_steps,
+    }
+    return replace(defaults, **{k: v for k, v in given.items() if v is not None})
 
 
 def add_consolidation_options(p: argparse.ArgumentParser, prefix: str = "") -> None:

@@ -141,22 +141,25 @@ def study_dagger_config(args) -> DaggerConfig | None:
     from eval.dagger import DaggerConfig
     from eval.delay_stage import first_rounds
 
+    push_given = tuple(getattr(args, name) for name in dagger_cli.PUSH_OPTIONS)
     dagger_only = (
-        args.rounds, args.teacher, args.push_rounds, args.push_perturb, args.push_speeds, args.dagger_obs_noise,
-        args.consolidate, args.consolidate_noise,
-    )  # fmt: skip
+        args.rounds,
+        args.teacher,
+        *push_given,
+        args.dagger_obs_noise,
+        args.consolidate,
+        args.consolidate_noise,
+    )
     if not args.dagger:
         if any(v is not None for v in dagger_only) or args.delay_stage:
             raise ConfigError(
-                "seed-study: --rounds, --push-rounds, --push-perturb, --push-speeds, --dagger-obs-noise, "
+                "seed-study: --rounds, --push-rounds/-perturb/-speeds/-steps, --dagger-obs-noise, "
                 "--consolidate(-noise), --delay-stage and --teacher apply only with --dagger"
             )
         return None
     defaults = first_rounds() if args.delay_stage else DaggerConfig()
     rounds = defaults.rounds if args.rounds is None else args.rounds
-    speeds = None if args.push_speeds is None else floats(args.push_speeds)
-    given = {"rounds": args.push_rounds, "perturb": args.push_perturb, "speeds": speeds}  # None: the recipe's
-    push = replace(defaults.push, **{k: v for k, v in given.items() if v is not None})
+    push = dagger_cli.push_rounds(defaults.push, args)
     noise = defaults.train.obs_noise if args.dagger_obs_noise is None else args.dagger_obs_noise
     rounds_train = replace(defaults.train, obs_noise=noise)
     consolidate = defaults.consolidate
@@ -277,7 +280,6 @@ def _register_seed_study(sub: argparse._SubParsersAction) -> None:
     from diffusion.config import TrainConfig as DiffusionTrainConfig
 
     defaults, net = DiffusionTrainConfig(), DiffusionConfig()
-    from eval.dagger import PushRounds
     from eval.evaluate import EvalConfig
 
     ev = EvalConfig()
@@ -311,14 +313,7 @@ def _register_seed_study(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--teacher", help="with --dagger: the labelling teacher, rl[:CKPT] (default rl: the shipped one)")
     p.add_argument("--rounds", type=int, help="with --dagger: DAgger rounds (birodiff dagger's, 3)")
-    p.add_argument("--push-rounds", type=int, help="with --dagger: push rounds after them (birodiff dagger's, 2)")
-    p.add_argument(
-        "--push-perturb",
-        help="with --dagger: the push rounds' perturbations (birodiff dagger's --push-perturb, "
-        f"{PushRounds().perturb})",
-    )
-    speeds = ",".join(f"{v:g}" for v in PushRounds().speeds)
-    p.add_argument("--push-speeds", help=f"with --dagger: the push rounds' speeds (birodiff dagger's, {speeds})")
+    dagger_cli.add_push_options(p, "with --dagger: ")
     p.add_argument(
         "--dagger-obs-noise",
         type=float,
