@@ -183,7 +183,7 @@ TERRAINS_UNSEEN := rough,rough_slope,steps,discrete
 # DDIM-10 at eta 1 (ancestral) executing k and 1, and diffusion_dagger with DDIM-10 at eta 0
 # and 1, reported with make table's results (every single-step row with DDPM-60, not run again); the
 # pushes and all perturbations beside the teacher and diffusion_dagger; the sampler's cost per
-# control step. A killed study continues: trainings,
+# control step (paper sizes, and NET's single-step and chunked). A killed study continues: trainings,
 # DAgger rounds, stage evaluations and the evaluations' finished cells are kept.
 CHUNKS ?= 4x2 8x4 16x8
 DAGGER_CHUNKS ?= 4x2
@@ -214,6 +214,6 @@ chunks: $(DEMOS) | $(STAMP)
 	  $(CHUNK_RUNS)/variants/results.json --out $(CHUNK_RUNS)/eval
 	$(BIN)/birodiff robustness --controller rl --controller diffusion_dagger $(CHUNK_PUSHED) \
 	  --perturbations none,push,all --episodes 10 --duration 30 --workers 2 --out $(CHUNK_RUNS)/robustness --resume
-	$(BIN)/birodiff bench sampler --json > $(CHUNK_RUNS)/sampler.json.tmp && mv $(CHUNK_RUNS)/sampler.json.tmp $(CHUNK_RUNS)/sampler.json
+	$(BIN)/birodiff bench sampler$(NET_ARGS) --json > $(CHUNK_RUNS)/sampler.json.tmp && mv $(CHUNK_RUNS)/sampler.json.tmp $(CHUNK_RUNS)/sampler.json
 
 .PHONY: install demo test test-fast teacher dagger data checkpoints seed-study seed-robustness table gifs chunks

@@ -30,7 +30,7 @@ def _timeit(fn, seconds: float = 1.0, min_runs: int = 5) -> float:
 
 def bench_sampler(seconds: float = 2.0, seed: int = 0, sizes: dict[str, int] | None = None) -> dict:
     """The diffusion policy's sampling cost at the paper's sizes (reference, fast path, ONNX, chunks);
-    with ``sizes`` (``--net``) also a single-step network of those sizes beside them."""
+    with ``sizes`` (``--net``) also a network of those sizes, single-step and chunked, beside them."""
     from diffusion.config import DiffusionConfig
     from diffusion.fast_sampler import FastSampler
     from diffusion.model import DiffusionNet
@@ -89,7 +89,10 @@ def _chunk_costs(obs: np.ndarray, seconds: float, seed: int, other: DiffusionCon
     DDIM-10, and DDIM-10 and -20 at eta 1 each, and the single-step policy (H = k = 1) of the same
     run as the baseline: each variant's ``share`` is its cost over the single-step DDPM-60 policy's
     (issue 19's goal: at most 0.25). With ``other`` (a DiffusionConfig of ``--net`` sizes), that
-    single-step network too (keys ``net_<sampler>_...``)."""
+    single-step network too (keys ``net_<sampler>_...``) and its chunks (``net_chunk_hH_kK_...``), whose
+    ``net_share`` is over that network's single-step DDPM-60 cost."""
+    from dataclasses import replace
+
     from diffusion.config import DiffusionConfig
     from diffusion.fast_sampler import FastSampler
     from diffusion.model import DiffusionNet
@@ -98,6 +101,7 @@ def _chunk_costs(obs: np.ndarray, seconds: float, seed: int, other: DiffusionCon
     variants = [(f"chunk_h{h}_k{k}", DiffusionConfig(horizon=h, execute=k)) for h, k in ((1, 1), *CHUNKS)]
     if other is not None:
         variants.append(("net", other))
+        variants += [(f"net_chunk_h{h}_k{k}", replace(other, horizon=h, execute=k)) for h, k in CHUNKS]
     out: dict[str, float] = {}
     for label, cfg in variants:
         torch.manual_seed(seed)
@@ -115,6 +119,10 @@ def _chunk_costs(obs: np.ndarray, seconds: float, seed: int, other: DiffusionCon
     single = out["chunk_h1_k1_ddpm60_ms_per_control_step"]
     for key in [k for k in out if k != "chunk_h1_k1_ddpm60_ms_per_control_step"]:
         out[key.replace("_ms_per_control_step", "_share")] = out[key] / single
+    if other is not None:  # the wider network's chunks against its own single-step policy
+        single_net = out["net_ddpm60_ms_per_control_step"]
+        for key in [k for k in out if k.startswith("net_chunk") and k.endswith("_ms_per_control_step")]:
+            out[key.replace("_ms_per_control_step", "_net_share")] = out[key] / single_net
     return out
 
 

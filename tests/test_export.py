@@ -169,6 +169,12 @@ def test_bench_sampler_measures_onnxruntime_beside_the_fast_path(capsys):
         assert result[f"net_{sampler}_share"] == pytest.approx(
             result[f"net_{sampler}_ms_per_control_step"] / result["chunk_h1_k1_ddpm60_ms_per_control_step"]
         )
+        # and its chunks, each over that network's own single-step DDPM-60 policy
+        for h, k in ((4, 1), (4, 2), (8, 4), (16, 8)):
+            chunk = result[f"net_chunk_h{h}_k{k}_{sampler}_ms_per_control_step"]
+            assert result[f"net_chunk_h{h}_k{k}_{sampler}_net_share"] == pytest.approx(
+                chunk / result["net_ddpm60_ms_per_control_step"]
+            )
 
 
 def test_bench_sampler_refuses_a_bad_network_size_before_timing(capsys):

@@ -59,7 +59,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=2, help="bench eval: local processes and Ray CPUs")
     p.add_argument("--ray", metavar="ADDRESS", help="bench eval: a Ray cluster (default: a local instance)")
     p.add_argument("--device", default="cpu", help="bench train: cpu, cuda or auto")
-    add_network_option(p, "bench sampler: also a single-step network of these sizes over the paper's")
+    add_network_option(p, "bench sampler: also a network of these sizes, single-step and chunked (net_chunk_* keys)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_bench)
