@@ -71,6 +71,9 @@ def parse_network(text: str) -> dict[str, int]:
     return parse_key_values(text, "--net", NETWORK_SIZES, lambda _key, raw: int(raw), "a whole number")
 
 
+NOISE_LABELS = ("clean", "teacher")  # TrainConfig.noise_labels
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     epochs: int = 150  # the shipped recipe (make checkpoints)
@@ -86,6 +89,11 @@ class TrainConfig:
     # scale times the env's per-field half-widths (biro_model.perturbations.NOISE_STD; 1 = the env's
     # obs_noise=1). Validation stays clean. 0 = off.
     obs_noise: float = 0.0
+    # What a noisy training observation is labelled with: "clean" (its recorded label) or "teacher"
+    # (the recorded label plus the RL teacher's response to the noise, T(obs + noise) - T(obs); on the
+    # teacher's own labels that is T(obs + noise) exactly: what the teacher does on what the student
+    # reads). "teacher" needs the teacher given to ``train`` and a single-step policy (horizon 1).
+    noise_labels: str = "clean"
     device: str = "auto"  # auto (CUDA when present), cpu, cuda
     precision: str = "fp32"  # fp32, or bf16 autocast (GPUs; CPUs with AMX / AVX512-BF16)
 
@@ -99,9 +107,12 @@ class TrainConfig:
             "save_every": self.save_every >= 1,
             "lr_schedule": self.lr_schedule in ("cosine", "constant"),
             "obs_noise": self.obs_noise >= 0,
+            "noise_labels": self.noise_labels in NOISE_LABELS,
             "device": self.device.partition(":")[0] in ("auto", "cpu", "cuda"),
             "precision": self.precision in ("fp32", "bf16"),
         }
         for name, ok in checks.items():
             if not ok:
                 raise ConfigError(f"diffusion TrainConfig.{name}: invalid value {getattr(self, name)!r}")
+        if self.noise_labels == "teacher" and self.obs_noise <= 0:
+            raise ConfigError("diffusion TrainConfig.noise_labels teacher: needs obs_noise > 0")

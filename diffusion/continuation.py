@@ -12,6 +12,7 @@ from pathlib import Path
 from biro_model.errors import ConfigError
 from diffusion import checkpoint
 from diffusion.config import ARCHITECTURE, DiffusionConfig, TrainConfig
+from diffusion.objective import Teacher
 from diffusion.train import arrays_digest, run_summary, train
 
 
@@ -25,6 +26,7 @@ def continue_training(
     progress: bool = True,
     tensorboard: str | Path | None = None,
     replace_other: bool = False,
+    teacher: Teacher | None = None,
 ) -> dict:
     """The run of these settings in ``out_dir``, continued from its ``latest.pt`` where a killed job
     left it (epochs are seeded on their own: the same weights as an uninterrupted run), kept as it is
@@ -32,7 +34,8 @@ def continue_training(
 
     A run is these settings when its kind, dataset arrays, network (``model_cfg``; None: kept) and
     training settings (but how often it saves) are these; one that is not is refused, naming what
-    differs, or with ``replace_other`` trained again from the start over it."""
+    differs, or with ``replace_other`` trained again from the start over it. ``teacher``: as
+    ``train``'s (the labeller of noisy observations)."""
     cfg = train_cfg or TrainConfig()
     data, out = Path(data), Path(out_dir)
     latest = out / "latest.pt"
@@ -42,7 +45,9 @@ def continue_training(
         if not differ and info["epoch"] >= cfg.epochs:  # finished: nothing to do
             return {**run_summary(out, cfg.epochs, info["curve"], info["best_val"]), "continued": "finished"}
         if not differ:
-            summary = train(data, out, cfg, kind, resume=str(latest), progress=progress, tensorboard=tensorboard)
+            summary = train(
+                data, out, cfg, kind, resume=str(latest), progress=progress, tensorboard=tensorboard, teacher=teacher
+            )
             return {**summary, "continued": f"from epoch {info['epoch']}"}
         if not replace_other:
             raise ConfigError(
@@ -51,7 +56,9 @@ def continue_training(
             )
     elif out.exists() and any(out.iterdir()) and not replace_other:
         raise ConfigError(f"{out}: not empty and holds no run (no latest.pt); choose another output, or --overwrite")
-    summary = train(data, out, cfg, kind, model_cfg, progress=progress, init=init, tensorboard=tensorboard)
+    summary = train(
+        data, out, cfg, kind, model_cfg, progress=progress, init=init, tensorboard=tensorboard, teacher=teacher
+    )
     return {**summary, "continued": "started"}
 
 
@@ -70,6 +77,7 @@ def _other_run(
         differ.append(f"trained on other data than {data}")
     if model_cfg is not None:
         differ += [f"{k} {getattr(done_cfg, k)}" for k in ARCHITECTURE if getattr(model_cfg, k) != getattr(done_cfg, k)]
-    asked, recorded = asdict(cfg), info.get("train_config", {})
+    # A setting an older run does not record is one it trained with the default of.
+    asked, recorded = asdict(cfg), {**asdict(TrainConfig()), **info.get("train_config", {})}
     differ += [f"{k} {recorded.get(k)}" for k in asked if k != "save_every" and recorded.get(k) != asked[k]]
     return differ

@@ -20,44 +20,22 @@ import torch
 from tqdm import tqdm
 
 from biro_model import curves
-from biro_model.contract import HISTORY
 from biro_model.data.io import DatasetError, DatasetReader
 from biro_model.data.loader import DemoLoader
-from biro_model.devices import autocast, check_precision, resolve_device
+from biro_model.devices import check_precision, resolve_device
 from biro_model.errors import ConfigError
-from biro_model.perturbations import Perturbations
 from biro_model.provenance import code_revision, file_fingerprint
 from diffusion import checkpoint
 from diffusion.config import ARCHITECTURE, DiffusionConfig, TrainConfig
 from diffusion.model import BCNet, DiffusionNet
 from diffusion.normalizer import Normalizer
-from diffusion.schedule import make_schedule
+from diffusion.objective import Objective, Teacher, check_noise_labels
 
 
 def arrays_digest(path: Path) -> str:
     """The digest of a dataset's arrays (not its metadata): the data a run trained on."""
     with DatasetReader(path) as reader:
         return reader.arrays_digest()
-
-
-class NoiseLoss:
-    """E_{t, eps} || eps - eps_theta(sqrt(abar_t) a + sqrt(1 - abar_t) eps, M(o), t) ||^2."""
-
-    def __init__(self, config: DiffusionConfig):
-        schedule = make_schedule(config)
-        self.sqrt_abar = torch.tensor(np.sqrt(schedule.alpha_bar), dtype=torch.float32)
-        self.sqrt_one_minus = torch.tensor(np.sqrt(1 - schedule.alpha_bar), dtype=torch.float32)
-        self.steps = config.steps
-
-    def __call__(self, net: DiffusionNet, obs, actions, generator=None):
-        # Drawn on the CPU generator, then moved: the same draws on every device.
-        t = torch.randint(0, self.steps, (len(obs),), generator=generator)
-        eps = torch.randn(actions.shape, generator=generator)
-        a, b = self.sqrt_abar[t, None], self.sqrt_one_minus[t, None]
-        if actions.device.type != "cpu":
-            t, eps, a, b = (x.to(actions.device) for x in (t, eps, a, b))
-        noisy = a * actions + b * eps
-        return torch.mean((net(noisy, obs, t).float() - eps) ** 2)
 
 
 def keep_freed_memory() -> bool:
@@ -102,50 +80,6 @@ def learning_rate(cfg: TrainConfig, step: int, total_steps: int) -> float:
     if cfg.lr_schedule == "cosine":
         return cfg.lr * warm * 0.5 * (1 + math.cos(math.pi * min(step / max(total_steps, 1), 1.0)))
     return cfg.lr * warm
-
-
-class Objective:
-    """The loss of one batch: normalise, optionally add the training observation noise, then the
-    noise-prediction MSE (diffusion) or the action MSE (BC)."""
-
-    def __init__(
-        self,
-        kind: str,
-        model_cfg: DiffusionConfig,
-        normalizer: Normalizer,
-        obs_noise: float,
-        device=None,
-        precision: str = "fp32",
-    ):
-        self.normalizer = normalizer
-        self.device, self.precision = device or torch.device("cpu"), precision
-        self.noise_loss = NoiseLoss(model_cfg) if kind == "diffusion" else None
-        # (150,) uniform noise half-width per observation entry, the same for each of the 5 states
-        self.noise_width = torch.tensor(
-            np.tile(Perturbations(obs_noise=obs_noise).noise_std(), HISTORY), dtype=torch.float32
-        )
-        self.augment = obs_noise > 0
-
-    def __call__(self, model, obs, act, generator=None, augment: bool = False) -> torch.Tensor:
-        obs_t = torch.as_tensor(obs, dtype=torch.float32)
-        if augment and self.augment:
-            obs_t = obs_t + (2 * torch.rand(obs_t.shape, generator=generator) - 1) * self.noise_width
-        obs_t = self.normalizer.obs(obs_t.to(self.device))
-        act_t = self.normalizer.action(torch.as_tensor(act, dtype=torch.float32).to(self.device))
-        with autocast(self.precision, self.device):
-            if self.noise_loss is not None:
-                return self.noise_loss(model, obs_t, act_t, generator)
-            return torch.mean((model(obs_t).float() - act_t) ** 2)
-
-    def validate(self, model, val_set: DemoLoader) -> float:
-        """Mean loss over the validation split, with the same noise draws every epoch."""
-        generator = torch.Generator().manual_seed(12345)
-        total, count = 0.0, 0
-        with torch.no_grad():
-            for obs, act in val_set.batches(8192, shuffle=False):
-                total += float(self(model, obs, act, generator)) * len(obs)
-                count += len(obs)
-        return total / max(count, 1)
 
 
 def _split(data: Path, cfg: TrainConfig, horizon: int) -> tuple[DemoLoader, DemoLoader]:
@@ -296,14 +230,18 @@ def train(
     init: str | None = None,
     other_data: bool = False,
     tensorboard: str | Path | None = None,
+    teacher: Teacher | None = None,
 ) -> dict:
     """Train on ``data`` into ``out_dir`` (and TensorBoard scalars into ``tensorboard``).
+    ``teacher``: the RL teacher whose response to the training noise labels the noisy observations
+    (``noise_labels="teacher"``).
     ``resume``: continue a run from its checkpoint (same data unless ``other_data``, optimiser
     state, epoch). ``init``: fine-tune, starting from another run's weights, EMA and normaliser with
     a fresh optimiser and epoch count (a DAgger round on its aggregated data)."""
     cfg = train_cfg or TrainConfig()
     model_cfg, init_payload = _network(kind, model_cfg, init, resume)
     data, out = Path(data), Path(out_dir)
+    check_noise_labels(cfg, model_cfg, teacher is not None)
     torch.manual_seed(cfg.seed)
     keep_freed_memory()
     device = resolve_device(cfg.device)
@@ -314,7 +252,8 @@ def train(
     if resume:  # a continued fine-tune still records the weights it started from
         init = init or _restore(run, resume, kind, data, digest, other_data).get("init")
     out.mkdir(parents=True, exist_ok=True)  # only once the data and the run passed every check
-    objective = Objective(kind, model_cfg, run.normalizer, cfg.obs_noise, device, cfg.precision)
+    labeller = teacher if cfg.noise_labels == "teacher" else None
+    objective = Objective(kind, model_cfg, run.normalizer, cfg.obs_noise, device, cfg.precision, labeller)
     info = _record(data, digest, kind, cfg, train_set, val_set, device, init)
     start = time.time()
     steps_per_epoch = math.ceil(len(train_set) / cfg.batch_size)

@@ -167,7 +167,8 @@ def bench_train(seconds: float = 5.0, seed: int = 0, epochs: int = 6, device: st
     from biro_model.devices import autocast, cpu_has_bf16, resolve_device
     from diffusion.config import DiffusionConfig
     from diffusion.model import DiffusionNet
-    from diffusion.train import NoiseLoss, keep_freed_memory, make_optimizer
+    from diffusion.objective import NoiseLoss
+    from diffusion.train import keep_freed_memory, make_optimizer
 
     where = resolve_device(device)
     sync = torch.cuda.synchronize if where.type == "cuda" else (lambda: None)

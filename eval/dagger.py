@@ -66,6 +66,7 @@ from biro_model.shipped import portable_path
 from biro_model.walk_batch import WalkConfig
 from diffusion import checkpoint
 from diffusion.config import TrainConfig
+from diffusion.objective import check_noise_labels
 from eval.controllers import parse_controller
 from eval.dagger_run import DaggerRun
 from eval.relabel import record_labels, relabelling
@@ -207,19 +208,33 @@ def _label(rnd: _Round, teacher: str, config: DaggerConfig, walk: WalkConfig, pr
     return {"steps": report["steps"], "fallen_episodes": sum(c["fallen_episodes"] for c in report["cells"])}
 
 
-def fine_tune(data: str | Path, folder: Path, train_cfg: TrainConfig, init: str, kind: str, progress: bool) -> dict:
+def fine_tune(
+    data: str | Path,
+    folder: Path,
+    train_cfg: TrainConfig,
+    init: str,
+    kind: str,
+    progress: bool,
+    teacher: str | None = None,
+) -> dict:
     """``init``'s weights, EMA and normaliser trained on ``data`` into ``folder``: a round's fine-tune,
-    a consolidation; a killed training continues from the folder's ``latest.pt``."""
+    a consolidation; a killed training continues from the folder's ``latest.pt``. ``teacher``: the
+    RL teacher checkpoint that labels the noisy observations of ``noise_labels="teacher"``."""
     from diffusion.continuation import continue_training
 
-    return continue_training(data, folder, train_cfg, kind=kind, init=init, progress=progress)
+    labeller = None
+    if train_cfg.noise_labels == "teacher" and teacher is not None:
+        from rl_teacher.policy import RLController
+
+        labeller = RLController(teacher).act
+    return continue_training(data, folder, train_cfg, kind=kind, init=init, progress=progress, teacher=labeller)
 
 
-def _fine_tune(rnd: _Round, config: DaggerConfig, progress: bool) -> dict:
+def _fine_tune(rnd: _Round, config: DaggerConfig, teacher: str, progress: bool) -> dict:
     """Stage 3: the round's student trained on the aggregate."""
     train_cfg = replace(config.train, seed=config.seed + rnd.number)
     return fine_tune(
-        rnd.folder / "aggregate.h5", rnd.folder / "train", train_cfg, rnd.student, rnd.student_kind, progress
+        rnd.folder / "aggregate.h5", rnd.folder / "train", train_cfg, rnd.student, rnd.student_kind, progress, teacher
     )
 
 
@@ -282,7 +297,10 @@ def dagger(
             raise ConfigError(f"{path}: no such file")
     for path in demos:
         DatasetReader(path).close()  # a bad dataset fails here, before any work
-    student_kind = checkpoint.load(student)[0]  # diffusion, or the BC baseline
+    student_kind, student_net = checkpoint.load(student)[:2]  # diffusion, or the BC baseline
+    for train_cfg in (config.train, config.consolidate):  # teacher labels for noise: one action per sample
+        if train_cfg is not None:
+            check_noise_labels(train_cfg, student_net.config, has_teacher=True)
     if config.student_options:  # a bad option fails here, before any work
         parse_controller(f"{student_kind}:{student}?{config.student_options}", config.seed)
     out = Path(out)
@@ -316,7 +334,7 @@ def dagger(
             run.finish(f"{r}/aggregate", {"episodes": merged.episodes, "steps": merged.steps})
             log(f"round {r}: aggregate of {merged.steps} steps")
         if not run.done(f"{r}/train"):
-            run.finish(f"{r}/train", _fine_tune(rnd, config, progress))
+            run.finish(f"{r}/train", _fine_tune(rnd, config, teacher, progress))
         current = str(rnd.folder / "train" / "latest.pt")
         if not run.done(f"{r}/report"):
             report = _report(rnd, current, config, walk)
@@ -326,12 +344,12 @@ def dagger(
             _log_report(report, log)
     summary = {"out_dir": str(out), "student": current, "rounds": run.state["rounds"]}
     if config.consolidate is not None:
-        summary["consolidation"] = _consolidation(run, rnd, config, progress, log)  # rnd: the last round
+        summary["consolidation"] = _consolidation(run, rnd, config, teacher, progress, log)  # rnd: the last
         summary["student"] = str(config.final_student(out))
     return summary
 
 
-def _consolidation(run: DaggerRun, last: _Round, config: DaggerConfig, progress: bool, log) -> dict:
+def _consolidation(run: DaggerRun, last: _Round, config: DaggerConfig, teacher: str, progress: bool, log) -> dict:
     """The consolidation stages after the last round: train, then the report on the recipe's cells
     under the recipe's perturbations (both speeds, where a push round's report has its own)."""
     r = last.number
@@ -340,7 +358,8 @@ def _consolidation(run: DaggerRun, last: _Round, config: DaggerConfig, progress:
         assert config.consolidate is not None
         train_cfg = replace(config.consolidate, seed=config.seed)  # as `birodiff train --init ... --seed SEED`
         student = str(last.folder / "train" / "latest.pt")
-        summary = fine_tune(last.folder / "aggregate.h5", folder, train_cfg, student, last.student_kind, progress)
+        aggregate = last.folder / "aggregate.h5"
+        summary = fine_tune(aggregate, folder, train_cfg, student, last.student_kind, progress, teacher)
         run.finish(f"{r}/consolidate", summary)
     if not run.done(f"{r}/consolidate_report"):
         recipe = replace(last, env=config.env(1))

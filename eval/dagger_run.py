@@ -4,10 +4,12 @@ given now continue that run or make another (``dagger.json``)."""
 from __future__ import annotations
 
 import json
+from dataclasses import asdict
 from pathlib import Path
 
 from biro_model.atomic import write_json
 from biro_model.errors import ConfigError
+from diffusion.config import TrainConfig
 
 PATH_SETTINGS = ("student", "teacher", "demos")  # recorded for the reader; compared by ``inputs``
 
@@ -27,6 +29,9 @@ class DaggerRun:
             before_push = state["settings"].setdefault("push", {**settings["push"], "rounds": 0})  # older runs: none
             state["settings"].setdefault("student_options", "")  # older runs acted with the defaults
             state["settings"].setdefault("consolidate", None)  # older runs: none
+            for key in ("train", "consolidate"):  # settings an older run does not record: their defaults
+                if isinstance(state["settings"][key], dict):
+                    state["settings"][key] = {**asdict(TrainConfig()), **state["settings"][key]}
             ignored.add("push")
             # A consolidation may be added or changed until one is done; a done one is part of the run.
             if not any(stage.endswith("/consolidate") for stage in state["done"]):

@@ -91,7 +91,13 @@ def run_delay_stage(
     done = folder / "done.json"
     if not done.exists():
         summary = fine_tune(
-            delayed_aggregate, folder, replace(stage.consolidate, seed=seed), str(delayed), "diffusion", progress
+            delayed_aggregate,
+            folder,
+            replace(stage.consolidate, seed=seed),
+            str(delayed),
+            "diffusion",
+            progress,
+            teacher,
         )
         write_json(done, {"train": summary, "config": asdict(stage.consolidate), "seed": seed})
     return {"out_dir": str(out), "student": str(consolidated(out)), "rounds": rounds_summary["rounds"]}

@@ -278,6 +278,10 @@ MISTAKES = {
     "dagger_push_steps_0": (["dagger", "--demos", "D", "--push-steps", "0"], "steps >= 1"),
     "dagger_push_speeds_bad": (["dagger", "--demos", "D", "--push-speeds", "fast"], "--push-speeds"),
     "dagger_consolidate_negative": (["dagger", "--demos", "D", "--consolidate", "-1"], "expected both >= 0"),
+    "dagger_teacher_labels_without_noise": (
+        ["dagger", "--demos", "D", "--consolidate-noise", "0", "--consolidate-labels", "teacher"],
+        "--consolidate-noise is 0",
+    ),
     "study_consolidate_without_dagger": (["seed-study", "--data", "D", "--consolidate", "30"], "only with --dagger"),
     "study_consolidate_and_delay": (
         ["seed-study", "--data", "D", "--dagger", "--consolidate", "30", "--delay-stage"],
@@ -288,7 +292,8 @@ MISTAKES = {
 
 def test_dagger_and_the_seed_study_follow_the_recipe_of_the_code_a_consolidation_or_none():
     """birodiff dagger's and seed-study --dagger's defaults are DaggerConfig() (clean rounds, then the
-    consolidation); --consolidate 0 drops it, --consolidate-noise changes its noise only, the push
+    consolidation); --consolidate 0 drops it, --consolidate-noise changes its noise only (and
+    --consolidate-labels its labels), the push
     rounds' perturbations and speeds are both commands' options; seed-study --delay-stage starts
     from the noisy rounds of the retired recipe, without a consolidation."""
     from dataclasses import replace
@@ -313,6 +318,8 @@ def test_dagger_and_the_seed_study_follow_the_recipe_of_the_code_a_consolidation
     assert dagger("--consolidate", "0") == replace(recipe, consolidate=None) == study("--dagger", "--consolidate", "0")
     noisier = replace(recipe, consolidate=replace(recipe.consolidate, obs_noise=1.0))
     assert dagger("--consolidate-noise", "1") == noisier == study("--dagger", "--consolidate-noise", "1")
+    labelled = replace(recipe, consolidate=replace(recipe.consolidate, noise_labels="teacher"))
+    assert dagger("--consolidate-labels", "teacher") == labelled == study("--dagger", "--consolidate-labels", "teacher")
     every = ("--push-perturb", "obs_noise=1,push=0.5,push_every=2,delay=0:2", "--push-speeds", "0.3,1")
     pushed = replace(recipe, push=replace(recipe.push, perturb=every[1], speeds=(0.3, 1.0)))
     assert dagger(*every) == pushed == study("--dagger", *every)

@@ -177,7 +177,8 @@ def test_the_student_acts_with_its_options_and_a_bad_option_fails_before_any_wor
 def test_a_consolidation_after_clean_rounds_is_the_final_student_and_resumes(tmp_path, tiny_dagger):
     """--obs-noise 0 --consolidate N: the rounds fine-tune on clean observations, then the last round's
     student trains on with the last aggregate under noise; added to a finished run it redoes no round,
-    run again it redoes nothing, and changed after it is done it is another run."""
+    run again it redoes nothing, and changed after it is done it is another run; its noisy
+    observations may be labelled by the teacher."""
     from dataclasses import replace
 
     demos = synthetic_dataset(tmp_path / "demos.h5", 3000, "rl", 0, episode_steps=300)
@@ -211,6 +212,18 @@ def test_a_consolidation_after_clean_rounds_is_the_final_student_and_resumes(tmp
         dagger(first, TEACHER, [str(demos)], out, replace(config, consolidate=replace(noisy, epochs=3)), progress=False)
     # Without a consolidation the run's final student is its last round's.
     assert clean.final_student(out) == round_dir / "train" / "latest.pt"
+    # A run recorded before the training settings named their noise labels continues as this one.
+    state = json.loads((out / "dagger.json").read_text())
+    for key in ("train", "consolidate"):
+        del state["settings"][key]["noise_labels"]
+    (out / "dagger.json").write_text(json.dumps(state))
+    dagger(first, TEACHER, [str(demos)], out, config, progress=False)
+    assert final.stat().st_mtime_ns == stamp
+    # Teacher labels for the consolidation's noisy observations (--consolidate-labels teacher).
+    labelled = replace(config, consolidate=replace(noisy, noise_labels="teacher"))
+    dagger(first, TEACHER, [str(demos)], tmp_path / "labelled", labelled, progress=False)
+    done = checkpoint.load(labelled.final_student(tmp_path / "labelled"))[3]["train_config"]
+    assert done["noise_labels"] == "teacher" and done["obs_noise"] == 1.0
 
 
 def test_a_killed_labelling_continues_after_its_last_cell_to_the_same_labels(tmp_path, tiny_dagger, monkeypatch):

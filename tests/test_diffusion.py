@@ -9,10 +9,11 @@ from diffusion.config import DiffusionConfig, TrainConfig
 from diffusion.fast_sampler import FastSampler
 from diffusion.model import BCNet, DiffusionNet
 from diffusion.normalizer import Normalizer
+from diffusion.objective import NoiseLoss
 from diffusion.samplers import ddim_sample, ddpm_sample
 from diffusion.schedule import make_schedule
 from diffusion.simd_dense import TILE, VEC, aligned, dense, dense_gelu, dense_gelu_batch
-from diffusion.train import NoiseLoss, train
+from diffusion.train import train
 
 SMALL = DiffusionConfig(
     obs_dim=4,
@@ -214,6 +215,46 @@ def test_training_lowers_the_loss_is_seeded_and_round_trips(tmp_path):
     scalars = tensorboard_scalars(board)
     assert [step for step, _ in scalars["train/mse"]] == [1, 2, 3, 4]
     np.testing.assert_allclose([v for _, v in scalars["val/mse"]], [r["val_mse"] for r in info["curve"]], rtol=1e-6)
+
+
+def test_teacher_labels_of_noisy_observations_are_what_the_teacher_does_on_them(tmp_path):
+    """noise_labels teacher: a teacher-labelled sample trained with observation noise is labelled with
+    the teacher's action on the noisy observation (label + T(o + n) - T(o) = T(o + n)); clean labels
+    keep the recorded one; a run needs the teacher and one action per sample, and records its labels."""
+    from biro_model.data.loader import DemoLoader
+    from biro_model.errors import ConfigError
+    from diffusion.objective import Objective
+    from rl_teacher.policy import RLController
+
+    teacher = RLController().act
+    data = synthetic_dataset(tmp_path / "demo.h5", 3000, "rl", 0, episode_steps=300)
+    obs, _ = DemoLoader(data, "train", 0.2, 0).arrays()
+    obs = obs[:256]
+    labels = teacher(obs).astype(np.float32)  # the teacher's own labels
+    normalizer = Normalizer.fit(obs.astype(np.float64), labels.astype(np.float64))
+    cfg = SMALL_CONTRACT
+    labelled = Objective("bc", cfg, normalizer, 1.0, teacher=teacher)
+    clean = Objective("bc", cfg, normalizer, 1.0)
+    noisy_obs, noisy_act = labelled.inputs(obs, labels, torch.Generator().manual_seed(3), augment=True)
+    raw_obs = noisy_obs.numpy() * normalizer.obs_std + normalizer.obs_mean
+    assert np.abs(raw_obs - obs).max() > 0.1  # the noise is on
+    expected = torch.as_tensor(teacher(raw_obs), dtype=torch.float32)
+    torch.testing.assert_close(normalizer.unaction(noisy_act), expected, atol=1e-4, rtol=0)
+    _, clean_act = clean.inputs(obs, labels, torch.Generator().manual_seed(3), augment=True)
+    torch.testing.assert_close(normalizer.unaction(clean_act), torch.as_tensor(labels), atol=1e-5, rtol=0)
+    assert not torch.allclose(normalizer.unaction(clean_act), expected, atol=1e-3)  # the noise moves the teacher
+
+    train_cfg = TrainConfig(epochs=1, batch_size=500, save_every=1, obs_noise=1.0, noise_labels="teacher")
+    with pytest.raises(ConfigError, match="no teacher given"):
+        train(data, tmp_path / "none", train_cfg, model_cfg=SMALL_CONTRACT, progress=False)
+    chunked = DiffusionConfig(**{**SMALL_CONTRACT.__dict__, "horizon": 4, "execute": 2})
+    with pytest.raises(ConfigError, match="horizon 4"):
+        train(data, tmp_path / "chunk", train_cfg, model_cfg=chunked, progress=False, teacher=teacher)
+    with pytest.raises(ConfigError, match="needs obs_noise > 0"):
+        TrainConfig(noise_labels="teacher")
+    assert not (tmp_path / "none").exists() and not (tmp_path / "chunk").exists()  # refused before any work
+    train(data, tmp_path / "run", train_cfg, model_cfg=SMALL_CONTRACT, progress=False, teacher=teacher)
+    assert checkpoint.load(tmp_path / "run" / "latest.pt")[3]["train_config"]["noise_labels"] == "teacher"
 
 
 def test_bad_checkpoint_is_a_clear_error(tmp_path):

@@ -53,7 +53,7 @@ def dagger_config(args) -> DaggerConfig:
         seed=args.seed,
         push=push,
         student_options=args.student_options,
-        consolidate=consolidation(args.consolidate, args.consolidate_noise, rounds_train.lr),
+        consolidate=consolidation(args, rounds_train.lr),
     )
 
 
@@ -66,24 +66,33 @@ def _recipe_consolidation() -> TrainConfig:
     return recipe
 
 
-def consolidation(epochs: int | None, noise: float | None, lr: float) -> TrainConfig | None:
-    """--consolidate EPOCHS --consolidate-noise X: `birodiff train --init`'s settings with these epochs,
-    the rounds' learning rate ``lr`` and this observation noise; the recipe's (``DaggerConfig``'s) for
-    each one not given, None for ``--consolidate 0`` (no consolidation); checked before any work."""
+CONSOLIDATE_OPTIONS = ("consolidate", "consolidate_noise", "consolidate_labels")  # None: the recipe's
+
+
+def consolidation(args, lr: float) -> TrainConfig | None:
+    """--consolidate EPOCHS --consolidate-noise X --consolidate-labels L: `birodiff train --init`'s
+    settings with these epochs, the rounds' learning rate ``lr``, this observation noise and its
+    labels; the recipe's (``DaggerConfig``'s) for each one not given, None for ``--consolidate 0`` (no
+    consolidation); checked before any work."""
     from dataclasses import replace
 
     recipe = _recipe_consolidation()
-    if noise is not None and epochs == 0:
-        raise ConfigError("--consolidate-noise applies to a consolidation: --consolidate 0 has none")
+    epochs, noise, labels = (getattr(args, name) for name in CONSOLIDATE_OPTIONS)
+    if (noise is not None or labels is not None) and epochs == 0:
+        raise ConfigError("--consolidate-noise/-labels apply to a consolidation: --consolidate 0 has none")
     if (epochs is not None and epochs < 0) or (noise is not None and noise < 0):
         raise ConfigError(f"--consolidate {epochs} --consolidate-noise {noise}: expected both >= 0")
     if epochs == 0:
         return None
+    noise = recipe.obs_noise if noise is None else noise
+    if labels == "teacher" and noise <= 0:
+        raise ConfigError("--consolidate-labels teacher: labels noisy observations; --consolidate-noise is 0")
     return replace(
         recipe,
         epochs=recipe.epochs if epochs is None else epochs,
         lr=lr,
-        obs_noise=recipe.obs_noise if noise is None else noise,
+        obs_noise=noise,
+        noise_labels=recipe.noise_labels if labels is None else labels,
     )
 
 
@@ -187,7 +196,10 @@ def push_rounds(defaults: PushRounds, args) -> PushRounds:
 
 
 def add_consolidation_options(p: argparse.ArgumentParser, prefix: str = "") -> None:
-    """--consolidate EPOCHS and --consolidate-noise, for `birodiff dagger` and the seed study."""
+    """--consolidate EPOCHS, --consolidate-noise and --consolidate-labels, for `birodiff dagger` and the
+    seed study."""
+    from diffusion.config import NOISE_LABELS
+
     recipe = _recipe_consolidation()
     p.add_argument(
         "--consolidate",
@@ -202,4 +214,12 @@ def add_consolidation_options(p: argparse.ArgumentParser, prefix: str = "") -> N
         type=float,
         default=None,
         help=f"{prefix}the consolidation's observation noise, as the env's obs_noise (default {recipe.obs_noise:g})",
+    )
+    p.add_argument(
+        "--consolidate-labels",
+        choices=NOISE_LABELS,
+        default=None,
+        help=f"{prefix}what the consolidation's noisy observations are labelled with: their recorded labels "
+        "(clean), or those plus the RL teacher's response to the noise (teacher: on the teacher's own labels, "
+        f"what it does on the noisy observation) (default {recipe.noise_labels})",
     )

@@ -147,14 +147,13 @@ def study_dagger_config(args) -> DaggerConfig | None:
         args.teacher,
         *push_given,
         args.dagger_obs_noise,
-        args.consolidate,
-        args.consolidate_noise,
+        *(getattr(args, name) for name in dagger_cli.CONSOLIDATE_OPTIONS),
     )
     if not args.dagger:
         if any(v is not None for v in dagger_only) or args.delay_stage:
             raise ConfigError(
                 "seed-study: --rounds, --push-rounds/-perturb/-speeds/-steps, --dagger-obs-noise, "
-                "--consolidate(-noise), --delay-stage and --teacher apply only with --dagger"
+                "--consolidate(-noise/-labels), --delay-stage and --teacher apply only with --dagger"
             )
         return None
     defaults = first_rounds() if args.delay_stage else DaggerConfig()
@@ -163,8 +162,8 @@ def study_dagger_config(args) -> DaggerConfig | None:
     noise = defaults.train.obs_noise if args.dagger_obs_noise is None else args.dagger_obs_noise
     rounds_train = replace(defaults.train, obs_noise=noise)
     consolidate = defaults.consolidate
-    if args.consolidate is not None or args.consolidate_noise is not None:
-        consolidate = dagger_cli.consolidation(args.consolidate, args.consolidate_noise, rounds_train.lr)
+    if any(getattr(args, name) is not None for name in dagger_cli.CONSOLIDATE_OPTIONS):
+        consolidate = dagger_cli.consolidation(args, rounds_train.lr)
     return replace(defaults, rounds=rounds, push=push, train=rounds_train, consolidate=consolidate)
 
 

@@ -1,0 +1,119 @@
+"""The training loss of one batch (the paper's Algorithm 1 objective, and the BC baseline's), with
+the training observation noise and how its noisy observations are labelled.
+
+Noise-prediction MSE: E_{t, eps} || eps - eps_theta(sqrt(abar_t) a + sqrt(1 - abar_t) eps, M(o), t) ||^2
+over DDPM steps t and Gaussian eps; BC: || a_theta(o) - a ||^2. With ``TrainConfig.obs_noise``
+each training observation o gets uniform noise n of the env's per-field half-widths; its label is
+the recorded one (``noise_labels="clean"``), or the recorded one plus the RL teacher's response to
+the noise, a + T(o + n) - T(o) (``"teacher"``): on the teacher's own labels (a = T(o)) exactly what
+the teacher does on the observation the student reads.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from biro_model.contract import ACTION_DIM, HISTORY
+from biro_model.data.loader import DemoLoader
+from biro_model.devices import autocast
+from biro_model.errors import ConfigError
+from biro_model.perturbations import Perturbations
+from diffusion.config import DiffusionConfig, TrainConfig
+from diffusion.model import DiffusionNet
+from diffusion.normalizer import Normalizer
+from diffusion.schedule import make_schedule
+
+
+class NoiseLoss:
+    """E_{t, eps} || eps - eps_theta(sqrt(abar_t) a + sqrt(1 - abar_t) eps, M(o), t) ||^2."""
+
+    def __init__(self, config: DiffusionConfig):
+        schedule = make_schedule(config)
+        self.sqrt_abar = torch.tensor(np.sqrt(schedule.alpha_bar), dtype=torch.float32)
+        self.sqrt_one_minus = torch.tensor(np.sqrt(1 - schedule.alpha_bar), dtype=torch.float32)
+        self.steps = config.steps
+
+    def __call__(self, net: DiffusionNet, obs, actions, generator=None):
+        # Drawn on the CPU generator, then moved: the same draws on every device.
+        t = torch.randint(0, self.steps, (len(obs),), generator=generator)
+        eps = torch.randn(actions.shape, generator=generator)
+        a, b = self.sqrt_abar[t, None], self.sqrt_one_minus[t, None]
+        if actions.device.type != "cpu":
+            t, eps, a, b = (x.to(actions.device) for x in (t, eps, a, b))
+        noisy = a * actions + b * eps
+        return torch.mean((net(noisy, obs, t).float() - eps) ** 2)
+
+
+# The RL teacher as a function: raw observations (B, 150) -> joint targets (B, 6), both float32 numpy.
+Teacher = Callable[[np.ndarray], np.ndarray]
+
+
+class Objective:
+    """The loss of one batch: normalise, optionally add the training observation noise (labelled
+    with the teacher's response to it where ``teacher`` is given), then the noise-prediction MSE
+    (diffusion) or the action MSE (BC)."""
+
+    def __init__(
+        self,
+        kind: str,
+        model_cfg: DiffusionConfig,
+        normalizer: Normalizer,
+        obs_noise: float,
+        device=None,
+        precision: str = "fp32",
+        teacher: Teacher | None = None,
+    ):
+        self.normalizer, self.teacher = normalizer, teacher
+        self.device, self.precision = device or torch.device("cpu"), precision
+        self.noise_loss = NoiseLoss(model_cfg) if kind == "diffusion" else None
+        # (150,) uniform noise half-width per observation entry, the same for each of the 5 states
+        self.noise_width = torch.tensor(
+            np.tile(Perturbations(obs_noise=obs_noise).noise_std(), HISTORY), dtype=torch.float32
+        )
+        self.augment = obs_noise > 0
+
+    def __call__(self, model, obs, act, generator=None, augment: bool = False) -> torch.Tensor:
+        obs_t, act_t = self.inputs(obs, act, generator, augment)
+        with autocast(self.precision, self.device):
+            if self.noise_loss is not None:
+                return self.noise_loss(model, obs_t, act_t, generator)
+            return torch.mean((model(obs_t).float() - act_t) ** 2)
+
+    def inputs(self, obs, act, generator=None, augment: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        """Raw (B, 150) observations and (B, 6H) actions -> the normalised pair trained on, with the
+        training noise (and its labels) where ``augment``."""
+        obs_t = torch.as_tensor(obs, dtype=torch.float32)
+        act_t = torch.as_tensor(act, dtype=torch.float32)
+        if augment and self.augment:
+            noisy = obs_t + (2 * torch.rand(obs_t.shape, generator=generator) - 1) * self.noise_width
+            if self.teacher is not None:  # (B, 6): label + T(obs + noise) - T(obs), horizon 1
+                response = self.teacher(noisy.numpy()) - self.teacher(obs_t.numpy())
+                act_t = act_t + torch.as_tensor(response, dtype=torch.float32)
+            obs_t = noisy
+        return self.normalizer.obs(obs_t.to(self.device)), self.normalizer.action(act_t.to(self.device))
+
+    def validate(self, model, val_set: DemoLoader) -> float:
+        """Mean loss over the validation split, with the same noise draws every epoch."""
+        generator = torch.Generator().manual_seed(12345)
+        total, count = 0.0, 0
+        with torch.no_grad():
+            for obs, act in val_set.batches(8192, shuffle=False):
+                total += float(self(model, obs, act, generator)) * len(obs)
+                count += len(obs)
+        return total / max(count, 1)
+
+
+def check_noise_labels(cfg: TrainConfig, model_cfg: DiffusionConfig, has_teacher: bool) -> None:
+    """Teacher labels for noisy observations need the teacher and one action per sample."""
+    if cfg.noise_labels != "teacher":
+        return
+    if not has_teacher:
+        raise ConfigError("noise_labels teacher: labels noisy observations by the RL teacher; no teacher given")
+    if model_cfg.chunk_dim != ACTION_DIM:
+        raise ConfigError(
+            f"noise_labels teacher: the teacher labels one action; horizon {model_cfg.horizon} predicts "
+            f"{model_cfg.horizon} (use horizon 1, or clean labels)"
+        )
