@@ -39,8 +39,10 @@ student trained on with the last aggregate under its own settings, into ``rounds
 final student is that one. With clean fine-tunes in the rounds and noisy observations only here, a
 wider student walked rough ground at 1 m/s about as often as its teacher (48-55 of 80 over three
 seeds against 56; the earlier recipe of noisy rounds and a delay stage 43) with the noisy rounds' robustness to
-observation noise (docs/2026-12-21-wider-latent-student.md). A run grown by a round consolidates
-again from its new last round.
+observation noise (docs/2026-12-21-wider-latent-student.md). Its noisy observations keep their
+recorded labels, or with ``noise_labels="teacher"`` (``--consolidate-labels teacher``) take the
+labelling teacher's response to the noise on top (``diffusion/objective.py``). A run grown by a
+round consolidates again from its new last round.
 
 Every artefact is written atomically; ``dagger.json`` lists the finished stages, and a run
 started again with the same ``--out`` and options continues after the last finished one (a
