@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 from biro_model.contract import ACTION_DIM, OBS_DIM
 from biro_model.errors import ConfigError
@@ -116,3 +116,9 @@ class TrainConfig:
                 raise ConfigError(f"diffusion TrainConfig.{name}: invalid value {getattr(self, name)!r}")
         if self.noise_labels == "teacher" and self.obs_noise <= 0:
             raise ConfigError("diffusion TrainConfig.noise_labels teacher: needs obs_noise > 0")
+
+
+def recorded_train_settings(recorded: dict) -> dict:
+    """A run's recorded ``TrainConfig`` fields, each one it does not record (a setting added after
+    it was trained) read as its default: what that run trained with."""
+    return {**asdict(TrainConfig()), **recorded}

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from biro_model.errors import ConfigError
 from diffusion import checkpoint
-from diffusion.config import ARCHITECTURE, DiffusionConfig, TrainConfig
+from diffusion.config import ARCHITECTURE, DiffusionConfig, TrainConfig, recorded_train_settings
 from diffusion.objective import Teacher
 from diffusion.train import arrays_digest, run_summary, train
 
@@ -77,7 +77,6 @@ def _other_run(
         differ.append(f"trained on other data than {data}")
     if model_cfg is not None:
         differ += [f"{k} {getattr(done_cfg, k)}" for k in ARCHITECTURE if getattr(model_cfg, k) != getattr(done_cfg, k)]
-    # A setting an older run does not record is one it trained with the default of.
-    asked, recorded = asdict(cfg), {**asdict(TrainConfig()), **info.get("train_config", {})}
+    asked, recorded = asdict(cfg), recorded_train_settings(info.get("train_config", {}))
     differ += [f"{k} {recorded.get(k)}" for k in asked if k != "save_every" and recorded.get(k) != asked[k]]
     return differ

@@ -115,5 +115,5 @@ def check_noise_labels(cfg: TrainConfig, model_cfg: DiffusionConfig, has_teacher
     if model_cfg.chunk_dim != ACTION_DIM:
         raise ConfigError(
             f"noise_labels teacher: the teacher labels one action; horizon {model_cfg.horizon} predicts "
-            f"{model_cfg.horizon} (use horizon 1, or clean labels)"
+            f"{model_cfg.horizon} per sample (use horizon 1, or clean labels)"
         )

@@ -4,12 +4,11 @@ given now continue that run or make another (``dagger.json``)."""
 from __future__ import annotations
 
 import json
-from dataclasses import asdict
 from pathlib import Path
 
 from biro_model.atomic import write_json
 from biro_model.errors import ConfigError
-from diffusion.config import TrainConfig
+from diffusion.config import recorded_train_settings
 
 PATH_SETTINGS = ("student", "teacher", "demos")  # recorded for the reader; compared by ``inputs``
 
@@ -31,7 +30,7 @@ class DaggerRun:
             state["settings"].setdefault("consolidate", None)  # older runs: none
             for key in ("train", "consolidate"):  # settings an older run does not record: their defaults
                 if isinstance(state["settings"][key], dict):
-                    state["settings"][key] = {**asdict(TrainConfig()), **state["settings"][key]}
+                    state["settings"][key] = recorded_train_settings(state["settings"][key])
             ignored.add("push")
             # A consolidation may be added or changed until one is done; a done one is part of the run.
             if not any(stage.endswith("/consolidate") for stage in state["done"]):
