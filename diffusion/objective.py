@@ -12,6 +12,7 @@ the teacher does on the observation the student reads.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -49,6 +50,15 @@ class NoiseLoss:
 
 # The RL teacher as a function: raw observations (B, 150) -> joint targets (B, 6), both float32 numpy.
 Teacher = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class NoiseTeacher:
+    """The teacher that labels the noisy observations of ``noise_labels="teacher"``: its policy, and
+    what a run records of it (e.g. its checkpoint and fingerprint), so the labels can be traced."""
+
+    act: Teacher
+    record: dict
 
 
 class Objective:

@@ -29,7 +29,7 @@ from diffusion import checkpoint
 from diffusion.config import ARCHITECTURE, DiffusionConfig, TrainConfig
 from diffusion.model import BCNet, DiffusionNet
 from diffusion.normalizer import Normalizer
-from diffusion.objective import Objective, Teacher, check_noise_labels
+from diffusion.objective import NoiseTeacher, Objective, check_noise_labels
 
 
 def arrays_digest(path: Path) -> str:
@@ -230,11 +230,11 @@ def train(
     init: str | None = None,
     other_data: bool = False,
     tensorboard: str | Path | None = None,
-    teacher: Teacher | None = None,
+    teacher: NoiseTeacher | None = None,
 ) -> dict:
     """Train on ``data`` into ``out_dir`` (and TensorBoard scalars into ``tensorboard``).
     ``teacher``: the RL teacher whose response to the training noise labels the noisy observations
-    (``noise_labels="teacher"``).
+    (``noise_labels="teacher"``; the run records ``teacher.record``).
     ``resume``: continue a run from its checkpoint (same data unless ``other_data``, optimiser
     state, epoch). ``init``: fine-tune, starting from another run's weights, EMA and normaliser with
     a fresh optimiser and epoch count (a DAgger round on its aggregated data)."""
@@ -253,8 +253,10 @@ def train(
         init = init or _restore(run, resume, kind, data, digest, other_data).get("init")
     out.mkdir(parents=True, exist_ok=True)  # only once the data and the run passed every check
     labeller = teacher if cfg.noise_labels == "teacher" else None
-    objective = Objective(kind, model_cfg, run.normalizer, cfg.obs_noise, device, cfg.precision, labeller)
+    act = None if labeller is None else labeller.act
+    objective = Objective(kind, model_cfg, run.normalizer, cfg.obs_noise, device, cfg.precision, act)
     info = _record(data, digest, kind, cfg, train_set, val_set, device, init)
+    info["noise_teacher"] = None if labeller is None else labeller.record  # which teacher labelled the noise
     start = time.time()
     steps_per_epoch = math.ceil(len(train_set) / cfg.batch_size)
     epochs = range(run.start_epoch, cfg.epochs)

@@ -71,7 +71,7 @@ from diffusion.config import TrainConfig
 from diffusion.objective import check_noise_labels
 from eval.controllers import parse_controller
 from eval.dagger_run import DaggerRun
-from eval.relabel import record_labels, relabelling
+from eval.relabel import noise_teacher, record_labels, relabelling
 from eval.robustness import PERTURBATIONS
 
 
@@ -224,11 +224,7 @@ def fine_tune(
     RL teacher checkpoint that labels the noisy observations of ``noise_labels="teacher"``."""
     from diffusion.continuation import continue_training
 
-    labeller = None
-    if train_cfg.noise_labels == "teacher" and teacher is not None:
-        from rl_teacher.policy import RLController
-
-        labeller = RLController(teacher).act
+    labeller = noise_teacher(teacher) if train_cfg.noise_labels == "teacher" and teacher is not None else None
     return continue_training(data, folder, train_cfg, kind=kind, init=init, progress=progress, teacher=labeller)
 
 

@@ -3,7 +3,8 @@
 The RL teacher reads nothing but the observation, so its label on a state another controller led
 to is exactly what it would do there: a DAgger round's labels (``eval/dagger.py``) and
 ``rl-demos --actor``'s. Each recording is a demos file of the datasets format, source kind
-``rl_dagger``, with the labeller and the acting controller in its metadata.
+``rl_dagger``, with the labeller and the acting controller in its metadata. The same teacher also
+labels a training's noisy observations (``noise_teacher``, ``noise_labels="teacher"``).
 """
 
 from __future__ import annotations
@@ -15,10 +16,21 @@ from pathlib import Path
 from biro_model.controller import Controller
 from biro_model.data.io import DatasetError, discard_partials, partial_paths
 from biro_model.data.recorder import Mixing, RecordConfig, record_demos
-from biro_model.provenance import code_revision
+from biro_model.provenance import code_revision, file_fingerprint
 from biro_model.shipped import portable_path
 from biro_model.walk_batch import WalkConfig
+from diffusion.objective import NoiseTeacher
 from eval.controllers import by_value, parse_controller, resolve
+
+
+def noise_teacher(checkpoint: str | Path) -> NoiseTeacher:
+    """The RL teacher of ``checkpoint`` as the labeller of a training's noisy observations, recorded
+    by its portable path and fingerprint."""
+    from rl_teacher.policy import RLController
+
+    return NoiseTeacher(
+        RLController(checkpoint).act, {"checkpoint": portable_path(checkpoint), "file": file_fingerprint(checkpoint)}
+    )
 
 
 def _sized(make: Callable[[], Controller], n: int, rate) -> Controller:

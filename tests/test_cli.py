@@ -282,6 +282,16 @@ MISTAKES = {
         ["dagger", "--demos", "D", "--consolidate-noise", "0", "--consolidate-labels", "teacher"],
         "--consolidate-noise is 0",
     ),
+    "train_teacher_labels_without_noise": (["train", "--data", "D", "--noise-labels", "teacher"], "obs_noise > 0"),
+    "train_teacher_without_its_labels": (["train", "--data", "D", "--teacher", "rl"], "only with --noise-labels"),
+    "train_teacher_labels_of_mpc": (
+        ["train", "--data", "D", "--obs-noise", "1", "--noise-labels", "teacher", "--teacher", "mpc"],
+        "only the RL teacher",
+    ),
+    "train_seeds_with_teacher_labels": (
+        ["train", "--data", "D", "--seeds", "0,1", "--obs-noise", "1", "--noise-labels", "teacher"],
+        "--noise-labels teacher apply to one run",
+    ),
     "study_consolidate_without_dagger": (["seed-study", "--data", "D", "--consolidate", "30"], "only with --dagger"),
     "study_consolidate_and_delay": (
         ["seed-study", "--data", "D", "--dagger", "--consolidate", "30", "--delay-stage"],
@@ -300,7 +310,7 @@ def test_dagger_and_the_seed_study_follow_the_recipe_of_the_code_a_consolidation
 
     from eval.cli import build_parser
     from eval.cli.dagger import dagger_config
-    from eval.cli.training import study_dagger_config
+    from eval.cli.seed_study import study_dagger_config
     from eval.dagger import DaggerConfig
     from eval.delay_stage import first_rounds
 
@@ -455,6 +465,30 @@ def test_train_net_sets_a_new_runs_sizes_and_a_continued_run_keeps_them(tmp_path
         err = capsys.readouterr().err
         assert text in err and err.count("\n") == 1, err
         assert not (tmp_path / "ft").exists()
+
+
+def test_train_noise_labels_teacher_trains_on_the_teachers_response_and_records_it(tmp_path, capsys):
+    """train --obs-noise 1 --noise-labels teacher: the noisy observations are labelled by the RL
+    teacher (other weights than clean labels from the same seed), and the run records which teacher."""
+    import torch
+
+    from biro_model.data.synthetic import synthetic_dataset
+    from diffusion import checkpoint
+
+    data = synthetic_dataset(tmp_path / "d.h5", 3000, "rl", 0, episode_steps=300)
+    net = "latent_hidden=24,latent_dim=16,denoiser_hidden=40,denoiser_layers=2"
+    train = ["train", "--data", str(data), "--epochs", "1", "--batch", "500", "--net", net, "--obs-noise", "1"]
+    train += ["--json"]
+    weights = {}
+    for labels in ("clean", "teacher"):
+        assert main([*train, "--noise-labels", labels, "--out", str(tmp_path / labels)]) == 0
+        capsys.readouterr()
+        _, model, _, info, _ = checkpoint.load(tmp_path / labels / "latest.pt")
+        assert info["train_config"]["noise_labels"] == labels
+        weights[labels] = torch.cat([p.detach().flatten() for p in model.parameters()])
+        teacher = info["noise_teacher"]
+        assert teacher is None if labels == "clean" else teacher["checkpoint"] == RL
+    assert not torch.allclose(weights["clean"], weights["teacher"])  # the labels are the teacher's
 
 
 def test_train_continue_goes_on_after_a_kill_keeps_a_finished_run_and_names_another(tmp_path, capsys, monkeypatch):

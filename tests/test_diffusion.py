@@ -223,7 +223,7 @@ def test_teacher_labels_of_noisy_observations_are_what_the_teacher_does_on_them(
     keep the recorded one; a run needs the teacher and one action per sample, and records its labels."""
     from biro_model.data.loader import DemoLoader
     from biro_model.errors import ConfigError
-    from diffusion.objective import Objective
+    from diffusion.objective import NoiseTeacher, Objective
     from rl_teacher.policy import RLController
 
     teacher = RLController().act
@@ -245,16 +245,18 @@ def test_teacher_labels_of_noisy_observations_are_what_the_teacher_does_on_them(
     assert not torch.allclose(normalizer.unaction(clean_act), expected, atol=1e-3)  # the noise moves the teacher
 
     train_cfg = TrainConfig(epochs=1, batch_size=500, save_every=1, obs_noise=1.0, noise_labels="teacher")
+    labeller = NoiseTeacher(teacher, {"name": "rl"})
     with pytest.raises(ConfigError, match="no teacher given"):
         train(data, tmp_path / "none", train_cfg, model_cfg=SMALL_CONTRACT, progress=False)
     chunked = DiffusionConfig(**{**SMALL_CONTRACT.__dict__, "horizon": 4, "execute": 2})
     with pytest.raises(ConfigError, match="horizon 4"):
-        train(data, tmp_path / "chunk", train_cfg, model_cfg=chunked, progress=False, teacher=teacher)
+        train(data, tmp_path / "chunk", train_cfg, model_cfg=chunked, progress=False, teacher=labeller)
     with pytest.raises(ConfigError, match="needs obs_noise > 0"):
         TrainConfig(noise_labels="teacher")
     assert not (tmp_path / "none").exists() and not (tmp_path / "chunk").exists()  # refused before any work
-    train(data, tmp_path / "run", train_cfg, model_cfg=SMALL_CONTRACT, progress=False, teacher=teacher)
-    assert checkpoint.load(tmp_path / "run" / "latest.pt")[3]["train_config"]["noise_labels"] == "teacher"
+    train(data, tmp_path / "run", train_cfg, model_cfg=SMALL_CONTRACT, progress=False, teacher=labeller)
+    info = checkpoint.load(tmp_path / "run" / "latest.pt")[3]
+    assert info["train_config"]["noise_labels"] == "teacher" and info["noise_teacher"] == {"name": "rl"}
 
 
 def test_bad_checkpoint_is_a_clear_error(tmp_path):

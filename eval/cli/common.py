@@ -1,4 +1,5 @@
-"""Parsers shared by the subcommands: numbers, terrain specs, SPEC@VALUE items, --net."""
+"""Parsers shared by the subcommands: numbers, terrain specs, SPEC@VALUE items, --net, and the
+training options train and seed-study share."""
 
 from __future__ import annotations
 
@@ -100,3 +101,26 @@ def add_network_option(p: argparse.ArgumentParser, purpose: str = "network sizes
         metavar="KEY=VALUE,...",
         help=f"{purpose}, e.g. latent_dim=128,denoiser_hidden=512 (keys: {keys})",
     )
+
+
+def train_config(args, **fields):
+    """The recipe options train and seed-study share, as a TrainConfig."""
+    from diffusion.config import TrainConfig
+
+    return TrainConfig(
+        epochs=args.epochs,
+        batch_size=args.batch,
+        lr=args.lr,
+        ema_decay=args.ema,
+        obs_noise=args.obs_noise,
+        device=args.device,
+        precision=args.precision,
+        **fields,
+    )
+
+
+def network_config(args):
+    """The network of a new run: --horizon/--execute and the --net sizes over the paper's."""
+    from diffusion.config import DiffusionConfig, parse_network
+
+    return DiffusionConfig(horizon=args.horizon, execute=args.execute, **parse_network(args.net))
