@@ -113,8 +113,8 @@ checkpoints: $(DEMOS) | $(STAMP)
 # while the shipped RL teacher labels every state visited: three under every perturbation of the env
 # at once on the training cells, two at 0.3 m/s pushed every 2 s with observation noise, each
 # aggregate fine-tuned on clean observations; then 30 epochs on the last aggregate with observation
-# noise at half the env's scale and clean labels, shipped as diffusion_dagger after the start-up
-# check. Then the robustness table beside the teacher and the student it started from. The merged
+# noise at the env's scale, labelled with the teacher's response to it
+# (docs/2026-12-24-teacher-labels-recipe.md), shipped as diffusion_dagger after the start-up check. Then the robustness table beside the teacher and the student it started from. The merged
 # training is make checkpoints' (kept when finished, trained when missing). On the 2-core AMD EPYC
 # (family 26) of 2026-12-24 the rounds and consolidation took 33 min, the robustness table 3 (on the
 # older EPYC of 2026-12-21 the rounds alone 98-130 min with tests beside them).
@@ -176,8 +176,9 @@ TERRAINS_UNSEEN := rough,rough_slope,steps,discrete
 
 # The action-chunk study (docs/2026-12-16-action-chunks.md): per (H, k) of CHUNKS a seed study of
 # seed 0 (make checkpoints' training on the merged data; for those of DAGGER_CHUNKS then make dagger's
-# whole recipe: three rounds under every perturbation, two push rounds, the consolidation), each stage
-# evaluated with DDPM-60 on the paper set with its slope sweep (10 x 60 s per cell, start-up check)
+# whole recipe: three rounds under every perturbation, two push rounds, and the consolidation with
+# half the env's noise and clean labels, as until 2026-12-24: the teacher labels one action, not a
+# chunk), each stage evaluated with DDPM-60 on the paper set with its slope sweep (10 x 60 s per cell, start-up check)
 # in its study folder. Then every chunk stage with DDIM-10, the last stage of DAGGER_CHUNKS resampled
 # every step (`?execute=1`, the (H, 1) policy of the same network) with both samplers and with
 # DDIM-10 at eta 1 (ancestral) executing k and 1, and diffusion_dagger with DDIM-10 at eta 0
@@ -205,7 +206,7 @@ CHUNK_PUSHED = $(foreach hk,$(DAGGER_CHUNKS),--controller diffusion:$(call hk_fi
   --controller "diffusion:$(call hk_final,$(hk))?$(DDIM10_ETA1)")
 chunks: $(DEMOS) | $(STAMP)
 	for hk in $(CHUNKS); do h=$${hk%x*}; k=$${hk#*x}; \
-	  recipe=$$(case " $(DAGGER_CHUNKS) " in *" $$hk "*) echo --dagger;; esac); \
+	  recipe=$$(case " $(DAGGER_CHUNKS) " in *" $$hk "*) echo --dagger --consolidate-noise 0.5 --consolidate-labels clean;; esac); \
 	  $(BIN)/birodiff seed-study --data $(DATA)/merged.h5 --seeds 0 --epochs 150 --lr 1e-3$(NET_ARGS) --horizon $$h \
 	    --execute $$k $$recipe --workers 2 --out $(CHUNK_RUNS)/h$${h}_k$$k || exit 1; done
 	$(BIN)/birodiff eval $(CHUNK_VARIANTS) --terrains paper --episodes 10 --duration 60 --workers 2 \

@@ -39,10 +39,13 @@ student trained on with the last aggregate under its own settings, into ``rounds
 final student is that one. With clean fine-tunes in the rounds and noisy observations only here, a
 wider student walked rough ground at 1 m/s about as often as its teacher (48-55 of 80 over three
 seeds against 56; the earlier recipe of noisy rounds and a delay stage 43) with the noisy rounds' robustness to
-observation noise (docs/2026-12-21-wider-latent-student.md). Its noisy observations keep their
-recorded labels, or with ``noise_labels="teacher"`` (``--consolidate-labels teacher``) take the
-labelling teacher's response to the noise on top (``diffusion/objective.py``). A run grown by a
-round consolidates again from its new last round.
+observation noise (docs/2026-12-21-wider-latent-student.md). Its noisy observations (the env's
+scale) take their recorded label plus the labelling teacher's response to the noise
+(``noise_labels="teacher"``, ``diffusion/objective.py``): over three training seeds 6-16 more of 480
+episodes under every perturbation at once than half the noise with clean labels
+(``--consolidate-noise 0.5 --consolidate-labels clean``, the recipe until
+docs/2026-12-24-teacher-labels-recipe.md). A run grown by a round consolidates again from its new
+last round.
 
 Every artefact is written atomically; ``dagger.json`` lists the finished stages, and a run
 started again with the same ``--out`` and options continues after the last finished one (a
@@ -133,9 +136,12 @@ class DaggerConfig:
     # e.g. "sampler=ddim&steps=10&eta=1"; a spec's options as `eval --controller` takes them.
     student_options: str = ""
     # After the last round: its student trained on with the last aggregate, with noisy observations
-    # (half the env's scale) and clean labels, as `birodiff train --init ... --seed SEED` (None: no
-    # consolidation, the last round's student is the final one).
-    consolidate: TrainConfig | None = field(default_factory=lambda: TrainConfig(epochs=30, lr=3e-4, obs_noise=0.5))
+    # (the env's scale) labelled with the teacher's response to the noise, as `birodiff train --init
+    # ... --seed SEED` (None: no consolidation, the last round's student is the final one). A chunk
+    # student takes clean labels (the teacher labels one action): --consolidate-labels clean.
+    consolidate: TrainConfig | None = field(
+        default_factory=lambda: TrainConfig(epochs=30, lr=3e-4, obs_noise=1.0, noise_labels="teacher")
+    )
 
     def __post_init__(self) -> None:
         if self.rounds < 1:
@@ -298,7 +304,11 @@ def dagger(
     student_kind, student_net = checkpoint.load(student)[:2]  # diffusion, or the BC baseline
     for train_cfg in (config.train, config.consolidate):  # teacher labels for noise: one action per sample
         if train_cfg is not None:
-            check_noise_labels(train_cfg, student_net.config, has_teacher=True)
+            try:
+                check_noise_labels(train_cfg, student_net.config, has_teacher=True)
+            except ConfigError as error:
+                message = f"dagger --student {student}: {error}; for it give --consolidate-labels clean"
+                raise ConfigError(message) from None
     if config.student_options:  # a bad option fails here, before any work
         parse_controller(f"{student_kind}:{student}?{config.student_options}", config.seed)
     out = Path(out)

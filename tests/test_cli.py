@@ -302,8 +302,8 @@ MISTAKES = {
 
 def test_dagger_and_the_seed_study_follow_the_recipe_of_the_code_a_consolidation_or_none():
     """birodiff dagger's and seed-study --dagger's defaults are DaggerConfig() (clean rounds, then the
-    consolidation); --consolidate 0 drops it, --consolidate-noise changes its noise only (and
-    --consolidate-labels its labels), the push
+    consolidation with teacher labels); --consolidate 0 drops it, --consolidate-noise changes its noise
+    (0: clean labels too) and --consolidate-labels its labels, the push
     rounds' perturbations and speeds are both commands' options; seed-study --delay-stage starts
     from the noisy rounds of the retired recipe, without a consolidation."""
     from dataclasses import replace
@@ -326,10 +326,13 @@ def test_dagger_and_the_seed_study_follow_the_recipe_of_the_code_a_consolidation
 
     assert dagger() == recipe == study("--dagger")
     assert dagger("--consolidate", "0") == replace(recipe, consolidate=None) == study("--dagger", "--consolidate", "0")
-    noisier = replace(recipe, consolidate=replace(recipe.consolidate, obs_noise=1.0))
-    assert dagger("--consolidate-noise", "1") == noisier == study("--dagger", "--consolidate-noise", "1")
-    labelled = replace(recipe, consolidate=replace(recipe.consolidate, noise_labels="teacher"))
-    assert dagger("--consolidate-labels", "teacher") == labelled == study("--dagger", "--consolidate-labels", "teacher")
+    assert (recipe.consolidate.obs_noise, recipe.consolidate.noise_labels) == (1.0, "teacher")
+    halved = replace(recipe, consolidate=replace(recipe.consolidate, obs_noise=0.5))
+    assert dagger("--consolidate-noise", "0.5") == halved == study("--dagger", "--consolidate-noise", "0.5")
+    clean = replace(recipe, consolidate=replace(recipe.consolidate, noise_labels="clean"))
+    assert dagger("--consolidate-labels", "clean") == clean == study("--dagger", "--consolidate-labels", "clean")
+    quiet = replace(recipe, consolidate=replace(recipe.consolidate, obs_noise=0.0, noise_labels="clean"))
+    assert dagger("--consolidate-noise", "0") == quiet  # no noise: clean labels, nothing to label
     every = ("--push-perturb", "obs_noise=1,push=0.5,push_every=2,delay=0:2", "--push-speeds", "0.3,1")
     pushed = replace(recipe, push=replace(recipe.push, perturb=every[1], speeds=(0.3, 1.0)))
     assert dagger(*every) == pushed == study("--dagger", *every)

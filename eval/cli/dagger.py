@@ -85,6 +85,8 @@ def consolidation(args, lr: float) -> TrainConfig | None:
     if epochs == 0:
         return None
     noise = recipe.obs_noise if noise is None else noise
+    if labels is None:  # without noise there is nothing for the teacher to label
+        labels = recipe.noise_labels if noise > 0 else "clean"
     if labels == "teacher" and noise <= 0:
         raise ConfigError("--consolidate-labels teacher: labels noisy observations; --consolidate-noise is 0")
     return replace(
@@ -92,7 +94,7 @@ def consolidation(args, lr: float) -> TrainConfig | None:
         epochs=recipe.epochs if epochs is None else epochs,
         lr=lr,
         obs_noise=noise,
-        noise_labels=recipe.noise_labels if labels is None else labels,
+        noise_labels=labels,
     )
 
 
