@@ -115,6 +115,7 @@ def ship_run(
         "epochs": len(curve),
         "best_epoch": info.get("epoch"),
         "train_config": info.get("train_config"),
+        "noise_teacher": info.get("noise_teacher"),  # the teacher that labelled noisy observations, if one did
         "wall_clock_s": curve[-1]["wall_s"] if curve else None,
         "machine": machine(),
         "final_train_mse": info.get("final_train_mse"),

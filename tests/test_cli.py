@@ -492,6 +492,10 @@ def test_train_noise_labels_teacher_trains_on_the_teachers_response_and_records_
         teacher = info["noise_teacher"]
         assert teacher is None if labels == "clean" else teacher["checkpoint"] == RL
     assert not torch.allclose(weights["clean"], weights["teacher"])  # the labels are the teacher's
+    shipped = tmp_path / "shipped"
+    ship = ["ship", "--run", str(tmp_path / "teacher" / "latest.pt"), "--no-startup-check"]
+    assert main([*ship, "--out", str(shipped)]) == 0
+    assert json.loads((shipped / "manifest.json").read_text())["noise_teacher"]["checkpoint"] == RL
 
 
 def test_train_continue_goes_on_after_a_kill_keeps_a_finished_run_and_names_another(tmp_path, capsys, monkeypatch):
