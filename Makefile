@@ -114,10 +114,12 @@ checkpoints: $(DEMOS) | $(STAMP)
 # at once on the training cells, two at 0.3 m/s pushed every 2 s with observation noise, each
 # aggregate fine-tuned on clean observations; then 30 epochs on the last aggregate with observation
 # noise at the env's scale, labelled with the teacher's response to it
-# (docs/2026-12-24-teacher-labels-recipe.md), shipped as diffusion_dagger after the start-up check. Then the robustness table beside the teacher and the student it started from. The merged
-# training is make checkpoints' (kept when finished, trained when missing). On the 2-core AMD EPYC
-# (family 26) of 2026-12-24 the rounds and consolidation took 33 min, the robustness table 3 (on the
-# older EPYC of 2026-12-21 the rounds alone 98-130 min with tests beside them).
+# (docs/2026-12-24-teacher-labels-recipe.md), shipped as diffusion_dagger after the start-up check.
+# Then the robustness table beside the teacher and the student it started from. The merged training
+# is make checkpoints' (kept when finished, trained when missing). On the 2-core AMD EPYC (family 26)
+# of 2026-12-24 the rounds and the teacher-labelled consolidation took 39 min (33 min with the
+# clean-label one), the robustness table 8 (on the older EPYC of 2026-12-21 the rounds alone 98-130
+# min with tests beside them).
 SEED ?= 0
 DAGGER_CMD = birodiff dagger --student $(RUNS)/diffusion_merged/best.pt --teacher rl --demos $(DATA)/merged.h5 \
   --seed $(SEED) --out runs/dagger_s$(SEED)
