@@ -35,13 +35,17 @@ def continue_training(
     A run is these settings when its kind, dataset arrays, network (``model_cfg``; None: kept) and
     training settings (but how often it saves) are these; one that is not is refused, naming what
     differs, or with ``replace_other`` trained again from the start over it. ``teacher``: as
-    ``train``'s (the labeller of noisy observations)."""
+    ``train``'s (the labeller of noisy observations); a run whose noise another teacher labelled is
+    another run."""
     cfg = train_cfg or TrainConfig()
     data, out = Path(data), Path(out_dir)
     latest = out / "latest.pt"
     if latest.is_file():
         done_kind, _, _, info, payload = checkpoint.load(latest, use_ema=False)
         differ = _other_run(done_kind, info, checkpoint.config_of(payload), data, kind, model_cfg, cfg)
+        labeller = info.get("noise_teacher")  # None: clean labels, or a run from before it was recorded
+        if labeller and teacher is not None and cfg.noise_labels == "teacher" and labeller != teacher.record:
+            differ.append(f"noise labels by another teacher ({labeller.get('checkpoint', labeller)})")
         if not differ and info["epoch"] >= cfg.epochs:  # finished: nothing to do
             return {**run_summary(out, cfg.epochs, info["curve"], info["best_val"]), "continued": "finished"}
         if not differ:

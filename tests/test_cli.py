@@ -496,6 +496,13 @@ def test_train_noise_labels_teacher_trains_on_the_teachers_response_and_records_
     ship = ["ship", "--run", str(tmp_path / "teacher" / "latest.pt"), "--no-startup-check"]
     assert main([*ship, "--out", str(shipped)]) == 0
     assert json.loads((shipped / "manifest.json").read_text())["noise_teacher"]["checkpoint"] == RL
+    # Continued with another labelling teacher it is another run: one line, nothing trained.
+    other = tmp_path / "other_rl.pt"
+    other.write_bytes((ROOT / RL).read_bytes())
+    again = [*train, "--noise-labels", "teacher", "--continue", "--out", str(tmp_path / "teacher")]
+    assert main(again) == 0 and "finished" in capsys.readouterr().out  # the same teacher: kept as it is
+    assert main([*again, "--teacher", f"rl:{other}"]) == 2
+    assert "noise labels by another teacher (checkpoints/rl/policy.pt)" in capsys.readouterr().err
 
 
 def test_train_continue_goes_on_after_a_kill_keeps_a_finished_run_and_names_another(tmp_path, capsys, monkeypatch):
