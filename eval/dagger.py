@@ -302,13 +302,13 @@ def dagger(
     for path in demos:
         DatasetReader(path).close()  # a bad dataset fails here, before any work
     student_kind, student_net = checkpoint.load(student)[:2]  # diffusion, or the BC baseline
-    for train_cfg in (config.train, config.consolidate):  # teacher labels for noise: one action per sample
-        if train_cfg is not None:
-            try:
-                check_noise_labels(train_cfg, student_net.config, has_teacher=True)
-            except ConfigError as error:
-                message = f"dagger --student {student}: {error}; for it give --consolidate-labels clean"
-                raise ConfigError(message) from None
+    check_noise_labels(config.train, student_net.config, has_teacher=True)  # teacher labels: one action per sample
+    if config.consolidate is not None:  # the recipe's teacher labels, refused for a chunk student
+        try:
+            check_noise_labels(config.consolidate, student_net.config, has_teacher=True)
+        except ConfigError as error:
+            message = f"dagger --student {student}: {error}; for it give --consolidate-labels clean"
+            raise ConfigError(message) from None
     if config.student_options:  # a bad option fails here, before any work
         parse_controller(f"{student_kind}:{student}?{config.student_options}", config.seed)
     out = Path(out)
