@@ -13,7 +13,7 @@ from biro_model.errors import ConfigError
 from diffusion import checkpoint
 from diffusion.config import ARCHITECTURE, DiffusionConfig, TrainConfig, recorded_train_settings
 from diffusion.objective import NoiseTeacher
-from diffusion.train import arrays_digest, run_summary, train
+from diffusion.train import arrays_digest, other_labeller, run_summary, train
 
 
 def continue_training(
@@ -43,9 +43,9 @@ def continue_training(
     if latest.is_file():
         done_kind, _, _, info, payload = checkpoint.load(latest, use_ema=False)
         differ = _other_run(done_kind, info, checkpoint.config_of(payload), data, kind, model_cfg, cfg)
-        labeller = info.get("noise_teacher")  # None: clean labels, or a run from before it was recorded
-        if labeller and teacher is not None and cfg.noise_labels == "teacher" and labeller != teacher.record:
-            differ.append(f"noise labels by another teacher ({labeller.get('checkpoint', labeller)})")
+        other = other_labeller(info, cfg, teacher)
+        if other:
+            differ.append(other)
         if not differ and info["epoch"] >= cfg.epochs:  # finished: nothing to do
             return {**run_summary(out, cfg.epochs, info["curve"], info["best_val"]), "continued": "finished"}
         if not differ:

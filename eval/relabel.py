@@ -23,14 +23,18 @@ from diffusion.objective import NoiseTeacher
 from eval.controllers import by_value, parse_controller, resolve
 
 
-def noise_teacher(checkpoint: str | Path) -> NoiseTeacher:
+def noise_teacher(checkpoint: str | Path, record: dict | None = None) -> NoiseTeacher:
     """The RL teacher of ``checkpoint`` as the labeller of a training's noisy observations, recorded
-    by its portable path and fingerprint."""
+    by its portable path and fingerprint (``record``: that of the original, where ``checkpoint`` is
+    its copy sent by value to a worker)."""
     from rl_teacher.policy import RLController
 
-    return NoiseTeacher(
-        RLController(checkpoint).act, {"checkpoint": portable_path(checkpoint), "file": file_fingerprint(checkpoint)}
-    )
+    return NoiseTeacher(RLController(checkpoint).act, record or teacher_record(checkpoint))
+
+
+def teacher_record(checkpoint: str | Path) -> dict:
+    """What a run records of the teacher that labelled its noise: its portable path and fingerprint."""
+    return {"checkpoint": portable_path(checkpoint), "file": file_fingerprint(checkpoint)}
 
 
 def _sized(make: Callable[[], Controller], n: int, rate) -> Controller:

@@ -41,14 +41,30 @@ from eval.seed_stages import STAGES, recipe_stages, stage_checkpoint
 RUN_FILES = ("best.pt", "latest.pt", "curve.csv", "curve.png")
 
 
-def _train_into(data, folder: Path, train_cfg: TrainConfig, kind: str, model_cfg, progress: bool) -> dict:
+def _train_into(data, folder: Path, train_cfg: TrainConfig, kind: str, model_cfg, progress: bool, teacher=None) -> dict:
     """One seed's training straight into ``folder``; a training killed there continues from its last
-    checkpoint (``latest.pt``), drawing the same batches as an uninterrupted run."""
+    checkpoint (``latest.pt``), drawing the same batches as an uninterrupted run. ``teacher``: the
+    labeller of its noisy observations (``noise_labels="teacher"``), a ``NoiseTeacher``."""
     from diffusion.train import train
 
     latest = folder / "latest.pt"
     resume = str(latest) if latest.exists() else None
-    return train(data, folder, train_cfg, kind, model_cfg, resume=resume, progress=progress)
+    return train(data, folder, train_cfg, kind, model_cfg, resume=resume, progress=progress, teacher=teacher)
+
+
+@dataclass(frozen=True)
+class _Labeller:
+    """The RL teacher that labels every seed's noisy observations, as a task can carry it: its
+    checkpoint by path (shared filesystem) or as (name, bytes) (Ray), with the record of the original."""
+
+    checkpoint: str | tuple[str, bytes]
+    record: dict
+
+    def build(self):
+        from eval.relabel import noise_teacher
+
+        path = self.checkpoint if isinstance(self.checkpoint, str) else str(materialise(*self.checkpoint))
+        return noise_teacher(path, self.record)
 
 
 @dataclass(frozen=True)
@@ -64,6 +80,7 @@ class _TrainSeed:
     model: DiffusionConfig | None
     threads: int
     out: str | None = None
+    labeller: _Labeller | None = None
 
     def __call__(self, seed: int) -> dict:
         import torch
@@ -72,11 +89,12 @@ class _TrainSeed:
             torch.set_num_threads(self.threads)
         data = self.data if isinstance(self.data, str) else str(materialise(*self.data))
         cfg = replace(self.train, seed=seed)
+        teacher = None if self.labeller is None else self.labeller.build()
         if self.out is not None:
-            summary = _train_into(data, Path(self.out) / f"seed_{seed}", cfg, self.kind, self.model, False)
+            summary = _train_into(data, Path(self.out) / f"seed_{seed}", cfg, self.kind, self.model, False, teacher)
             return {"seed": seed, "summary": summary, "files": {}}
         with tempfile.TemporaryDirectory() as folder:
-            summary = _train_into(data, Path(folder), cfg, self.kind, self.model, False)
+            summary = _train_into(data, Path(folder), cfg, self.kind, self.model, False, teacher)
             files = {name: (Path(folder) / name).read_bytes() for name in RUN_FILES if (Path(folder) / name).exists()}
         return {"seed": seed, "summary": summary, "files": files}
 
@@ -91,12 +109,14 @@ def parse_seeds(text: str) -> tuple[int, ...]:
     return seeds
 
 
-def _train_here(data, out: Path, seeds: list[int], train_cfg: TrainConfig, kind: str, model_cfg, progress) -> dict:
+def _train_here(
+    data, out: Path, seeds: list[int], train_cfg: TrainConfig, kind: str, model_cfg, progress, teacher=None
+) -> dict:
     """Each seed trained in this process straight into ``out/seed_<s>/``, with its progress bar."""
     summaries = {}
     for seed in seeds:
         folder = out / f"seed_{seed}"
-        summary = _train_into(data, folder, replace(train_cfg, seed=seed), kind, model_cfg, progress)
+        summary = _train_into(data, folder, replace(train_cfg, seed=seed), kind, model_cfg, progress, teacher)
         summaries[seed] = {**summary, "out_dir": str(folder), "seed": seed}
         write_json(folder / "done.json", summaries[seed])  # last: the seed counts as done
     return summaries
@@ -111,22 +131,32 @@ def train_seeds(
     model_cfg: DiffusionConfig | None = None,
     backend: Backend | None = None,
     progress: bool = True,
+    teacher: str | Path | None = None,
 ) -> dict[int, dict]:
-    """Train every seed not done yet into ``out/seed_<s>/``; -> {seed: training summary}."""
+    """Train every seed not done yet into ``out/seed_<s>/``; -> {seed: training summary}.
+    ``teacher``: the RL checkpoint that labels the noisy observations (``noise_labels="teacher"``)."""
     from tqdm import tqdm
+
+    from eval.relabel import noise_teacher, teacher_record
 
     backend = backend or Backend()
     out = Path(out)
     todo = [s for s in seeds if not (out / f"seed_{s}" / "done.json").exists()]
     summaries = {s: json.loads((out / f"seed_{s}" / "done.json").read_text()) for s in seeds if s not in todo}
+    teacher = teacher if train_cfg.noise_labels == "teacher" else None
     if not backend.parallel and backend.ray is None:  # in this process: into the folder, resumable
-        summaries.update(_train_here(data, out, todo, train_cfg, kind, model_cfg, progress))
+        labeller = None if teacher is None else noise_teacher(teacher)
+        summaries.update(_train_here(data, out, todo, train_cfg, kind, model_cfg, progress, labeller))
         return {s: summaries[s] for s in seeds}
     by_value: str | tuple[str, bytes] = (Path(data).name, Path(data).read_bytes()) if backend.ray else str(data)
     parallel = min(backend.workers, len(todo)) if backend.ray is None else backend.workers
     threads = threads_per_worker(parallel) if backend.parallel else 0
     shared = None if backend.ray else str(out)  # local processes train into the folder and resume there
-    task = _TrainSeed(by_value, train_cfg, kind, model_cfg, threads, shared)
+    carried = None
+    if teacher is not None:
+        file = (Path(teacher).name, Path(teacher).read_bytes()) if backend.ray else str(teacher)
+        carried = _Labeller(file, teacher_record(teacher))
+    task = _TrainSeed(by_value, train_cfg, kind, model_cfg, threads, shared, carried)
     bar = tqdm(
         total=len(seeds), initial=len(seeds) - len(todo), desc="seed trainings", unit="seed", disable=not progress
     )

@@ -288,9 +288,9 @@ MISTAKES = {
         ["train", "--data", "D", "--obs-noise", "1", "--noise-labels", "teacher", "--teacher", "mpc"],
         "only the RL teacher",
     ),
-    "train_seeds_with_teacher_labels": (
-        ["train", "--data", "D", "--seeds", "0,1", "--obs-noise", "1", "--noise-labels", "teacher"],
-        "--noise-labels teacher apply to one run",
+    "train_seeds_teacher_labels_of_a_chunk": (
+        ["train", "--data", "D", "--seeds", "0,1", "--obs-noise", "1", "--noise-labels", "teacher", "--horizon", "4"],
+        "the teacher labels one action",
     ),
     "study_consolidate_without_dagger": (["seed-study", "--data", "D", "--consolidate", "30"], "only with --dagger"),
     "study_consolidate_and_delay": (
@@ -503,6 +503,16 @@ def test_train_noise_labels_teacher_trains_on_the_teachers_response_and_records_
     assert main(again) == 0 and "finished" in capsys.readouterr().out  # the same teacher: kept as it is
     assert main([*again, "--teacher", f"rl:{other}"]) == 2
     assert "noise labels by another teacher (checkpoints/rl/policy.pt)" in capsys.readouterr().err
+    resume = ["train", "--data", str(data), "--epochs", "2", "--obs-noise", "1", "--noise-labels", "teacher"]
+    resume += ["--teacher", f"rl:{other}", "--resume", str(tmp_path / "teacher" / "latest.pt")]
+    assert main([*resume, "--out", str(tmp_path / "teacher")]) == 2
+    assert "noise labels by another teacher (checkpoints/rl/policy.pt)" in capsys.readouterr().err
+    # --seeds: each seed's run labelled by the teacher as the one run of that seed is.
+    assert main([*train, "--noise-labels", "teacher", "--seeds", "0", "--out", str(tmp_path / "seeds")]) == 0
+    capsys.readouterr()
+    _, model, _, info, _ = checkpoint.load(tmp_path / "seeds" / "seed_0" / "latest.pt")
+    assert info["noise_teacher"]["checkpoint"] == RL
+    assert torch.equal(torch.cat([p.detach().flatten() for p in model.parameters()]), weights["teacher"])
 
 
 def test_train_continue_goes_on_after_a_kill_keeps_a_finished_run_and_names_another(tmp_path, capsys, monkeypatch):

@@ -144,6 +144,39 @@ def test_seed_trainings_on_ray_equal_local_processes(tmp_path):
         parse_seeds("1,1")
 
 
+def test_teacher_labelled_seed_trainings_on_ray_equal_local_processes_and_name_the_teacher(tmp_path):
+    """noise_labels="teacher": the RL checkpoint travels to Ray's workers by value, and every seed's
+    run records the original checkpoint, not the worker's copy; the labels change the weights."""
+    from dataclasses import replace
+
+    from diffusion import checkpoint
+    from eval.controllers import DEFAULTS
+    from eval.relabel import teacher_record
+
+    data = synthetic_dataset(tmp_path / "d.h5", 3000, "rl", 0, episode_steps=300)
+    cfg = TrainConfig(epochs=1, batch_size=500, lr_warmup_steps=2, save_every=1, obs_noise=1.0)
+    teacher = DEFAULTS["rl"]
+    runs = {}
+    for name, labels, backend in (
+        ("local", "teacher", Backend(workers=2)),
+        ("ray", "teacher", RAY),
+        ("clean", "clean", Backend(workers=2)),
+    ):
+        labelled = replace(cfg, noise_labels=labels)
+        train_seeds(
+            data, tmp_path / name, (0, 1), labelled, model_cfg=TINY, backend=backend, progress=False, teacher=teacher
+        )
+        runs[name] = [checkpoint.load(tmp_path / name / f"seed_{s}" / "best.pt", use_ema=False) for s in (0, 1)]
+    for seed in (0, 1):
+        (_, a, _, a_info, _), (_, b, _, b_info, _), (_, clean, _, clean_info, _) = (
+            runs[name][seed] for name in ("local", "ray", "clean")
+        )
+        a, b, clean = (torch.cat([p.detach().flatten() for p in m.parameters()]) for m in (a, b, clean))
+        assert torch.equal(a, b) and not torch.allclose(a, clean)
+        assert a_info["noise_teacher"] == b_info["noise_teacher"] == teacher_record(teacher)
+        assert clean_info["noise_teacher"] is None
+
+
 def test_rl_demos_on_ray_record_the_same_arrays_with_the_checkpoint_by_value(tmp_path):
     from functools import partial
 

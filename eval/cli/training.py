@@ -51,13 +51,21 @@ def _train(args) -> int:
 def _noise_teacher(args):
     """--noise-labels teacher: the --teacher (default the shipped RL teacher) that labels the noisy
     observations; None for clean labels."""
+    checkpoint = _noise_teacher_checkpoint(args)
+    if checkpoint is None:
+        return None
+    from eval.relabel import noise_teacher
+
+    return noise_teacher(checkpoint)
+
+
+def _noise_teacher_checkpoint(args) -> str | None:
+    """The RL checkpoint of --teacher with --noise-labels teacher; None for clean labels."""
     if args.noise_labels != "teacher":
         if args.teacher:
             raise ConfigError("train: --teacher labels noisy observations; it applies only with --noise-labels teacher")
         return None
-    from eval.relabel import noise_teacher
-
-    return noise_teacher(dagger_cli.labelling_teacher(args.teacher or "rl"))
+    return dagger_cli.labelling_teacher(args.teacher or "rl")
 
 
 def _asked_network(args, base: str | None):
@@ -104,14 +112,19 @@ def _train_seeds(args, config) -> int:
     """train --seeds: the same recipe under each seed, into OUT/seed_<s>/ (a done seed is kept)."""
     from eval.seed_study import parse_seeds, train_seeds
 
-    if args.resume or args.init or args.tensorboard or args.continue_run or args.noise_labels != "clean":
+    if args.resume or args.init or args.tensorboard or args.continue_run:
         raise ConfigError(
-            "train --seeds: trains new runs (a done seed is kept); --resume, --continue, --init, --tensorboard "
-            "and --noise-labels teacher apply to one run"
+            "train --seeds: trains new runs (a done seed is kept); --resume, --continue, --init and --tensorboard "
+            "apply to one run"
         )
     seeds = parse_seeds(args.seeds)
     model = network_config(args)
-    summaries = train_seeds(args.data, args.out, seeds, config, args.kind, model, backend_of(args), not args.json)
+    from diffusion.objective import check_noise_labels
+
+    check_noise_labels(config, model, args.noise_labels == "teacher")  # before any seed trains
+    teacher = _noise_teacher_checkpoint(args)
+    backend = backend_of(args)
+    summaries = train_seeds(args.data, args.out, seeds, config, args.kind, model, backend, not args.json, teacher)
     if args.json:
         print(json_text(summaries, indent=2))
     else:
