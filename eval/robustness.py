@@ -2,12 +2,18 @@
 and all together, on the training cells (flat ground and the training slopes at both speeds).
 
 A robustness claim is relative: the first controller given is the baseline (the teacher) and each
-other controller's survival is compared with it in the same run, cell by cell. The perturbations
-are those the teacher trained under (rl_teacher.config.TEACHER_RANDOMISATION), at its scales.
+other controller's survival is compared with it in the same run, cell by cell, and episode by
+episode: an episode's seed draws the same robot (friction, mass, delay) and the same pushes and
+noise for every controller, so the episodes pair up. Of the pairs where exactly one of the two fell,
+``baseline_only`` are those the controller fell in alone, ``controller_only`` those the baseline fell
+in alone; McNemar's exact test (two-sided) says how likely a split at least that uneven is when
+neither controller is the more robust. The perturbations are those the teacher trained under
+(rl_teacher.config.TEACHER_RANDOMISATION), at its scales.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
@@ -56,8 +62,10 @@ def robustness(
     journal: CellJournal | None = None,
 ) -> dict:
     """-> {"config", "rows": [{perturbation, spec, controller, terrain, speed, survived, episodes,
-    survival_mean_s}], "summary": [{perturbation, controller, survived, episodes, vs_baseline}]}.
-    ``journal``: one for every perturbation (each cell's key holds its perturbation), as in evaluate."""
+    survival_mean_s}], "episodes": [{perturbation, controller, terrain, speed, seed, survived,
+    survival_s, fall_cause}], "summary": [{perturbation, controller, survived, episodes,
+    cells_below_baseline, paired}]}. ``journal``: one for every perturbation (each cell's key holds
+    its perturbation), as in evaluate."""
     config = config or RobustnessConfig()
     base = EvalConfig(
         terrains=config.terrains,
@@ -66,7 +74,7 @@ def robustness(
         duration=config.duration,
         seed=config.seed,
     )
-    rows = []
+    rows, episodes = [], []
     for name in config.perturbations:
         spec = PERTURBATIONS[name]
         config_k = replace(base, perturb=parse_perturbations(spec))
@@ -84,12 +92,18 @@ def robustness(
                     "survival_mean_s": cell["survival_mean_s"],
                 }
             )
-    return {"config": vars(config), "rows": rows, "summary": summarise(rows, next(iter(controllers)))}
+        episodes += [{"perturbation": name, **{k: e[k] for k in EPISODE_KEYS}} for e in result["episodes"]]
+    baseline = next(iter(controllers))
+    return {"config": vars(config), "rows": rows, "episodes": episodes, "summary": summarise(rows, baseline, episodes)}
 
 
-def summarise(rows: list[dict], baseline: str) -> list[dict]:
-    """Per (perturbation, controller): episodes survived over all cells, and the number of cells in
-    which it survived fewer episodes than the baseline (0 = at least as often everywhere)."""
+EPISODE_KEYS = ("controller", "terrain", "speed", "seed", "survived", "survival_s", "fall_cause")
+
+
+def summarise(rows: list[dict], baseline: str, episodes: list[dict] | None = None) -> list[dict]:
+    """Per (perturbation, controller): episodes survived over all cells, the cells in which it
+    survived fewer episodes than the baseline (none = at least as often everywhere), and with
+    ``episodes`` each other controller's episode-by-episode comparison with it (``paired``)."""
     by_cell = {(r["perturbation"], r["controller"], r["terrain"], r["speed"]): r for r in rows}
     summary: dict[tuple[str, str], dict] = {}
     for r in rows:
@@ -103,7 +117,41 @@ def summarise(rows: list[dict], baseline: str) -> list[dict]:
         ref = by_cell[(r["perturbation"], baseline, r["terrain"], r["speed"])]
         if r["survived"] < ref["survived"]:
             s["cells_below_baseline"].append(f"{r['terrain']}@{r['speed']:g}")
+    if episodes is not None:
+        for (perturbation, controller), s in summary.items():
+            if controller != baseline:
+                s["paired"] = paired(episodes, perturbation, controller, baseline)
     return list(summary.values())
+
+
+def paired(episodes: list[dict], perturbation: str, controller: str, baseline: str) -> dict:
+    """The episodes of ``controller`` and ``baseline`` under ``perturbation`` paired by cell and
+    seed: -> {pairs, baseline_only (the baseline walked, the controller fell), controller_only,
+    p_value (McNemar's exact two-sided test on the pairs where one fell)}."""
+    survived: dict[str, dict] = {controller: {}, baseline: {}}
+    for e in episodes:
+        if e["perturbation"] == perturbation and e["controller"] in survived:
+            survived[e["controller"]][(e["terrain"], e["speed"], e["seed"])] = e["survived"]
+    mine, ref = survived[controller], survived[baseline]
+    pairs = [key for key in mine if key in ref]
+    baseline_only = sum(ref[k] and not mine[k] for k in pairs)
+    controller_only = sum(mine[k] and not ref[k] for k in pairs)
+    return {
+        "pairs": len(pairs),
+        "baseline_only": baseline_only,
+        "controller_only": controller_only,
+        "p_value": mcnemar_exact(baseline_only, controller_only),
+    }
+
+
+def mcnemar_exact(b: int, c: int) -> float:
+    """McNemar's exact test: of n = b + c discordant pairs, under the null each is b or c with
+    probability 1/2, so p = P(min(X, n - X) <= min(b, c)) for X ~ Binomial(n, 1/2), two-sided."""
+    n, k = b + c, min(b, c)
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2**n
+    return min(1.0, 2 * tail)
 
 
 def table_markdown(result: dict) -> str:
@@ -121,13 +169,18 @@ def table_markdown(result: dict) -> str:
         entries = []
         for c in controllers:
             s = index[(p, c)]
-            below = s["cells_below_baseline"]
-            entries.append(f"{s['survived']}/{s['episodes']}" + (f" (below in {', '.join(below)})" if below else ""))
+            notes = [f"below in {', '.join(s['cells_below_baseline'])}"] if s["cells_below_baseline"] else []
+            if s.get("paired"):
+                b, c, p_value = (s["paired"][k] for k in ("baseline_only", "controller_only", "p_value"))
+                notes.append(f"fell alone {b}, walked alone {c}, p {p_value:.2g}")
+            entries.append(f"{s['survived']}/{s['episodes']}" + (f" ({'; '.join(notes)})" if notes else ""))
         lines.append(f"| {p} (`{PERTURBATIONS[p] or 'none'}`) | " + " | ".join(entries) + " |")
     c = result["config"]
     lines.append("")
     lines.append(
         f"Survived episodes of {c['episodes']} x {c['duration']:g} s per cell over {', '.join(c['terrains'])} at "
-        f"{', '.join(f'{v:g}' for v in c['speeds'])} m/s; seeds {c['seed']}..; baseline: {controllers[0]}."
+        f"{', '.join(f'{v:g}' for v in c['speeds'])} m/s; seeds {c['seed']}..; baseline: {controllers[0]}. "
+        f"Paired with the baseline episode by episode (the same seed): fell alone = the baseline walked it, "
+        f"walked alone = the baseline fell; p: McNemar's exact test."
     )
     return "\n".join(lines) + "\n"

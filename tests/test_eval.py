@@ -203,6 +203,24 @@ def test_robustness_compares_each_controller_with_the_first_cell_by_cell(tmp_pat
     assert "below in flat@0.3" in (tmp_path / "table.md").read_text()
     fake = [dict(rows[("none", "rl")], controller="x", survived=3)]
     assert summarise([*fake, rows["none", "rl"]], "rl")[0]["cells_below_baseline"] == []
+    # Episode by episode: stand fell in both episodes the teacher walked (McNemar: p = 2 / 2^2).
+    assert summary[("none", "stand")]["paired"] == {
+        "pairs": 2,
+        "baseline_only": 2,
+        "controller_only": 0,
+        "p_value": 0.5,
+    }
+    assert "paired" not in summary[("none", "rl")]
+    assert "fell alone 2, walked alone 0, p 0.5" in (tmp_path / "table.md").read_text()
+    assert {e["seed"] for e in result["episodes"] if e["controller"] == "stand"} == {0, 1}
+
+
+def test_mcnemar_exact_is_the_two_sided_binomial_tail_of_the_discordant_pairs():
+    from eval.robustness import mcnemar_exact
+
+    assert mcnemar_exact(0, 0) == 1.0 and mcnemar_exact(3, 3) == 1.0
+    assert mcnemar_exact(5, 0) == mcnemar_exact(0, 5) == 2 / 32
+    assert abs(mcnemar_exact(9, 1) - 2 * 11 / 1024) < 1e-15  # P(X <= 1), X ~ B(10, 1/2), both tails
 
 
 class _ToyController:
