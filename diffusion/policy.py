@@ -44,6 +44,7 @@ class DiffusionController:
         joint_upper=None,
         fast: bool = True,
         fixed_noise: bool = False,
+        zero_noise: bool = False,
         execute: int | None = None,
         ensemble: float | None = None,
     ):
@@ -60,6 +61,9 @@ class DiffusionController:
         self.generator = torch.Generator().manual_seed(seed)
         self.lower, self.upper = joint_lower, joint_upper
         self.fixed_noise = fixed_noise  # one noise draw per robot and episode: a consistent mode choice
+        # Every noise of the sampler zero (x_T = 0, nothing added after it): the same action for the
+        # same observation, a deterministic policy as the teacher and the BC baseline are.
+        self.zero_noise = zero_noise
         self._noise: torch.Tensor | None = None
         self.chunks: RecedingHorizon | TemporalEnsemble = (
             RecedingHorizon(self.net.config.horizon, self.net.config.execute)
@@ -95,7 +99,9 @@ class DiffusionController:
                 action = self.net(obs)
         else:
             n_noise = (self.schedule.steps if self.sampler == "ddpm" else self.steps) + 1
-            if self.fixed_noise:
+            if self.zero_noise:
+                noise = torch.zeros((n_noise, len(obs), cfg.chunk_dim))
+            elif self.fixed_noise:
                 total = len(obs) if cfg.horizon == 1 else self.chunks.robots
                 if self._noise is None or self._noise.shape[1] != total:
                     self._noise = torch.randn((n_noise, total, cfg.chunk_dim), generator=self.generator)

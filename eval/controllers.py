@@ -185,7 +185,7 @@ def _check_diffusion(options: dict[str, str]) -> None:
             raise ConfigError(f"controller option ensemble: expected a number, found {options['ensemble']!r}") from None
         if "execute" in options:
             raise ConfigError("controller options: ensemble samples every step; give execute or ensemble, not both")
-    for flag in ("deterministic", "fixed_noise"):
+    for flag in ("deterministic", "fixed_noise", "zero_noise"):
         if options.get(flag, "0") not in ("0", "1", "true", "false"):
             raise ConfigError(f"controller option {flag}: expected 0 or 1, found {options[flag]!r}")
 
@@ -211,6 +211,7 @@ def _build_diffusion(path: str | None, options: dict[str, str], seed: int) -> Co
         deterministic=_flag(options, "deterministic"),
         seed=seed,
         fixed_noise=_flag(options, "fixed_noise"),
+        zero_noise=_flag(options, "zero_noise"),
         execute=int(options["execute"]) if "execute" in options else None,
         ensemble=float(options["ensemble"]) if "ensemble" in options else None,
         joint_lower=np.asarray(robot.joint_lower),
@@ -247,7 +248,7 @@ def _build_stand(path: str | None, options: dict[str, str], seed: int) -> Contro
     return StandController()
 
 
-DIFFUSION_OPTIONS = ("sampler", "steps", "eta", "deterministic", "fixed_noise", "execute", "ensemble")
+DIFFUSION_OPTIONS = ("sampler", "steps", "eta", "deterministic", "fixed_noise", "zero_noise", "execute", "ensemble")
 register("stand", ControllerKind(_build_stand, help="hold the default pose (the no-controller baseline)"))
 register("rl", ControllerKind(_build_rl, "rl", "rl", help="the PPO teacher"))
 register(
