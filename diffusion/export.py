@@ -135,8 +135,11 @@ def export_checkpoint(
     execute: int | None = None,
     eta: float = 0.0,
     robot: RobotConfig | None = None,
+    zero_noise: bool = False,
 ) -> dict:
-    """A diffusion or BC checkpoint -> an ONNX file at ``out``; returns the metadata written."""
+    """A diffusion or BC checkpoint -> an ONNX file at ``out``; returns the metadata written.
+    ``zero_noise``: the policy of the controller option (a deterministic graph whose metadata says its
+    noise input is all zeros)."""
     robot = robot or RobotConfig()
     kind, net, normalizer, _info, _ = checkpoint.load(path)
     cfg = net.config
@@ -152,12 +155,14 @@ def export_checkpoint(
         return export_module(BCGraph(net, normalizer, robot), (observation,), out, policy, robot)
     assert isinstance(net, DiffusionNet)
     draws = noise_steps(sampler, steps, cfg.steps)
+    deterministic = deterministic or zero_noise
     graph = SamplerGraph(net, normalizer, robot, steps if sampler == "ddim" else None, deterministic, eta)
     policy |= {
         "sampler": sampler,
         "sampler_steps": cfg.steps if sampler == "ddpm" else steps,
         "deterministic": deterministic,
         "noise_shape": [draws, "robots", cfg.chunk_dim],
+        "zero_noise": zero_noise,  # feed a noise of zeros: the same action for the same observation
     }
     if sampler == "ddim":
         policy["eta"] = eta

@@ -1,7 +1,7 @@
 """``birodiff export``: a controller of the registry as an ONNX file (diffusion, BC, RL teacher).
 
 The spec is the one ``eval --controller`` takes, so an export names the same checkpoint and sampler
-options: ``diffusion[:CKPT][?sampler=ddim&steps=10&eta=1&deterministic=1&execute=K]``, ``bc[:CKPT]``,
+options: ``diffusion[:CKPT][?sampler=ddim&steps=10&eta=1&deterministic=1&zero_noise=1&execute=K]``, ``bc[:CKPT]``,
 ``rl[:CKPT]``. The MPC teacher is an optimisation per step, not a network: it has no export.
 """
 
@@ -34,4 +34,5 @@ def export_policy(spec: str, out: str | Path) -> dict:
         deterministic=options.get("deterministic", "0") in ("1", "true"),
         execute=int(options["execute"]) if "execute" in options else None,
         eta=float(options.get("eta", 0.0)),
+        zero_noise=options.get("zero_noise", "0") in ("1", "true"),
     )

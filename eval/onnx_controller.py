@@ -4,7 +4,8 @@ The file's contract is checked against this robot before it runs (joint order, d
 observation layout: the fields a dataset merge requires). A diffusion export draws its noise as
 the PyTorch policy does (one seeded torch generator, (S + 1, n, 6H) per sampling of n robots), so
 ``onnx:FILE`` with seed s walks the episodes of ``diffusion:CKPT`` with seed s; a chunked export
-runs receding horizon with the same bookkeeping (diffusion/receding.py).
+runs receding horizon with the same bookkeeping (diffusion/receding.py); one exported with
+``zero_noise=1`` is fed zeros.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ class ONNXController:
         self.name = f"onnx:{self.path}"
         self.session = session(self.path, threads)
         self.noise_shape = self.policy.get("noise_shape")  # [S + 1, "robots", 6H] or None
+        self.zero_noise = bool(self.policy.get("zero_noise"))  # exported with zero_noise=1: feed zeros
         self.generator = torch.Generator().manual_seed(seed)
         self.chunks = RecedingHorizon(int(self.policy["horizon"]), int(self.policy["execute"]))
 
@@ -52,5 +54,9 @@ class ONNXController:
         feed = {INPUT_OBSERVATION: np.ascontiguousarray(observations, dtype=np.float32)}
         if self.noise_shape is not None:
             draws, _, width = self.noise_shape
-            feed[INPUT_NOISE] = torch.randn((draws, len(observations), width), generator=self.generator).numpy()
+            shape = (draws, len(observations), width)
+            noise = (
+                np.zeros(shape, np.float32) if self.zero_noise else torch.randn(shape, generator=self.generator).numpy()
+            )
+            feed[INPUT_NOISE] = noise
         return self.session.run(None, feed)[0].astype(np.float64)

@@ -132,6 +132,21 @@ def test_a_chunked_export_runs_receding_horizon_as_the_policy(tmp_path):
         assert np.abs(ours.act(obs) - theirs.act(obs)).max() < 1e-5
 
 
+def test_zero_noise_is_one_action_per_observation_and_exports_as_it_acts(tmp_path):
+    """zero_noise=1: every noise of the sampler zero, so the same observations give the same targets
+    whatever the seed or call (a noisy draw does not); its export is fed zeros and acts the same."""
+    obs = _observations(5).astype(float)
+    spec = "diffusion?sampler=ddim&steps=10&zero_noise=1"
+    first, second = (parse_controller(spec, seed=s)[1]() for s in (0, 1))
+    assert np.array_equal(first.act(obs), first.act(obs)) and np.array_equal(first.act(obs), second.act(obs))
+    noisy = parse_controller("diffusion?sampler=ddim&steps=10", seed=0)[1]()
+    assert np.abs(noisy.act(obs) - first.act(obs)).max() > 1e-3
+    meta = export_policy(spec, tmp_path / "zero.onnx")
+    assert meta["policy"]["zero_noise"] and meta["policy"]["deterministic"]
+    exported = ONNXController(tmp_path / "zero.onnx", seed=7)
+    assert np.abs(exported.act(obs) - first.act(obs)).max() < 1e-5
+
+
 @pytest.mark.closed_loop
 def test_an_exported_policy_walks_the_episodes_of_the_original(tmp_path):
     """Closed loop in MuJoCo, 3 robots for 2 s at 0.3 m/s: the same noise draws, the same episodes

@@ -5,12 +5,16 @@ On 6,000 clean observations of a dataset's validation split (its ``rl_dagger`` e
 students visited under the recipe's perturbations), per command speed, the RMS over joints and
 samples (rad) of
 
-- ``error``: clip(S(o)) - clip(T(o)), one DDPM-60 draw of the student against the teacher;
+- ``error``: clip(S(o)) - clip(T(o)), the student (a controller spec: a diffusion checkpoint acts
+  with one DDPM-60 draw, BC deterministically) against the teacher;
 - ``spread``: the RMS difference of two draws over sqrt(2), the part of ``error`` that is the
   sampler's randomness (error^2 = bias^2 + spread^2);
 - ``bias``: sqrt(error^2 - spread^2).
 
-    python docs/results/long_consolidation/imitation_error.py runs/chainF/rounds/5/aggregate.h5 NAME=CKPT ...
+    python docs/results/paired_robustness/imitation_error.py runs/chainF/rounds/5/aggregate.h5 NAME=SPEC ...
+
+(SPEC: a controller spec of ``birodiff eval``, e.g. ``diffusion:CKPT`` or ``bc:CKPT``; a bare .pt path is a
+diffusion checkpoint.)
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ import torch
 
 from biro_model.data.loader import DemoLoader
 from biro_model.robot_config import RobotConfig
-from diffusion.policy import DiffusionController
+from eval.controllers import parse_controller
 from rl_teacher.policy import RLController
 
 
@@ -46,8 +50,8 @@ def main(data: str, students: list[str]) -> dict:
     out: dict = {"data": data, "samples": len(o)}
     for spec in students:
         name, _, path = spec.partition("=")
-        student = DiffusionController(path)
-        first, second = (np.clip(student.act(o), lower, upper) for _ in range(2))
+        student = parse_controller(f"diffusion:{path}" if path.endswith(".pt") and ":" not in path else path)[1]()
+        first, second = (np.clip(student.act(o, {}), lower, upper) for _ in range(2))
         for v in (0.3, 1.0):
             k = speed[chosen] == v
             error, spread = rms(first[k] - teacher[k]), rms(first[k] - second[k]) / np.sqrt(2)
