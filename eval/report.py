@@ -70,6 +70,23 @@ def _read_results(path: Path) -> dict:
     return results
 
 
+def robustness_results(paths: list[str | Path]) -> list[dict] | None:
+    """The files read, where every one is a ``birodiff robustness`` result (rows and a summary);
+    None where none is; a mix of the two kinds is refused."""
+    read = []
+    for path in map(Path, paths):
+        if not path.exists():
+            raise ConfigError(f"{path}: no such results file")
+        try:
+            read.append(json.loads(path.read_text()))
+        except json.JSONDecodeError as error:
+            raise ConfigError(f"{path}: not a results.json ({error})") from error
+    kinds = ["summary" in r and "rows" in r for r in read]
+    if any(kinds) and not all(kinds):
+        raise ConfigError("report: robustness and eval results do not mix; give one kind")
+    return read if all(kinds) else None
+
+
 def _check_protocol(keys: tuple[str, ...], reference: tuple[Path, dict], path: Path, config: dict) -> None:
     """A table that mixes, say, 60-s and 10-s cells would read as one measurement."""
     for key in keys:

@@ -177,10 +177,61 @@ def table_markdown(result: dict) -> str:
         lines.append(f"| {p} (`{PERTURBATIONS[p] or 'none'}`) | " + " | ".join(entries) + " |")
     c = result["config"]
     lines.append("")
+    episodes = "/".join(map(str, c["episodes"])) if isinstance(c["episodes"], list) else c["episodes"]
+    seeds = ", ".join(f"{s}.." for s in c["seed"]) if isinstance(c["seed"], list) else f"{c['seed']}.."
     lines.append(
-        f"Survived episodes of {c['episodes']} x {c['duration']:g} s per cell over {', '.join(c['terrains'])} at "
-        f"{', '.join(f'{v:g}' for v in c['speeds'])} m/s; seeds {c['seed']}..; baseline: {controllers[0]}. "
+        f"Survived episodes of {episodes} x {c['duration']:g} s per cell over {', '.join(c['terrains'])} at "
+        f"{', '.join(f'{v:g}' for v in c['speeds'])} m/s; seeds {seeds}; baseline: {controllers[0]}. "
         f"Paired with the baseline episode by episode (the same seed): fell alone = the baseline walked it, "
         f"walked alone = the baseline fell; p: McNemar's exact test."
     )
     return "\n".join(lines) + "\n"
+
+
+def pool_robustness(paths: list, results: list[dict]) -> dict:
+    """Robustness runs of one protocol that differ in their episode seeds (``--seed 100``, ``--seed
+    200``) -> one result: per cell every draw's episodes, the summary and the paired comparisons over
+    all of them, the baseline the first file's. Refused: a file without its episodes (written before
+    they were kept), another protocol (terrains, speeds, duration), and an episode met twice (the same
+    draw given twice would count twice)."""
+    keys = ("terrains", "speeds", "duration")
+    reference = results[0]["config"]
+    episodes: dict[tuple, dict] = {}
+    for path, result in zip(paths, results, strict=True):
+        if "episodes" not in result:
+            raise ConfigError(f"{path}: a robustness result without its episodes (run it again to pool it)")
+        for key in keys:
+            if result["config"].get(key) != reference.get(key):
+                raise ConfigError(
+                    f"{path}: another protocol ({key} {result['config'].get(key)}, {paths[0]} has {reference.get(key)})"
+                )
+        for e in result["episodes"]:
+            key = (e["perturbation"], e["controller"], e["terrain"], e["speed"], e["seed"])
+            if key in episodes:
+                cell = f"{e['controller']} {e['terrain']}@{e['speed']:g} ({e['perturbation']})"
+                raise ConfigError(f"{path}: episode seed {e['seed']} of {cell} met twice; give each draw once")
+            episodes[key] = e
+    rows: dict[tuple, dict] = {}
+    specs = {r["perturbation"]: r["spec"] for result in results for r in result["rows"]}
+    for (perturbation, controller, terrain, speed, _), e in episodes.items():
+        row = rows.setdefault(
+            (perturbation, controller, terrain, speed),
+            {"perturbation": perturbation, "spec": specs[perturbation], "controller": controller, "terrain": terrain,
+             "speed": speed, "survived": 0, "episodes": 0, "survival_mean_s": 0.0},
+        )  # fmt: skip
+        row["survived"] += int(e["survived"])
+        row["episodes"] += 1
+        row["survival_mean_s"] += e["survival_s"]
+    for row in rows.values():
+        row["survival_mean_s"] /= row["episodes"]
+    config = {**reference, "seed": [r["config"]["seed"] for r in results]}
+    counts = sorted({r["episodes"] for r in rows.values()})
+    config["episodes"] = counts[0] if len(counts) == 1 else counts  # per cell
+    baseline = results[0]["rows"][0]["controller"]
+    listed = list(episodes.values())
+    return {
+        "config": config,
+        "rows": list(rows.values()),
+        "episodes": listed,
+        "summary": summarise(list(rows.values()), baseline, listed),
+    }

@@ -215,6 +215,35 @@ def test_robustness_compares_each_controller_with_the_first_cell_by_cell(tmp_pat
     assert {e["seed"] for e in result["episodes"] if e["controller"] == "stand"} == {0, 1}
 
 
+def test_robustness_draws_pool_with_report_paired_over_every_draw(tmp_path, capsys):
+    """Two robustness draws (episode seeds 0.. and 10..) pooled by `report --pool`: each cell holds both
+    draws' episodes and the pairing runs over all of them; the same draw twice, robustness results
+    without --pool or mixed with eval results are one-line mistakes."""
+    from eval.cli import main
+
+    args = ["robustness", "--controller", "rl", "--controller", "stand", "--terrains", "flat", "--speeds", "0.3"]
+    args += ["--episodes", "2", "--duration", "1.5", "--perturbations", "none"]
+    for seed in (0, 10):
+        assert main([*args, "--seed", str(seed), "--out", str(tmp_path / f"s{seed}")]) == 0
+    draws = [str(tmp_path / f"s{seed}" / "results.json") for seed in (0, 10)]
+    assert main(["report", "--pool", *draws, "--out", str(tmp_path / "pooled")]) == 0
+    pooled = json.loads((tmp_path / "pooled" / "results.json").read_text())
+    rows = {r["controller"]: r for r in pooled["rows"]}
+    assert (rows["rl"]["survived"], rows["rl"]["episodes"], rows["stand"]["survived"]) == (4, 4, 0)
+    stand = next(s for s in pooled["summary"] if s["controller"] == "stand")
+    assert stand["paired"] == {"pairs": 4, "baseline_only": 4, "controller_only": 0, "p_value": 2 / 16}
+    assert pooled["config"]["seed"] == [0, 10] and "seeds 0.., 10.." in (tmp_path / "pooled" / "table.md").read_text()
+    capsys.readouterr()
+    for extra, text in (
+        (["--pool", draws[0], draws[0]], "met twice"),
+        ([*draws], "give --pool"),
+    ):
+        assert main(["report", *extra, "--out", str(tmp_path / "bad")]) == 2
+        err = capsys.readouterr().err
+        assert text in err and err.count("\n") == 1, err
+    assert not (tmp_path / "bad").exists()
+
+
 def test_mcnemar_exact_is_the_two_sided_binomial_tail_of_the_discordant_pairs():
     from eval.robustness import mcnemar_exact
 

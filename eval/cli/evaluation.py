@@ -75,10 +75,31 @@ def _print_results(results: dict, out, as_json: bool) -> int:
 def _report(args) -> int:
     from pathlib import Path
 
-    from eval.report import combine_results, pool_results
+    from eval.report import combine_results, pool_results, robustness_results
 
+    robustness = robustness_results(args.results)
+    if robustness is not None:
+        return _pooled_robustness(args, robustness)
     results = (pool_results if args.pool else combine_results)(args.results)
     return _print_results(results, Path(args.out), args.json)
+
+
+def _pooled_robustness(args, results: list[dict]) -> int:
+    """report --pool over `birodiff robustness` results: their draws pooled, paired with the baseline."""
+    from pathlib import Path
+
+    from biro_model.atomic import write_json, write_text
+    from biro_model.errors import ConfigError
+    from eval.robustness import pool_robustness, table_markdown
+
+    if not args.pool:
+        raise ConfigError("report: robustness results add up as draws of other seeds; give --pool")
+    pooled = pool_robustness(args.results, results)
+    out = Path(args.out)
+    write_json(out / "results.json", pooled)
+    write_text(out / "table.md", table_markdown(pooled))
+    print(json_text(pooled["summary"], indent=2) if args.json else table_markdown(pooled))
+    return 0
 
 
 def _robustness(args) -> int:
@@ -169,12 +190,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=_eval)
 
     p = sub.add_parser("report", help="one table and plot from several eval results.json of one protocol")
-    p.add_argument("results", nargs="+", help="results.json files written by birodiff eval")
+    p.add_argument(
+        "results", nargs="+", help="results.json files written by birodiff eval (or, with --pool, robustness)"
+    )
     p.add_argument(
         "--pool",
         action="store_true",
         help="the files are draws of other episode seeds (eval --seed 0, --seed 10, ...): each cell "
-        "holds every draw's episodes, with the episodes walked per draw",
+        "holds every draw's episodes, with the episodes walked per draw; robustness results pool the "
+        "same way, each controller paired with the baseline over every draw",
     )
     p.add_argument("--out", required=True, help="report folder (table.md, plots)")
     p.add_argument("--json", action="store_true")
