@@ -194,17 +194,16 @@ def pool_robustness(paths: list, results: list[dict]) -> dict:
     all of them, the baseline the first file's. Refused: a file without its episodes (written before
     they were kept), another protocol (terrains, speeds, duration), and an episode met twice (the same
     draw given twice would count twice)."""
-    keys = ("terrains", "speeds", "duration")
+    keys = ("terrains", "speeds", "duration")  # the protocol a pooled cell must share
     reference = results[0]["config"]
     episodes: dict[tuple, dict] = {}
     for path, result in zip(paths, results, strict=True):
         if "episodes" not in result:
             raise ConfigError(f"{path}: a robustness result without its episodes (run it again to pool it)")
-        for key in keys:
-            if result["config"].get(key) != reference.get(key):
-                raise ConfigError(
-                    f"{path}: another protocol ({key} {result['config'].get(key)}, {paths[0]} has {reference.get(key)})"
-                )
+        for name in keys:
+            found, expected = result["config"].get(name), reference.get(name)
+            if found != expected:
+                raise ConfigError(f"{path}: another protocol ({name} {found}, {paths[0]} has {expected})")
         for e in result["episodes"]:
             key = (e["perturbation"], e["controller"], e["terrain"], e["speed"], e["seed"])
             if key in episodes:
