@@ -129,15 +129,16 @@ def other_labeller(info: dict, cfg: TrainConfig, teacher: NoiseTeacher | None) -
     return f"noise labels by another teacher ({labeller.get('checkpoint', labeller)})"
 
 
-def _restore(run: _Run, resume: str, kind: str, data: Path, digest: str, other_data: bool, labels: tuple) -> dict:
+def _restore(
+    run: _Run, resume: str, kind: str, data: Path, digest: str, other_data: bool, cfg: TrainConfig, teacher
+) -> dict:
     """Continue ``resume``'s run in place: weights, EMA, optimiser, normaliser, epoch and curve;
     -> its record. Refused for another kind, for another dataset (``digest``: the arrays' of
-    ``data``) unless ``other_data``, and for noise another teacher labelled (``labels``: these
-    settings' (TrainConfig, NoiseTeacher or None))."""
+    ``data``) unless ``other_data``, and for noise another teacher than these settings' labelled."""
     resume_kind, _, _, info, payload = checkpoint.load(resume, use_ema=False)
     if resume_kind != kind:
         raise ConfigError(f"{resume}: a {resume_kind} run, resumed as --kind {kind}")
-    other = other_labeller(info, *labels)
+    other = other_labeller(info, cfg, teacher)
     if other:
         raise ConfigError(f"{resume}: {other}; resume it with that teacher, or train a new run")
     recorded = info.get("data_arrays_digest")
@@ -264,7 +265,7 @@ def train(
     run = _build(kind, model_cfg, cfg, train_set, init_payload, device)
     digest = arrays_digest(data)  # read once: the resume check and the run's record
     if resume:  # a continued fine-tune still records the weights it started from
-        init = init or _restore(run, resume, kind, data, digest, other_data, (cfg, teacher)).get("init")
+        init = init or _restore(run, resume, kind, data, digest, other_data, cfg, teacher).get("init")
     out.mkdir(parents=True, exist_ok=True)  # only once the data and the run passed every check
     labeller = teacher if cfg.noise_labels == "teacher" else None
     act = None if labeller is None else labeller.act

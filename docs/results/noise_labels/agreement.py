@@ -32,17 +32,28 @@ def rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(x**2)))
 
 
-def main(data: str, students: list[str]) -> dict:
-    torch.set_num_threads(1)
+def visited_states(data: str, samples: int = 6000) -> tuple[np.ndarray, np.ndarray, np.random.Generator]:
+    """``samples`` observations (float32, (n, 150)) of the validation split's ``rl_dagger`` episodes,
+    each one's command speed, and the generator that drew them (its next draws: the noise)."""
     loader = DemoLoader(data, "val", 0.2, 0)
     obs, _ = loader.arrays()
     source = np.concatenate([[ep.source] * ep.length for ep in loader.episodes])
     speed = np.concatenate([[ep.speed] * ep.length for ep in loader.episodes])
     rng = np.random.default_rng(0)
-    chosen = np.sort(rng.choice(np.flatnonzero(source == "rl_dagger"), 6000, replace=False))
-    o = obs[chosen].astype(np.float32)
+    chosen = np.sort(rng.choice(np.flatnonzero(source == "rl_dagger"), samples, replace=False))
+    return obs[chosen].astype(np.float32), speed[chosen], rng
+
+
+def observation_noise(o: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One draw of the env's observation noise (obs_noise = 1) on each observation."""
     width = np.tile(Perturbations(obs_noise=1).noise_std(), 5).astype(np.float32)  # (150,)
-    noisy = o + rng.uniform(-1, 1, o.shape).astype(np.float32) * width
+    return o + rng.uniform(-1, 1, o.shape).astype(np.float32) * width
+
+
+def main(data: str, students: list[str]) -> dict:
+    torch.set_num_threads(1)
+    o, speed, rng = visited_states(data)
+    noisy = observation_noise(o, rng)
     teacher = RLController()
     t_clean, t_noisy = teacher.act(o), teacher.act(noisy)
     out: dict = {"data": data, "samples": len(o)}
@@ -51,7 +62,7 @@ def main(data: str, students: list[str]) -> dict:
         student = DiffusionController(path, sampler="ddim", steps=10, deterministic=True)
         s_clean, s_noisy = student.act(o), student.act(noisy)
         for v in (0.3, 1.0):
-            k = speed[chosen] == v
+            k = speed == v
             s_resp, t_resp = s_noisy[k] - s_clean[k], t_noisy[k] - t_clean[k]
             out[f"{name}@{v:g}"] = {
                 "clean": rms(s_clean[k] - t_clean[k]),
