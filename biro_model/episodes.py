@@ -109,10 +109,12 @@ class EpisodeMetrics:
         self.start_x, self.last_x = np.zeros(n), np.zeros(n)
         self.speed_sum, self.error_sum, self.counted = np.zeros(n), np.zeros(n), np.zeros(n)
         self.trajectory: list[np.ndarray] | None = [] if record else None  # (T, N, nq) qpos, NaN once dead
+        self.robots: list[dict] = [{} for _ in range(n)]  # what each first episode drew (friction, mass, delay)
 
     def __call__(self, t: Transition) -> None:
         if t.step == 0:
             self.start_x[:] = self.last_x[:] = t.info["base_pos"][:, 0]
+            self.robots = drawn_robots(t.info)
         fell = t.terminated & t.alive
         self.survival[fell] = (t.step + 1) * self.dt
         self.cause[fell] = t.step_info["fall_cause"][fell]
@@ -126,8 +128,10 @@ class EpisodeMetrics:
             self.trajectory.append(np.where(t.live[:, None], t.step_info["qpos"], np.nan))
 
     def episodes(self) -> list[dict]:
-        """Per robot: survival_s, survived, distance_m, speed_mean, speed_error_mean, fall_cause.
-        A robot with no live step after the warm-up has no speed: speed_mean and its error are None."""
+        """Per robot: survival_s, survived, distance_m, speed_mean, speed_error_mean, fall_cause and
+        robot (its ground friction, base mass offset and control steps of action delay: drawn where
+        randomised, else the model's). A robot with no live step after the warm-up has no speed: speed_mean and its
+        error are None."""
         rows = []
         for i in range(len(self.survival)):
             counted = self.counted[i]
@@ -139,9 +143,19 @@ class EpisodeMetrics:
                     "speed_mean": float(self.speed_sum[i] / counted) if counted else None,
                     "speed_error_mean": float(self.error_sum[i] / counted) if counted else None,
                     "fall_cause": FALL_CAUSES[self.cause[i]] or "none",
+                    "robot": self.robots[i],
                 }
             )
         return rows
+
+
+def drawn_robots(info: dict) -> list[dict]:
+    """Per robot, the robot its episode walked with, from ``env.info()`` of the episode's first step."""
+
+    return [
+        {"friction": round(float(f), 6), "mass_offset_kg": round(float(m), 6), "delay_steps": int(d)}
+        for f, m, d in zip(info["friction"], info["mass_offset_kg"], info["delay_steps"], strict=True)
+    ]
 
 
 def walk_cell(

@@ -103,6 +103,10 @@ class BatchWalkEnv:
         self.max_delay = config.perturb.delay_bounds()[1]
         self.pending = np.tile(self.default_joint_pos, (n, self.max_delay + 1, 1))
         self.delay = np.full(n, self.max_delay)
+        # The robot of each current episode: its ground friction and base mass offset (kg), drawn
+        # where randomised, else the model's (the delay is ``self.delay``).
+        self.drawn_friction = np.full(n, float(model.geom_friction[self.terrain_geoms[0], 0]))
+        self.drawn_mass_offset = np.zeros(n)
         self.episode_step = np.zeros(n, dtype=int)
         self.next_push = np.zeros(n)
         self.history = ObservationHistory(n)
@@ -127,9 +131,11 @@ class BatchWalkEnv:
         if perturb.friction is not None:
             friction = np.array([self.rngs[i].uniform(*perturb.friction) for i in ids])
             self.physics.set_friction(ids, self.terrain_geoms, friction)
+            self.drawn_friction[ids] = friction
         if perturb.mass is not None:
-            mass = self.base_mass + np.array([self.rngs[i].uniform(*perturb.mass) for i in ids])
-            self.physics.set_mass(ids, self.index.base_body, mass)
+            offset = np.array([self.rngs[i].uniform(*perturb.mass) for i in ids])
+            self.physics.set_mass(ids, self.index.base_body, self.base_mass + offset)
+            self.drawn_mass_offset[ids] = offset
         lo, hi = perturb.delay_bounds()
         if lo < hi:
             self.delay[ids] = [self.rngs[i].integers(lo, hi + 1) for i in ids]
@@ -261,4 +267,8 @@ class BatchWalkEnv:
             "command": self.command.copy(),
             "qpos": qpos.copy(),  # full MuJoCo state, for teachers that read privileged state
             "qvel": qvel.copy(),
+            # The robot of the current episode (drawn where randomised, else the model's).
+            "friction": self.drawn_friction.copy(),
+            "mass_offset_kg": self.drawn_mass_offset.copy(),
+            "delay_steps": self.delay.copy(),
         }

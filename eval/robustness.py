@@ -63,9 +63,9 @@ def robustness(
 ) -> dict:
     """-> {"config", "rows": [{perturbation, spec, controller, terrain, speed, survived, episodes,
     survival_mean_s}], "episodes": [{perturbation, controller, terrain, speed, seed, survived,
-    survival_s, fall_cause}], "summary": [{perturbation, controller, survived, episodes,
-    cells_below_baseline, paired}]}. ``journal``: one for every perturbation (each cell's key holds
-    its perturbation), as in evaluate."""
+    survival_s, fall_cause, robot (its friction, base mass offset and delay)}], "summary":
+    [{perturbation, controller, survived, episodes, cells_below_baseline, paired}]}. ``journal``: one
+    for every perturbation (each cell's key holds its perturbation), as in evaluate."""
     config = config or RobustnessConfig()
     base = EvalConfig(
         terrains=config.terrains,
@@ -92,7 +92,10 @@ def robustness(
                     "survival_mean_s": cell["survival_mean_s"],
                 }
             )
-        episodes += [{"perturbation": name, **{k: e[k] for k in EPISODE_KEYS}} for e in result["episodes"]]
+        episodes += [
+            {"perturbation": name, **{k: e[k] for k in EPISODE_KEYS}, "robot": e.get("robot")}  # None: a journal
+            for e in result["episodes"]  # of cells walked before episodes recorded their robot
+        ]
     baseline = next(iter(controllers))
     return {"config": vars(config), "rows": rows, "episodes": episodes, "summary": summarise(rows, baseline, episodes)}
 

@@ -213,6 +213,13 @@ def test_robustness_compares_each_controller_with_the_first_cell_by_cell(tmp_pat
     assert "paired" not in summary[("none", "rl")]
     assert "fell alone 2, walked alone 0, p 0.5" in (tmp_path / "table.md").read_text()
     assert {e["seed"] for e in result["episodes"] if e["controller"] == "stand"} == {0, 1}
+    # Each episode records the robot it drew: the same seed, the same robot for every controller.
+    robots = {(e["perturbation"], e["controller"], e["seed"]): e["robot"] for e in result["episodes"]}
+    assert robots[("none", "rl", 0)] == {"friction": 1.0, "mass_offset_kg": 0.0, "delay_steps": 0}
+    drawn = robots[("all", "rl", 1)]
+    assert 0.4 <= drawn["friction"] <= 1.5 and abs(drawn["mass_offset_kg"]) <= 0.123
+    assert drawn["delay_steps"] in (0, 1, 2) and drawn == robots[("all", "stand", 1)]
+    assert robots[("all", "rl", 0)] != drawn
 
 
 def test_robustness_draws_pool_with_report_paired_over_every_draw(tmp_path, capsys):

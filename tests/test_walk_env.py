@@ -107,6 +107,26 @@ def test_action_delay_range_draws_each_robots_delay_per_episode():
         parse_perturbations("delay=2:1")
 
 
+def test_info_reports_the_robot_each_episode_drew_and_a_reset_draws_anew():
+    perturb = parse_perturbations("friction=0.4:1.5,mass=-0.1:0.2,delay=0:2")
+    env = BatchWalkEnv(WalkConfig(perturb=perturb), num_envs=3, seed=5)
+    env.reset()
+    info = env.info()
+    assert np.all((info["friction"] >= 0.4) & (info["friction"] <= 1.5))
+    assert np.all((info["mass_offset_kg"] >= -0.1) & (info["mass_offset_kg"] <= 0.2))
+    np.testing.assert_array_equal(info["delay_steps"], env.delay)
+    # What the physics simulates: the base mass and the terrain's friction of each robot.
+    np.testing.assert_allclose(env.physics._mass[:, env.index.base_body] - env.base_mass, info["mass_offset_kg"])
+    np.testing.assert_allclose(env.physics._friction[:, env.terrain_geoms[0], 0], info["friction"])
+    env.reset(np.array([1]))
+    again = env.info()
+    assert again["friction"][0] == info["friction"][0] and again["friction"][1] != info["friction"][1]
+    clean = BatchWalkEnv(WalkConfig(), num_envs=2)
+    info = clean.info()  # not randomised: the model's friction, no mass offset, no delay
+    np.testing.assert_array_equal(info["friction"], clean.scene.model.geom_friction[clean.terrain_geoms[0], 0])
+    assert not info["mass_offset_kg"].any() and not info["delay_steps"].any()
+
+
 def test_perturbations_scale_toward_none():
     perturb = parse_perturbations("friction=0.4:1.5,mass=-0.1:0.2,push=0.5,push_every=7,obs_noise=1,delay=0:2")
     assert perturb.scaled(1.0, nominal_friction=1.0) == perturb
