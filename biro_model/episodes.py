@@ -110,6 +110,7 @@ class EpisodeMetrics:
         self.speed_sum, self.error_sum, self.counted = np.zeros(n), np.zeros(n), np.zeros(n)
         self.trajectory: list[np.ndarray] | None = [] if record else None  # (T, N, nq) qpos, NaN once dead
         self.robots: list[dict] = [{} for _ in range(n)]  # what each first episode drew (friction, mass, delay)
+        self.push_before_fall: list[dict | None] = [None] * n  # the last push before a fall
 
     def __call__(self, t: Transition) -> None:
         if t.step == 0:
@@ -118,6 +119,12 @@ class EpisodeMetrics:
         fell = t.terminated & t.alive
         self.survival[fell] = (t.step + 1) * self.dt
         self.cause[fell] = t.step_info["fall_cause"][fell]
+        for i in np.flatnonzero(fell & np.any(t.step_info["last_push"] != 0, axis=1)):
+            kick, when = t.step_info["last_push"][i], t.step_info["last_push_s"][i]
+            self.push_before_fall[i] = {
+                "kick_mps": [round(float(v), 6) for v in kick],  # world x, y velocity change
+                "s_before_fall": round(float(self.survival[i] - when), 6),
+            }
         if t.step >= self.warm_steps:
             vx = t.step_info["state"][:, STATE_SLICES["base_lin_vel"]][:, 0]  # forward velocity, base frame
             self.speed_sum += vx * t.live
@@ -128,10 +135,11 @@ class EpisodeMetrics:
             self.trajectory.append(np.where(t.live[:, None], t.step_info["qpos"], np.nan))
 
     def episodes(self) -> list[dict]:
-        """Per robot: survival_s, survived, distance_m, speed_mean, speed_error_mean, fall_cause and
+        """Per robot: survival_s, survived, distance_m, speed_mean, speed_error_mean, fall_cause,
         robot (its ground friction, base mass offset and control steps of action delay: drawn where
-        randomised, else the model's). A robot with no live step after the warm-up has no speed: speed_mean and its
-        error are None."""
+        randomised, else the model's) and push_before_fall (the last push before a fall: its kick
+        and how long before the fall; None without a fall or a push). A robot with no live step after
+        the warm-up has no speed: speed_mean and its error are None."""
         rows = []
         for i in range(len(self.survival)):
             counted = self.counted[i]
@@ -144,6 +152,7 @@ class EpisodeMetrics:
                     "speed_error_mean": float(self.error_sum[i] / counted) if counted else None,
                     "fall_cause": FALL_CAUSES[self.cause[i]] or "none",
                     "robot": self.robots[i],
+                    "push_before_fall": self.push_before_fall[i],
                 }
             )
         return rows

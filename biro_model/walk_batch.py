@@ -109,6 +109,10 @@ class BatchWalkEnv:
         self.drawn_mass_offset = np.zeros(n)
         self.episode_step = np.zeros(n, dtype=int)
         self.next_push = np.zeros(n)
+        # The episode's last push: its velocity kick (N, 2) m/s in the world x, y, and its episode time
+        # (s); a zero kick at 0 s until the first push.
+        self.last_push = np.zeros((n, 2))
+        self.last_push_s = np.zeros(n)
         self.history = ObservationHistory(n)
         # The noise-free history beside the observed one (only kept when observations are noisy): what
         # a teacher labelling the robot's states reads (clean labels for noisy observations).
@@ -142,6 +146,7 @@ class BatchWalkEnv:
         else:
             self.delay[ids] = hi
         self.next_push[ids] = perturb.push_every
+        self.last_push[ids], self.last_push_s[ids] = 0.0, 0.0
         qpos = np.tile(self.scene.default_qpos, (len(ids), 1))
         qpos[:, self.index.qpos_joints] = np.clip(joints, self.joint_lower, self.joint_upper)
         qvel = np.zeros((len(ids), self.scene.model.nv))
@@ -202,7 +207,9 @@ class BatchWalkEnv:
             return
         time = self.episode_step * self.control_dt
         for i in np.flatnonzero(time >= self.next_push):
-            self.physics.qvel[i, 0:2] += self.rngs[i].uniform(-perturb.push, perturb.push, 2)
+            kick = self.rngs[i].uniform(-perturb.push, perturb.push, 2)
+            self.physics.qvel[i, 0:2] += kick
+            self.last_push[i], self.last_push_s[i] = kick, time[i]
             self.next_push[i] += perturb.push_every
 
     def _states(self, ids: np.ndarray) -> np.ndarray:
@@ -271,4 +278,6 @@ class BatchWalkEnv:
             "friction": self.drawn_friction.copy(),
             "mass_offset_kg": self.drawn_mass_offset.copy(),
             "delay_steps": self.delay.copy(),
+            "last_push": self.last_push.copy(),  # (N, 2) m/s, the episode's last kick (0 before any)
+            "last_push_s": self.last_push_s.copy(),
         }

@@ -63,9 +63,9 @@ def robustness(
 ) -> dict:
     """-> {"config", "rows": [{perturbation, spec, controller, terrain, speed, survived, episodes,
     survival_mean_s}], "episodes": [{perturbation, controller, terrain, speed, seed, survived,
-    survival_s, fall_cause, robot (its friction, base mass offset and delay)}], "summary":
-    [{perturbation, controller, survived, episodes, cells_below_baseline, paired}]}. ``journal``: one
-    for every perturbation (each cell's key holds its perturbation), as in evaluate."""
+    survival_s, fall_cause, robot (its friction, base mass offset and delay), push_before_fall}],
+    "summary": [{perturbation, controller, survived, episodes, cells_below_baseline, paired}]}.
+    ``journal``: one for every perturbation (each cell's key holds its perturbation), as in evaluate."""
     config = config or RobustnessConfig()
     base = EvalConfig(
         terrains=config.terrains,
@@ -93,14 +93,15 @@ def robustness(
                 }
             )
         episodes += [
-            {"perturbation": name, **{k: e[k] for k in EPISODE_KEYS}, "robot": e.get("robot")}  # None: a journal
-            for e in result["episodes"]  # of cells walked before episodes recorded their robot
+            {"perturbation": name, **{k: e[k] for k in EPISODE_KEYS}, **{k: e.get(k) for k in EPISODE_ROBOT_KEYS}}
+            for e in result["episodes"]
         ]
     baseline = next(iter(controllers))
     return {"config": vars(config), "rows": rows, "episodes": episodes, "summary": summarise(rows, baseline, episodes)}
 
 
 EPISODE_KEYS = ("controller", "terrain", "speed", "seed", "survived", "survival_s", "fall_cause")
+EPISODE_ROBOT_KEYS = ("robot", "push_before_fall")  # None in a journal of cells walked before they were kept
 
 
 def summarise(rows: list[dict], baseline: str, episodes: list[dict] | None = None) -> list[dict]:

@@ -220,6 +220,8 @@ def test_robustness_compares_each_controller_with_the_first_cell_by_cell(tmp_pat
     assert 0.4 <= drawn["friction"] <= 1.5 and abs(drawn["mass_offset_kg"]) <= 0.123
     assert drawn["delay_steps"] in (0, 1, 2) and drawn == robots[("all", "stand", 1)]
     assert robots[("all", "rl", 0)] != drawn
+    # stand falls within 1.5 s, before the first push (every 5 s): no push before its falls.
+    assert all(e["push_before_fall"] is None for e in result["episodes"])
 
 
 def test_robustness_draws_pool_with_report_paired_over_every_draw(tmp_path, capsys):

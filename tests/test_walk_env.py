@@ -127,6 +127,21 @@ def test_info_reports_the_robot_each_episode_drew_and_a_reset_draws_anew():
     assert not info["mass_offset_kg"].any() and not info["delay_steps"].any()
 
 
+def test_the_last_push_is_reported_and_an_episode_that_falls_after_it_records_it():
+    from biro_model.episodes import EpisodeMetrics, run_episodes
+    from eval.controllers import StandController
+
+    walk = WalkConfig(episode_s=3.0, perturb=parse_perturbations("push=0.5,push_every=0.2"))
+    env = BatchWalkEnv(walk, num_envs=2, seed=1)
+    metrics = EpisodeMetrics(env, walk.episode_s, speed=0.3, warmup_s=0.0)
+    run_episodes(env, StandController(), 0.3, metrics)
+    for e in metrics.episodes():  # standing still, the robot falls within 2 s, pushed every 0.2 s
+        assert not e["survived"]
+        push = e["push_before_fall"]
+        assert 0 <= push["s_before_fall"] <= 0.2 + 1e-9 and max(map(abs, push["kick_mps"])) <= 0.5
+        assert any(push["kick_mps"])
+
+
 def test_perturbations_scale_toward_none():
     perturb = parse_perturbations("friction=0.4:1.5,mass=-0.1:0.2,push=0.5,push_every=7,obs_noise=1,delay=0:2")
     assert perturb.scaled(1.0, nominal_friction=1.0) == perturb
