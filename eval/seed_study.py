@@ -317,8 +317,9 @@ def seed_study(
     known: tuple[KnownSeed, ...] = (),
     delay: DelayStage | None = None,
 ) -> dict:
-    """Train every seed, run each seed's DAgger rounds when ``dagger_cfg`` is given (labelled by the
-    RL teacher checkpoint ``teacher``) and then the delay stage when ``delay`` is, evaluate every
+    """Train every seed (``teacher`` labels its noisy observations with ``noise_labels="teacher"``),
+    run each seed's DAgger rounds when ``dagger_cfg`` is given (labelled by the RL teacher checkpoint
+    ``teacher``) and then the delay stage when ``delay`` is, evaluate every
     stage after its start-up check, and tabulate
     per stage and cell (and sweep) over seeds, ``known`` seeds included (read, not run). Writes
     ``out/seed_<s>/``, ``out/eval/`` (the study's own evaluations: results.json, table.md, plots),
@@ -341,7 +342,7 @@ def seed_study(
     clash = sorted(set(read) & set(seeds))
     if clash or len(read) != len(known):
         raise ConfigError(f"seed-study: a --known seed is given twice or is among --seeds ({clash or 'twice'})")
-    trainings = train_seeds(data, out, seeds, train_cfg, kind, model_cfg, backend, progress)
+    trainings = train_seeds(data, out, seeds, train_cfg, kind, model_cfg, backend, progress, teacher)
     daggers, delays = {}, {}
     if dagger_cfg is not None:
         daggers, delays = recipe_stages(out, str(data), str(teacher), dagger_cfg, delay, seeds, backend, progress)

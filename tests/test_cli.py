@@ -293,6 +293,11 @@ MISTAKES = {
         "the teacher labels one action",
     ),
     "study_consolidate_without_dagger": (["seed-study", "--data", "D", "--consolidate", "30"], "only with --dagger"),
+    "study_teacher_without_its_labels": (["seed-study", "--data", "D", "--teacher", "rl"], "also with --noise-labels"),
+    "study_teacher_labels_of_a_chunk": (
+        ["seed-study", "--data", "D", "--obs-noise", "1", "--noise-labels", "teacher", "--horizon", "4"],
+        "the teacher labels one action",
+    ),
     "study_consolidate_and_delay": (
         ["seed-study", "--data", "D", "--dagger", "--consolidate", "30", "--delay-stage"],
         "drop --consolidate or --delay-stage",
@@ -511,6 +516,14 @@ def test_train_noise_labels_teacher_trains_on_the_teachers_response_and_records_
     assert main([*train, "--noise-labels", "teacher", "--seeds", "0", "--out", str(tmp_path / "seeds")]) == 0
     capsys.readouterr()
     _, model, _, info, _ = checkpoint.load(tmp_path / "seeds" / "seed_0" / "latest.pt")
+    assert info["noise_teacher"]["checkpoint"] == RL
+    assert torch.equal(torch.cat([p.detach().flatten() for p in model.parameters()]), weights["teacher"])
+    # seed-study --noise-labels teacher: its trainings are the same labelled runs.
+    study = ["seed-study", *train[1:], "--noise-labels", "teacher", "--seeds", "0", "--terrains", "flat"]
+    study += ["--speeds", "1", "--episodes", "1", "--duration", "0.5", "--out", str(tmp_path / "study")]
+    assert main(study) == 0
+    capsys.readouterr()
+    _, model, _, info, _ = checkpoint.load(tmp_path / "study" / "seed_0" / "latest.pt")
     assert info["noise_teacher"]["checkpoint"] == RL
     assert torch.equal(torch.cat([p.detach().flatten() for p in model.parameters()]), weights["teacher"])
 

@@ -90,6 +90,19 @@ def backend_of(args):
     return Backend(workers=args.workers or os.cpu_count() or 1, ray=args.ray)
 
 
+def add_noise_labels_option(p: argparse.ArgumentParser) -> None:
+    """``--noise-labels clean|teacher``: how train and seed-study label their noisy observations."""
+    from diffusion.config import NOISE_LABELS, TrainConfig
+
+    p.add_argument(
+        "--noise-labels",
+        choices=NOISE_LABELS,
+        default=TrainConfig().noise_labels,
+        help="labels of the noisy observations: the recorded ones (clean), or those plus the RL teacher's "
+        "response to the noise (teacher; needs --obs-noise > 0 and one action per sample) (%(default)s)",
+    )
+
+
 def add_network_option(p: argparse.ArgumentParser, purpose: str = "network sizes over the paper's (a new run)") -> None:
     """``--net KEY=VALUE,...``: the train, seed-study and bench sampler option (parse_network)."""
     from diffusion.config import NETWORK_SIZES

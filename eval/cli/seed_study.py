@@ -10,7 +10,16 @@ from typing import TYPE_CHECKING
 from biro_model.atomic import json_text
 from biro_model.errors import ConfigError
 from eval.cli import dagger as dagger_cli
-from eval.cli.common import add_backend, add_network_option, backend_of, floats, network_config, specs, train_config
+from eval.cli.common import (
+    add_backend,
+    add_network_option,
+    add_noise_labels_option,
+    backend_of,
+    floats,
+    network_config,
+    specs,
+    train_config,
+)
 
 if TYPE_CHECKING:
     from eval.dagger import DaggerConfig
@@ -27,7 +36,7 @@ def study_dagger_config(args) -> DaggerConfig | None:
     push_given = tuple(getattr(args, name) for name in dagger_cli.PUSH_OPTIONS)
     dagger_only = (
         args.rounds,
-        args.teacher,
+        None if args.noise_labels == "teacher" else args.teacher,  # it labels the trainings' noise too
         *push_given,
         args.dagger_obs_noise,
         *(getattr(args, name) for name in dagger_cli.CONSOLIDATE_OPTIONS),
@@ -36,7 +45,8 @@ def study_dagger_config(args) -> DaggerConfig | None:
         if any(v is not None for v in dagger_only) or args.delay_stage:
             raise ConfigError(
                 "seed-study: --rounds, --push-rounds/-perturb/-speeds/-steps, --dagger-obs-noise, "
-                "--consolidate(-noise/-labels), --delay-stage and --teacher apply only with --dagger"
+                "--consolidate(-noise/-labels), --delay-stage and --teacher apply only with --dagger (--teacher "
+                "also with --noise-labels teacher)"
             )
         return None
     defaults = first_rounds() if args.delay_stage else DaggerConfig()
@@ -58,7 +68,7 @@ def _seed_study(args) -> int:
 
     seeds = parse_seeds(args.seeds)
     known = tuple(parse_known(text) for text in args.known or ())
-    config = train_config(args)
+    config = train_config(args, noise_labels=args.noise_labels)
     evaluation = EvalConfig(
         terrains=TERRAIN_SETS.get(args.terrains) or specs(args.terrains),
         speeds=floats(args.speeds),
@@ -69,7 +79,11 @@ def _seed_study(args) -> int:
     backend = backend_of(args)
     model = network_config(args)
     dagger_cfg = study_dagger_config(args)
-    teacher = dagger_cli.labelling_teacher(args.teacher or "rl") if args.dagger else None
+    from diffusion.objective import check_noise_labels
+
+    check_noise_labels(config, model, args.noise_labels == "teacher")
+    labels_teacher = args.dagger or args.noise_labels == "teacher"
+    teacher = dagger_cli.labelling_teacher(args.teacher or "rl") if labels_teacher else None
     if not Path(args.data).is_file():
         raise ConfigError(f"--data {args.data}: no such file")
     sweeps = sweeps_for(args.terrains, args.sweep)
@@ -101,6 +115,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lr", type=float, default=defaults.lr, help="Adam learning rate")
     p.add_argument("--ema", type=float, default=defaults.ema_decay, help="EMA decay, 0 = off")
     p.add_argument("--obs-noise", type=float, default=defaults.obs_noise, help="training observation noise scale")
+    add_noise_labels_option(p)
     p.add_argument("--horizon", type=int, default=net.horizon, help="actions per sample, an action chunk")
     p.add_argument("--execute", type=int, default=net.execute, help="actions of a chunk executed before resampling")
     add_network_option(p)
@@ -120,7 +135,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the robustness recipe: each seed's student then goes through DAgger (birodiff dagger's defaults, "
         "the same seed); both stages are evaluated",
     )
-    p.add_argument("--teacher", help="with --dagger: the labelling teacher, rl[:CKPT] (default rl: the shipped one)")
+    p.add_argument(
+        "--teacher",
+        help="with --dagger or --noise-labels teacher: the labelling teacher, rl[:CKPT] (default rl: the shipped one)",
+    )
     p.add_argument("--rounds", type=int, help="with --dagger: DAgger rounds (birodiff dagger's, 3)")
     dagger_cli.add_push_options(p, "with --dagger: ")
     p.add_argument(

@@ -9,7 +9,15 @@ from biro_model.atomic import json_text
 from biro_model.errors import ConfigError
 from eval.cli import dagger as dagger_cli
 from eval.cli import seed_study as seed_study_cli
-from eval.cli.common import add_backend, add_network_option, backend_of, fresh_output, network_config, train_config
+from eval.cli.common import (
+    add_backend,
+    add_network_option,
+    add_noise_labels_option,
+    backend_of,
+    fresh_output,
+    network_config,
+    train_config,
+)
 
 
 def _train(args) -> int:
@@ -212,7 +220,7 @@ def _register_train(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train the diffusion policy (or the BC baseline) on demos")
     p.add_argument("--data", required=True, help="the demo dataset (.h5), e.g. merged")
     p.add_argument("--kind", choices=["diffusion", "bc"], default="diffusion", help="the policy to train")
-    from diffusion.config import NOISE_LABELS, DiffusionConfig
+    from diffusion.config import DiffusionConfig
     from diffusion.config import TrainConfig as DiffusionTrainConfig
 
     defaults = DiffusionTrainConfig()
@@ -232,13 +240,7 @@ def _register_train(sub: argparse._SubParsersAction) -> None:
         default=defaults.obs_noise,
         help="noisy observations during training: noise scale as the env's obs_noise (%(default)s = off)",
     )
-    p.add_argument(
-        "--noise-labels",
-        choices=NOISE_LABELS,
-        default=defaults.noise_labels,
-        help="labels of the noisy observations: the recorded ones (clean), or those plus the RL teacher's "
-        "response to the noise (teacher; needs --obs-noise > 0 and one action per sample) (%(default)s)",
-    )
+    add_noise_labels_option(p)
     p.add_argument("--teacher", help="with --noise-labels teacher: the labelling teacher, rl[:CKPT] (default rl)")
     p.add_argument("--out", required=True, help="run folder (latest.pt, best.pt, curve.csv/png)")
     p.add_argument("--resume", help="continue this run's checkpoint (OUT/latest.pt)")
