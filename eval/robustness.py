@@ -64,7 +64,8 @@ def robustness(
     """-> {"config", "rows": [{perturbation, spec, controller, terrain, speed, survived, episodes,
     survival_mean_s}], "episodes": [{perturbation, controller, terrain, speed, seed, survived,
     survival_s, fall_cause, robot (its friction, base mass offset and delay), push_before_fall}],
-    "summary": [{perturbation, controller, survived, episodes, cells_below_baseline, paired}]}.
+    "summary": [{perturbation, controller, survived, episodes, cells_below_baseline, paired,
+    falls_after_push (with pushes)}]}.
     ``journal``: one for every perturbation (each cell's key holds its perturbation), as in evaluate."""
     config = config or RobustnessConfig()
     base = EvalConfig(
@@ -125,7 +126,28 @@ def summarise(rows: list[dict], baseline: str, episodes: list[dict] | None = Non
         for (perturbation, controller), s in summary.items():
             if controller != baseline:
                 s["paired"] = paired(episodes, perturbation, controller, baseline)
+            if "push" in PERTURBATIONS.get(perturbation, ""):
+                s["falls_after_push"] = falls_after_push(episodes, perturbation, controller)
     return list(summary.values())
+
+
+KICK_DIRECTIONS = ("forward", "backward", "lateral")
+
+
+def kick_direction(kick: list[float]) -> str:
+    """A push's kick (world x, y; the robots walk along +x): forward, backward, or lateral (|y| > |x|)."""
+    x, y = kick
+    return "lateral" if abs(y) > abs(x) else ("forward" if x > 0 else "backward")
+
+
+def falls_after_push(episodes: list[dict], perturbation: str, controller: str, within_s: float = 1.5) -> dict:
+    """The falls of ``controller`` under ``perturbation`` that came within ``within_s`` of a push, by the
+    kick's direction: -> {falls, forward, backward, lateral} (falls: every fall, after a push or not)."""
+    mine = [e for e in episodes if e["perturbation"] == perturbation and e["controller"] == controller]
+    fell = [e for e in mine if not e["survived"]]
+    pushes = [e.get("push_before_fall") for e in fell]
+    after = [p for p in pushes if p is not None and p["s_before_fall"] <= within_s]
+    return {"falls": len(fell), **{d: sum(kick_direction(p["kick_mps"]) == d for p in after) for d in KICK_DIRECTIONS}}
 
 
 def paired(episodes: list[dict], perturbation: str, controller: str, baseline: str) -> dict:
@@ -177,6 +199,10 @@ def table_markdown(result: dict) -> str:
             if s.get("paired"):
                 b, c, p_value = (s["paired"][k] for k in ("baseline_only", "controller_only", "p_value"))
                 notes.append(f"fell alone {b}, walked alone {c}, p {p_value:.2g}")
+            kicks = s.get("falls_after_push")
+            if kicks and kicks["falls"]:
+                after = " / ".join(str(kicks[d]) for d in KICK_DIRECTIONS)
+                notes.append(f"falls after a kick forward / backward / sideways {after}")
             entries.append(f"{s['survived']}/{s['episodes']}" + (f" ({'; '.join(notes)})" if notes else ""))
         lines.append(f"| {p} (`{PERTURBATIONS[p] or 'none'}`) | " + " | ".join(entries) + " |")
     c = result["config"]
@@ -187,7 +213,8 @@ def table_markdown(result: dict) -> str:
         f"Survived episodes of {episodes} x {c['duration']:g} s per cell over {', '.join(c['terrains'])} at "
         f"{', '.join(f'{v:g}' for v in c['speeds'])} m/s; seeds {seeds}; baseline: {controllers[0]}. "
         f"Paired with the baseline episode by episode (the same seed): fell alone = the baseline walked it, "
-        f"walked alone = the baseline fell; p: McNemar's exact test."
+        f"walked alone = the baseline fell; p: McNemar's exact test. Falls after a kick: those within 1.5 s of "
+        f"a push, by its direction (the robots walk forward, +x; sideways: more across than along)."
     )
     return "\n".join(lines) + "\n"
 

@@ -222,6 +222,9 @@ def test_robustness_compares_each_controller_with_the_first_cell_by_cell(tmp_pat
     assert robots[("all", "rl", 0)] != drawn
     # stand falls within 1.5 s, before the first push (every 5 s): no push before its falls.
     assert all(e["push_before_fall"] is None for e in result["episodes"])
+    no_kick = {"falls": 2, "forward": 0, "backward": 0, "lateral": 0}
+    assert summary[("all", "stand")]["falls_after_push"] == no_kick
+    assert "falls_after_push" not in summary[("obs_noise", "stand")]
 
 
 def test_robustness_draws_pool_with_report_paired_over_every_draw(tmp_path, capsys):
@@ -259,6 +262,25 @@ def test_mcnemar_exact_is_the_two_sided_binomial_tail_of_the_discordant_pairs():
     assert mcnemar_exact(0, 0) == 1.0 and mcnemar_exact(3, 3) == 1.0
     assert mcnemar_exact(5, 0) == mcnemar_exact(0, 5) == 2 / 32
     assert abs(mcnemar_exact(9, 1) - 2 * 11 / 1024) < 1e-15  # P(X <= 1), X ~ B(10, 1/2), both tails
+
+
+def test_falls_after_a_push_are_counted_by_the_kicks_direction():
+    from eval.robustness import falls_after_push, kick_direction
+
+    assert [kick_direction(k) for k in ([0.4, 0.1], [-0.3, 0.2], [0.1, -0.4])] == ["forward", "backward", "lateral"]
+
+    def episode(survived, push):
+        return {"perturbation": "all", "controller": "c", "survived": survived, "push_before_fall": push}
+
+    episodes = [
+        episode(True, None),
+        episode(False, None),  # fell before any push
+        episode(False, {"kick_mps": [-0.4, 0.1], "s_before_fall": 0.7}),
+        episode(False, {"kick_mps": [0.1, 0.45], "s_before_fall": 0.5}),
+        episode(False, {"kick_mps": [0.1, -0.45], "s_before_fall": 3.0}),  # long after its push
+        {**episode(False, {"kick_mps": [-0.4, 0.0], "s_before_fall": 0.2}), "controller": "other"},
+    ]
+    assert falls_after_push(episodes, "all", "c") == {"falls": 4, "forward": 0, "backward": 1, "lateral": 1}
 
 
 class _ToyController:

@@ -19,6 +19,8 @@ import math
 import sys
 from pathlib import Path
 
+from eval.robustness import KICK_DIRECTIONS, kick_direction
+
 # The robustness row ``all``: friction U[0.4, 1.5], base mass offset U[-0.123, 0.123] kg.
 BINS = {"friction": (0.4, 1.5), "mass_offset_kg": (-0.123, 0.123)}
 
@@ -65,11 +67,6 @@ def main(out: str, folders: list[str]) -> dict:
     return table
 
 
-def direction(kick: list[float]) -> str:
-    x, y = kick
-    return "lateral" if abs(y) > abs(x) else ("forward" if x > 0 else "backward")
-
-
 def falls(unique: dict, controllers: list[str], baseline: str) -> list[dict]:
     """Per speed and controller: its falls (and those it fell in alone) by the push before them."""
     rows = []
@@ -80,6 +77,7 @@ def falls(unique: dict, controllers: list[str], baseline: str) -> list[dict]:
             for name, keys in (("falls", set(mine)), ("fell_alone", alone)):
                 pushes = [mine[k]["push_before_fall"] for k in keys]
                 after = [p for p in pushes if p is not None]
+                directions = [kick_direction(p["kick_mps"]) for p in after]
                 rows.append(
                     {
                         "speed": speed,
@@ -91,16 +89,13 @@ def falls(unique: dict, controllers: list[str], baseline: str) -> list[dict]:
                         "s_before_fall_median": sorted(p["s_before_fall"] for p in after)[len(after) // 2]
                         if after
                         else None,
-                        "direction": {d: sum(direction(p["kick_mps"]) == d for p in after) for d in DIRECTIONS},
+                        "direction": {d: directions.count(d) for d in KICK_DIRECTIONS},
                         "kick_mps_mean": round(sum(math.hypot(*p["kick_mps"]) for p in after) / len(after), 3)
                         if after
                         else None,
                     }
                 )
     return rows
-
-
-DIRECTIONS = ("forward", "backward", "lateral")
 
 
 def markdown(table: dict) -> str:
@@ -119,7 +114,7 @@ def markdown(table: dict) -> str:
     lines += ["", head + " | mean kick m/s |"]
     lines.append("|---" * 7 + "|")
     for r in table["falls"]:
-        d = " / ".join(str(r["direction"][k]) for k in DIRECTIONS)
+        d = " / ".join(str(r["direction"][k]) for k in KICK_DIRECTIONS)
         name = r["controller"] + (" (fell alone)" if r["which"] == "fell_alone" else "")
         lines.append(
             f"| {r['speed']:g} | {name} | {r['episodes']} | {r['after_a_push_within_1.5_s']} | "
