@@ -160,7 +160,6 @@ class EpisodeMetrics:
 
 def drawn_robots(info: dict) -> list[dict]:
     """Per robot, the robot its episode walked with, from ``env.info()`` of the episode's first step."""
-
     return [
         {"friction": round(float(f), 6), "mass_offset_kg": round(float(m), 6), "delay_steps": int(d)}
         for f, m, d in zip(info["friction"], info["mass_offset_kg"], info["delay_steps"], strict=True)

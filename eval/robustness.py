@@ -123,10 +123,11 @@ def summarise(rows: list[dict], baseline: str, episodes: list[dict] | None = Non
         if r["survived"] < ref["survived"]:
             s["cells_below_baseline"].append(f"{r['terrain']}@{r['speed']:g}")
     if episodes is not None:
+        specs = {r["perturbation"]: r["spec"] for r in rows}
         for (perturbation, controller), s in summary.items():
             if controller != baseline:
                 s["paired"] = paired(episodes, perturbation, controller, baseline)
-            if "push" in PERTURBATIONS.get(perturbation, ""):
+            if parse_perturbations(specs[perturbation]).push > 0:
                 s["falls_after_push"] = falls_after_push(episodes, perturbation, controller)
     return list(summary.values())
 
