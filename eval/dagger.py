@@ -92,6 +92,9 @@ class PushRounds:
     perturb: str = "obs_noise=1,push=0.5,push_every=2"
     speeds: tuple[float, ...] = (0.3,)
     steps_per_cell: int = 20_000  # labelled steps per cell and round
+    # The RL teacher checkpoint that labels these rounds (None: the run's teacher), e.g. one trained
+    # for push recovery (docs/2026-12-25-push-teacher-labels.md)
+    teacher: str | None = None
 
     def __post_init__(self) -> None:
         if self.rounds < 0 or self.steps_per_cell < 1 or not self.speeds:
@@ -296,7 +299,8 @@ def dagger(
     from biro_model.data.merge import merge_datasets
 
     config = config or DaggerConfig()
-    for path in [student, teacher, *demos]:
+    push_teacher = config.push.teacher or teacher
+    for path in [student, teacher, push_teacher, *demos]:
         if not Path(path).is_file():
             raise ConfigError(f"{path}: no such file")
     for path in demos:
@@ -319,6 +323,9 @@ def dagger(
         with DatasetReader(path) as reader:
             demo_digests.append(reader.arrays_digest())
     inputs = {"student": file_fingerprint(student), "teacher": file_fingerprint(teacher), "demos": demo_digests}
+    if config.push.teacher:  # by content, as the teacher; older runs have no push teacher of their own
+        inputs["push_teacher"] = file_fingerprint(config.push.teacher)
+        config = replace(config, push=replace(config.push, teacher=portable_path(config.push.teacher)))
     settings = {**recorded, "demos": [portable_path(d) for d in demos], "inputs": inputs, **asdict(config)}
     run = DaggerRun(out, json.loads(json.dumps(settings)))  # tuples as lists, as read back
     current = str(student)
@@ -329,7 +336,7 @@ def dagger(
         )
         walk = WalkConfig(perturb=parse_perturbations(rnd.env.perturb))
         if not run.done(f"{r}/labels"):
-            labelled = _label(rnd, teacher, config, walk, progress, log)
+            labelled = _label(rnd, push_teacher if rnd.env.push else teacher, config, walk, progress, log)
             run.finish(f"{r}/labels", labelled)
             log(
                 f"{'push ' * rnd.env.push}round {r}: labelled {labelled['steps']} steps (beta {rnd.beta:.3g}, "

@@ -26,6 +26,7 @@ class DaggerRun:
             by_content = "inputs" in state["settings"]  # older runs recorded the paths only
             ignored = {"rounds", *(PATH_SETTINGS if by_content else ("inputs",))}
             before_push = state["settings"].setdefault("push", {**settings["push"], "rounds": 0})  # older runs: none
+            before_push.setdefault("teacher", None)  # older runs: the run's teacher labels the push rounds
             state["settings"].setdefault("student_options", "")  # older runs acted with the defaults
             state["settings"].setdefault("consolidate", None)  # older runs: none
             for key in ("train", "consolidate"):  # settings an older run does not record: their defaults
@@ -37,19 +38,23 @@ class DaggerRun:
                 ignored.add("consolidate")
             changed = sorted(k for k in settings if k not in ignored and state["settings"].get(k) != settings[k])
             # A run without push rounds has not used its push settings: any may follow it.
-            if before_push["rounds"] and {**before_push, "rounds": 0} != {**settings["push"], "rounds": 0}:
+            # (the push teacher by content, in ``inputs``, as the teacher)
+            unwalked = {"rounds": 0, "teacher": None}
+            if before_push["rounds"] and {**before_push, **unwalked} != {**settings["push"], **unwalked}:
                 changed.append("push")
             self._check_rounds(state, settings)
             if "inputs" in changed:  # name the file whose content differs
                 before = state["settings"]["inputs"]
                 changed.remove("inputs")
                 changed += [f"the {k} file's content" for k in PATH_SETTINGS if before.get(k) != settings["inputs"][k]]
+                if before_push["rounds"] and before.get("push_teacher") != settings["inputs"].get("push_teacher"):
+                    changed.append("the push teacher file's content")
             if changed:
                 raise ConfigError(
                     f"{self.path}: a DAgger run with other settings ({', '.join(changed)}); choose another --out"
                 )
             state["settings"]["rounds"] = settings["rounds"]
-            state["settings"]["push"]["rounds"] = settings["push"]["rounds"]
+            state["settings"]["push"].update(rounds=settings["push"]["rounds"], teacher=settings["push"]["teacher"])
             state["settings"]["consolidate"] = settings["consolidate"]
             state["settings"].update({k: settings[k] for k in (*PATH_SETTINGS, "inputs")})  # as now given
             self.state = state

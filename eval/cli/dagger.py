@@ -15,18 +15,20 @@ if TYPE_CHECKING:
     from eval.dagger import DaggerConfig, PushRounds
 
 
-def labelling_teacher(spec: str) -> str:
+def labelling_teacher(spec: str, option: str = "--teacher") -> str:
     """--teacher rl[:CKPT] -> the checkpoint that labels DAgger's states (rl: the shipped one)."""
-    from eval.controllers import DEFAULTS
+    from eval.controllers import DEFAULTS, checkpoint_kind
 
     kind, _, path = spec.partition(":")
     if kind != "rl":
         raise ConfigError(
-            f"--teacher {spec!r}: only the RL teacher (rl[:CKPT]) labels states it did not produce "
+            f"{option} {spec!r}: only the RL teacher (rl[:CKPT]) labels states it did not produce "
             "(the MPC teacher's action depends on the gait state of the episode it walked itself)"
         )
     if path and not Path(path).is_file():
-        raise ConfigError(f"--teacher {spec!r}: {path}: no such file")
+        raise ConfigError(f"{option} {spec!r}: {path}: no such file")
+    if path and checkpoint_kind(path) != "rl":
+        raise ConfigError(f"{option} {spec!r}: {path}: a {checkpoint_kind(path)} checkpoint, expected rl")
     return path or str(DEFAULTS["rl"])
 
 
@@ -159,12 +161,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=_dagger)
 
 
-PUSH_OPTIONS = ("push_rounds", "push_perturb", "push_speeds", "push_steps")
+PUSH_OPTIONS = ("push_rounds", "push_perturb", "push_speeds", "push_steps", "push_teacher")
 
 
 def add_push_options(p: argparse.ArgumentParser, prefix: str = "") -> None:
-    """--push-rounds, --push-perturb, --push-speeds and --push-steps, for `birodiff dagger` and the seed
-    study; each left out is the recipe's (``PushRounds``'), see ``push_rounds``."""
+    """--push-rounds, --push-perturb, --push-speeds, --push-steps and --push-teacher, for `birodiff dagger`
+    and the seed study; each left out is the recipe's (``PushRounds``'), see ``push_rounds``."""
     from eval.dagger import PushRounds
 
     recipe = PushRounds()
@@ -180,6 +182,11 @@ def add_push_options(p: argparse.ArgumentParser, prefix: str = "") -> None:
     p.add_argument(
         "--push-steps", type=int, help=f"{prefix}labels per cell and push round (default {recipe.steps_per_cell})"
     )
+    p.add_argument(
+        "--push-teacher",
+        help=f"{prefix}the RL teacher that labels the push rounds, rl[:CKPT], e.g. one trained for push recovery "
+        "(default: --teacher)",
+    )
 
 
 def push_rounds(defaults: PushRounds, args) -> PushRounds:
@@ -193,6 +200,7 @@ def push_rounds(defaults: PushRounds, args) -> PushRounds:
         "perturb": args.push_perturb,
         "speeds": speeds,
         "steps_per_cell": args.push_steps,
+        "teacher": None if args.push_teacher is None else labelling_teacher(args.push_teacher, "--push-teacher"),
     }
     return replace(defaults, **{k: v for k, v in given.items() if v is not None})
 

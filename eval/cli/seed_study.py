@@ -44,7 +44,7 @@ def study_dagger_config(args) -> DaggerConfig | None:
     if not args.dagger:
         if any(v is not None for v in dagger_only) or args.delay_stage:
             raise ConfigError(
-                "seed-study: --rounds, --push-rounds/-perturb/-speeds/-steps, --dagger-obs-noise, "
+                "seed-study: --rounds, --push-rounds/-perturb/-speeds/-steps/-teacher, --dagger-obs-noise, "
                 "--consolidate(-noise/-labels), --delay-stage and --teacher apply only with --dagger (--teacher "
                 "also with --noise-labels teacher)"
             )
