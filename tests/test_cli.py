@@ -222,6 +222,7 @@ def test_every_cli_default_is_its_config_dataclass_default():
 
 RL = "checkpoints/rl/policy.pt"
 DIFFUSION = "checkpoints/diffusion_merged/policy.pt"
+PUSH_TEACHER = "docs/results/teacher_push4/seed_0/teacher/policy.pt"  # another RL teacher
 # A user's mistakes, each to end in one line on stderr and exit code 2, with nothing written.
 MISTAKES = {
     "eval_episodes_0": (["eval", "--controller", "stand", "--episodes", "0"], "--episodes"),
@@ -243,6 +244,19 @@ MISTAKES = {
         "only with --dagger",
     ),
     "seed_study_push_perturb_bad": (["seed-study", "--data", "D", "--dagger", "--push-perturb", "pushes=1"], "pushes"),
+    "dagger_push_teacher_mpc": (["dagger", "--demos", "D", "--out", "o", "--push-teacher", "mpc"], "only the RL"),
+    "dagger_push_teacher_missing": (
+        ["dagger", "--demos", "D", "--out", "o", "--push-teacher", "rl:nowhere.pt"],
+        "--push-teacher 'rl:nowhere.pt': nowhere.pt: no such file",
+    ),
+    "dagger_push_teacher_not_rl": (
+        ["dagger", "--demos", "D", "--out", "o", "--push-teacher", f"rl:{DIFFUSION}"],
+        "a diffusion checkpoint, expected rl",
+    ),
+    "seed_study_push_teacher_without_dagger": (
+        ["seed-study", "--data", "D", "--push-teacher", f"rl:{RL}"],
+        "only with --dagger",
+    ),
     "seed_study_dagger_rounds_0": (["seed-study", "--data", "D", "--dagger", "--rounds", "0"], "rounds"),
     "steps_not_a_number": (["eval", "--controller", "diffusion?steps=abc"], "steps"),
     "unknown_option": (["eval", "--controller", "diffusion?temperature=2"], "unknown option"),
@@ -344,6 +358,8 @@ def test_dagger_and_the_seed_study_follow_the_recipe_of_the_code_a_consolidation
     fewer = ("--push-rounds", "1", "--push-steps", "500")
     shorter = replace(recipe, push=replace(recipe.push, rounds=1, steps_per_cell=500))
     assert dagger(*fewer) == shorter == study("--dagger", *fewer)
+    own = ("--push-teacher", f"rl:{PUSH_TEACHER}")
+    assert dagger(*own) == replace(recipe, push=replace(recipe.push, teacher=PUSH_TEACHER)) == study("--dagger", *own)
     assert study("--dagger", "--delay-stage") == first_rounds()
     assert first_rounds().consolidate is None and first_rounds().train.obs_noise == 1
     assert study() is None

@@ -2,6 +2,7 @@
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,6 +28,8 @@ SMALL_CONTRACT = DiffusionConfig(
     latent_hidden=16, latent_dim=8, denoiser_hidden=32, denoiser_layers=2, time_embedding=16
 )
 TEACHER = str(DEFAULTS["rl"])
+# Another RL teacher (trained pushed every 4 s), for push rounds labelled by a teacher of their own
+PUSH_TEACHER = Path(__file__).parents[1] / "docs/results/teacher_push4/seed_0/teacher/policy.pt"
 TINY = RecordConfig(speeds=(1.0,), terrains=("flat",), steps_per_cell=120, episode_s=1.5, num_envs=3, seed=4)
 
 
@@ -153,6 +156,46 @@ def test_push_rounds_follow_the_recipe_pushed_at_their_own_speeds(tmp_path, tiny
         dagger(first, TEACHER, [str(demos)], out, replace(config, push=replace(push, speeds=(1.0,))), progress=False)
     with pytest.raises(ConfigError, match="push rounds"):
         PushRounds(rounds=-1)
+
+
+def test_push_rounds_take_the_labels_of_their_own_teacher(tmp_path, tiny_dagger):
+    from dataclasses import replace
+
+    from eval.dagger import PushRounds
+
+    demos = synthetic_dataset(tmp_path / "demos.h5", 3000, "rl", 0, episode_steps=300)
+    student = tmp_path / "student"
+    train(demos, student, TrainConfig(epochs=1, batch_size=500, save_every=1), model_cfg=SMALL_CONTRACT, progress=False)
+    push_teacher = shutil.copy(PUSH_TEACHER, tmp_path / "push_teacher.pt")
+    push = PushRounds(
+        rounds=1, perturb="push=0.5,push_every=0.5", speeds=(0.3,), steps_per_cell=80, teacher=push_teacher
+    )
+    config, out, first = replace(tiny_dagger, push=push), tmp_path / "dagger", str(student / "latest.pt")
+    dagger(first, TEACHER, [str(demos)], out, config, progress=False)
+    robot = RobotConfig()
+    for r, labeller in ((1, TEACHER), (2, push_teacher)):  # the recipe's round, then the push round
+        states, actions, episodes, meta = _read(out / "rounds" / str(r) / "labels.h5")
+        assert meta["source"]["labeller"]["checkpoint"] == portable_path(labeller)
+        ep = episodes[0]
+        obs = histories_from_episode(states[ep.start : ep.start + ep.length])
+        label = np.clip(RLController(labeller).act(obs), robot.joint_lower, robot.joint_upper)
+        np.testing.assert_allclose(actions[ep.start : ep.start + ep.length], label, atol=1e-6)
+    other = np.clip(RLController(TEACHER).act(obs), robot.joint_lower, robot.joint_upper)
+    assert np.abs(actions[ep.start : ep.start + ep.length] - other).max() > 0.01  # not the run's teacher's
+    settings = json.loads((out / "dagger.json").read_text())["settings"]
+    assert settings["push"]["teacher"] == portable_path(push_teacher) and "push_teacher" in settings["inputs"]
+    # The same file by another path continues the run; another push teacher is another run.
+    moved = shutil.copy(push_teacher, tmp_path / "moved.pt")
+    stamp = (out / "rounds" / "2" / "labels.h5").stat().st_mtime_ns
+    dagger(first, TEACHER, [str(demos)], out, replace(config, push=replace(push, teacher=moved)), progress=False)
+    assert (out / "rounds" / "2" / "labels.h5").stat().st_mtime_ns == stamp
+    for teacher in (TEACHER, None):
+        with pytest.raises(ConfigError, match="the push teacher file's content"):
+            dagger(
+                first, TEACHER, [str(demos)], out, replace(config, push=replace(push, teacher=teacher)), progress=False
+            )
+    with pytest.raises(ConfigError, match="no such file"):
+        dagger(first, TEACHER, [str(demos)], tmp_path / "x", replace(config, push=replace(push, teacher="no.pt")))
 
 
 def test_the_student_acts_with_its_options_and_a_bad_option_fails_before_any_work(tmp_path, tiny_dagger):
