@@ -52,10 +52,24 @@ TEACHER_OUT ?= checkpoints/rl
 TEACHER_SEED ?= 0
 TEACHER_FLAGS ?=
 TEACHER_ARGS = --seed $(TEACHER_SEED)$(if $(strip $(TEACHER_FLAGS)), $(strip $(TEACHER_FLAGS))) --out $(TEACHER_RUN)
+# $(1): the make target, $(2): rl-train's arguments, $(3): its run folder, $(4): the shipped folder
+define train_teacher
+	$(BIN)/birodiff rl-train $(2)
+	$(BIN)/birodiff ship --kind rl --run $(3)/latest.pt --out $(4) --overwrite \
+	  --command-line "make $(1) (birodiff rl-train $(2))"
+endef
 teacher: $(STAMP)
-	$(BIN)/birodiff rl-train $(TEACHER_ARGS)
-	$(BIN)/birodiff ship --kind rl --run $(TEACHER_RUN)/latest.pt --out $(TEACHER_OUT) --overwrite \
-	  --command-line "make teacher (birodiff rl-train $(TEACHER_ARGS))"
+	$(call train_teacher,teacher,$(TEACHER_ARGS),$(TEACHER_RUN),$(TEACHER_OUT))
+
+# The push-recovery teacher, the labeller of make dagger's push rounds (checkpoints/rl_push): make
+# teacher's recipe pushed every 4 s in place of 7 (49 min on the 2-core AMD EPYC of 2026-12-21). The
+# shipped one is this command's, seed 0 (docs/2026-12-21-teacher-push-every-4.md,
+# docs/2026-12-25-push-teacher-labels.md); it walks rough ground at 1 m/s less often than the teacher,
+# so it labels only the push rounds (0.3 m/s, the training cells).
+PUSH_TEACHER_RUN ?= runs/teacher_push
+PUSH_TEACHER_ARGS = --seed $(TEACHER_SEED) --randomisation push_every=4 --out $(PUSH_TEACHER_RUN)
+push-teacher: $(STAMP)
+	$(call train_teacher,push-teacher,$(PUSH_TEACHER_ARGS),$(PUSH_TEACHER_RUN),checkpoints/rl_push)
 
 # The recipe of the shipped checkpoints: demos of both teachers in the training cells (Table I:
 # flat and 5.7/10.2 deg slopes at 0.3 and 1.0 m/s, both teachers in every cell), the MPC's starting
@@ -111,7 +125,8 @@ checkpoints: $(DEMOS) | $(STAMP)
 # The robustness recipe, `birodiff dagger`'s defaults (docs/2026-12-24-wide-recipe-shipped.md): DAgger
 # rounds from the merged-data student of make checkpoints (its run's best.pt, as the seed study's)
 # while the shipped RL teacher labels every state visited: three under every perturbation of the env
-# at once on the training cells, two at 0.3 m/s pushed every 2 s with observation noise, each
+# at once on the training cells, two at 0.3 m/s pushed every 2 s with observation noise (labelled by
+# the push-recovery teacher rl_push, make push-teacher; docs/2026-12-25-push-teacher-labels.md), each
 # aggregate fine-tuned on clean observations; then 30 epochs on the last aggregate with observation
 # noise at the env's scale, labelled with the teacher's response to it
 # (docs/2026-12-24-teacher-labels-recipe.md), shipped as diffusion_dagger after the start-up check.
@@ -219,4 +234,4 @@ chunks: $(DEMOS) | $(STAMP)
 	  --perturbations none,push,all --episodes 10 --duration 30 --workers 2 --out $(CHUNK_RUNS)/robustness --resume
 	$(BIN)/birodiff bench sampler$(NET_ARGS) --json > $(CHUNK_RUNS)/sampler.json.tmp && mv $(CHUNK_RUNS)/sampler.json.tmp $(CHUNK_RUNS)/sampler.json
 
-.PHONY: install demo test test-fast teacher dagger data checkpoints seed-study seed-robustness table gifs chunks
+.PHONY: install demo test test-fast teacher push-teacher dagger data checkpoints seed-study seed-robustness table gifs chunks

@@ -251,6 +251,8 @@ def _build_stand(path: str | None, options: dict[str, str], seed: int) -> Contro
 DIFFUSION_OPTIONS = ("sampler", "steps", "eta", "deterministic", "fixed_noise", "zero_noise", "execute", "ensemble")
 register("stand", ControllerKind(_build_stand, help="hold the default pose (the no-controller baseline)"))
 register("rl", ControllerKind(_build_rl, "rl", "rl", help="the PPO teacher"))
+_PUSH_HELP = "the PPO teacher trained pushed every 4 s: the labeller of make dagger's push rounds"
+register("rl_push", ControllerKind(_build_rl, "rl", "rl_push", help=_PUSH_HELP))
 register(
     "mpc",
     ControllerKind(

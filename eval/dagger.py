@@ -31,7 +31,8 @@ Push rounds (``DaggerConfig.push``) follow the ``rounds``: numbered on after the
 training terrains at 0.3 m/s only, pushed every 2 s with the env's observation noise, where the
 recipe's student still fell and its teacher did not (docs/2026-12-18-push-recovery.md); the
 teacher share continues the same decay, and everything else (labels, aggregate, fine-tune, report)
-is a round like the others.
+is a round like the others. ``PushRounds.teacher`` (``--push-teacher``) has another RL teacher label
+them (and act in their beta share), e.g. one trained for push recovery.
 
 A consolidation (``DaggerConfig.consolidate``, ``--consolidate EPOCHS``) follows the last round: its
 student trained on with the last aggregate under its own settings, into ``rounds/<last>/consolidate/``
@@ -67,7 +68,7 @@ from biro_model.errors import ConfigError
 from biro_model.log import log_line
 from biro_model.perturbations import parse_perturbations
 from biro_model.provenance import file_fingerprint
-from biro_model.shipped import portable_path
+from biro_model.shipped import portable_path, shipped_checkpoint
 from biro_model.walk_batch import WalkConfig
 from diffusion import checkpoint
 from diffusion.config import TrainConfig
@@ -92,8 +93,8 @@ class PushRounds:
     perturb: str = "obs_noise=1,push=0.5,push_every=2"
     speeds: tuple[float, ...] = (0.3,)
     steps_per_cell: int = 20_000  # labelled steps per cell and round
-    # The RL teacher checkpoint that labels these rounds (None: the run's teacher), e.g. one trained
-    # for push recovery (docs/2026-12-25-push-teacher-labels.md)
+    # The RL teacher checkpoint that labels these rounds (None: the run's teacher); the recipe's
+    # (DaggerConfig's) is the shipped rl_push, trained for push recovery
     teacher: str | None = None
 
     def __post_init__(self) -> None:
@@ -134,7 +135,9 @@ class DaggerConfig:
     report_episodes: int = 3
     report_duration: float = 20.0
     seed: int = 0
-    push: PushRounds = field(default_factory=PushRounds)  # rounds ``rounds + 1`` onwards
+    # Rounds ``rounds + 1`` onwards, labelled by the shipped push-recovery teacher (rl_push: trained
+    # pushed every 4 s; docs/2026-12-25-push-teacher-labels.md)
+    push: PushRounds = field(default_factory=lambda: PushRounds(teacher=str(shipped_checkpoint("rl_push"))))
     # The controller options the student acts with in the rounds and reports ("": the defaults),
     # e.g. "sampler=ddim&steps=10&eta=1"; a spec's options as `eval --controller` takes them.
     student_options: str = ""

@@ -35,7 +35,7 @@ def first_rounds() -> DaggerConfig:
     rounds, each fine-tuned with noisy observations (the env's scale), no consolidation (the
     recipe of ``birodiff dagger`` before 2026-12-24)."""
     noisy = replace(DaggerConfig().train, obs_noise=1.0)
-    return DaggerConfig(train=noisy, consolidate=None)
+    return DaggerConfig(train=noisy, consolidate=None, push=PushRounds())  # the run's teacher labels its push rounds
 
 
 def _delayed_starts() -> DaggerConfig:

@@ -358,6 +358,11 @@ def test_dagger_and_the_seed_study_follow_the_recipe_of_the_code_a_consolidation
     fewer = ("--push-rounds", "1", "--push-steps", "500")
     shorter = replace(recipe, push=replace(recipe.push, rounds=1, steps_per_cell=500))
     assert dagger(*fewer) == shorter == study("--dagger", *fewer)
+    from biro_model.shipped import shipped_checkpoint
+
+    assert recipe.push.teacher == str(shipped_checkpoint("rl_push"))  # the push-recovery teacher labels them
+    shipped = replace(recipe, push=replace(recipe.push, teacher=str(shipped_checkpoint("rl"))))
+    assert dagger("--push-teacher", "rl") == shipped == study("--dagger", "--push-teacher", "rl")
     own = ("--push-teacher", f"rl:{PUSH_TEACHER}")
     assert dagger(*own) == replace(recipe, push=replace(recipe.push, teacher=PUSH_TEACHER)) == study("--dagger", *own)
     assert study("--dagger", "--delay-stage") == first_rounds()

@@ -23,6 +23,7 @@ TARGETS = (
     "data",
     "checkpoints",
     "teacher",
+    "push-teacher",
     "dagger",
     "seed-study",
     "seed-robustness",
@@ -197,3 +198,25 @@ def test_make_dagger_runs_birodiff_daggers_recipe_from_make_checkpoints_student_
     assert final.parts[-2] == "consolidate"
     assert shipped[shipped.index("--run") + 1] == str(final)
     assert shipped[shipped.index("--out") + 1] == "checkpoints/diffusion_dagger"
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
+def test_make_push_teacher_trains_the_teachers_recipe_pushed_every_4_s_and_ships_it_as_rl_push(tmp_path):
+    """make push-teacher: make teacher's rl-train with pushes every 4 s, shipped as checkpoints/rl_push
+    (the default labeller of birodiff dagger's push rounds) with the command that rebuilds it."""
+    from biro_model.shipped import shipped_checkpoint
+    from eval.dagger import DaggerConfig
+
+    parser = build_parser()
+    calls = _recorded_calls("push-teacher", tmp_path, extra=["PUSH_TEACHER_RUN=runs/p"])
+    trained = parser.parse_args(calls[0])
+    teacher = parser.parse_args(_recorded_calls("teacher", tmp_path)[0])
+    assert trained.randomisation == "push_every=4" and teacher.randomisation != trained.randomisation
+    assert {k: v for k, v in vars(trained).items() if k not in ("randomisation", "out")} == {
+        k: v for k, v in vars(teacher).items() if k not in ("randomisation", "out")
+    }
+    ship = calls[1]
+    assert ship[ship.index("--run") + 1] == "runs/p/latest.pt"
+    assert ship[ship.index("--out") + 1] == "checkpoints/rl_push"
+    assert "make push-teacher (birodiff rl-train" in ship[ship.index("--command-line") + 1]
+    assert DaggerConfig().push.teacher == str(shipped_checkpoint("rl_push"))

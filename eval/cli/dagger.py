@@ -16,20 +16,22 @@ if TYPE_CHECKING:
 
 
 def labelling_teacher(spec: str, option: str = "--teacher") -> str:
-    """--teacher rl[:CKPT] -> the checkpoint that labels DAgger's states (rl: the shipped one)."""
-    from eval.controllers import DEFAULTS, checkpoint_kind
+    """--teacher rl[:CKPT] -> the checkpoint that labels DAgger's states (rl: the shipped one; rl_push:
+    the shipped push-recovery teacher)."""
+    from biro_model.shipped import shipped_checkpoint
+    from eval.controllers import checkpoint_kind
 
     kind, _, path = spec.partition(":")
-    if kind != "rl":
+    if kind not in ("rl", "rl_push"):
         raise ConfigError(
-            f"{option} {spec!r}: only the RL teacher (rl[:CKPT]) labels states it did not produce "
+            f"{option} {spec!r}: only the RL teacher (rl[:CKPT], rl_push) labels states it did not produce "
             "(the MPC teacher's action depends on the gait state of the episode it walked itself)"
         )
     if path and not Path(path).is_file():
         raise ConfigError(f"{option} {spec!r}: {path}: no such file")
     if path and checkpoint_kind(path) != "rl":
         raise ConfigError(f"{option} {spec!r}: {path}: a {checkpoint_kind(path)} checkpoint, expected rl")
-    return path or str(DEFAULTS["rl"])
+    return path or str(shipped_checkpoint(kind))
 
 
 def dagger_config(args) -> DaggerConfig:
@@ -184,8 +186,8 @@ def add_push_options(p: argparse.ArgumentParser, prefix: str = "") -> None:
     )
     p.add_argument(
         "--push-teacher",
-        help=f"{prefix}the RL teacher that labels the push rounds, rl[:CKPT], e.g. one trained for push recovery "
-        "(default: --teacher)",
+        help=f"{prefix}the RL teacher that labels the push rounds, rl[:CKPT] (default rl_push: the shipped teacher "
+        "trained pushed every 4 s, for push recovery; rl: the shipped teacher)",
     )
 
 
