@@ -326,10 +326,10 @@ def dagger(
         with DatasetReader(path) as reader:
             demo_digests.append(reader.arrays_digest())
     inputs = {"student": file_fingerprint(student), "teacher": file_fingerprint(teacher), "demos": demo_digests}
+    settings = {**recorded, "demos": [portable_path(d) for d in demos], "inputs": inputs, **asdict(config)}
     if config.push.teacher:  # by content, as the teacher; older runs have no push teacher of their own
         inputs["push_teacher"] = file_fingerprint(config.push.teacher)
-        config = replace(config, push=replace(config.push, teacher=portable_path(config.push.teacher)))
-    settings = {**recorded, "demos": [portable_path(d) for d in demos], "inputs": inputs, **asdict(config)}
+        settings["push"]["teacher"] = portable_path(config.push.teacher)
     run = DaggerRun(out, json.loads(json.dumps(settings)))  # tuples as lists, as read back
     current = str(student)
     labels: list[str] = []

@@ -147,8 +147,8 @@ def falls_after_push(episodes: list[dict], perturbation: str, controller: str, w
     mine = [e for e in episodes if e["perturbation"] == perturbation and e["controller"] == controller]
     fell = [e for e in mine if not e["survived"]]
     pushes = [e.get("push_before_fall") for e in fell]
-    after = [p for p in pushes if p is not None and p["s_before_fall"] <= within_s]
-    return {"falls": len(fell), **{d: sum(kick_direction(p["kick_mps"]) == d for p in after) for d in KICK_DIRECTIONS}}
+    directions = [kick_direction(p["kick_mps"]) for p in pushes if p is not None and p["s_before_fall"] <= within_s]
+    return {"falls": len(fell), **{d: directions.count(d) for d in KICK_DIRECTIONS}}
 
 
 def paired(episodes: list[dict], perturbation: str, controller: str, baseline: str) -> dict:

@@ -29,8 +29,9 @@ def labelling_teacher(spec: str, option: str = "--teacher") -> str:
         )
     if path and not Path(path).is_file():
         raise ConfigError(f"{option} {spec!r}: {path}: no such file")
-    if path and checkpoint_kind(path) != "rl":
-        raise ConfigError(f"{option} {spec!r}: {path}: a {checkpoint_kind(path)} checkpoint, expected rl")
+    found = checkpoint_kind(path) if path else "rl"
+    if found != "rl":
+        raise ConfigError(f"{option} {spec!r}: {path}: a {found} checkpoint, expected rl")
     return path or str(shipped_checkpoint(kind))
 
 
