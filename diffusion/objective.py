@@ -6,7 +6,10 @@ over DDPM steps t and Gaussian eps; BC: || a_theta(o) - a ||^2. With ``TrainConf
 each training observation o gets uniform noise n of the env's per-field half-widths; its label is
 the recorded one (``noise_labels="clean"``), or the recorded one plus the RL teacher's response to
 the noise, a + T(o + n) - T(o) (``"teacher"``): on the teacher's own labels (a = T(o)) exactly what
-the teacher does on the observation the student reads.
+the teacher does on the observation the student reads. For a chunk of H actions the response moves
+the chunk's first action only: the noise is a misreading of the state at t, and the actions after
+it are labelled on their own states, which the teacher reads afresh (each with noise of its own,
+zero in the mean).
 """
 
 from __future__ import annotations
@@ -99,9 +102,10 @@ class Objective:
         act_t = torch.as_tensor(act, dtype=torch.float32)
         if augment and self.augment:
             noisy = obs_t + (2 * torch.rand(obs_t.shape, generator=generator) - 1) * self.noise_width
-            if self.teacher is not None:  # (B, 6): label + T(obs + noise) - T(obs), horizon 1
+            if self.teacher is not None:  # (B, 6): T(obs + noise) - T(obs), onto the chunk's first action
                 response = self.teacher(noisy.numpy()) - self.teacher(obs_t.numpy())
-                act_t = act_t + torch.as_tensor(response, dtype=torch.float32)
+                act_t = act_t.clone()
+                act_t[:, :ACTION_DIM] += torch.as_tensor(response, dtype=torch.float32)
             obs_t = noisy
         return self.normalizer.obs(obs_t.to(self.device)), self.normalizer.action(act_t.to(self.device))
 
@@ -116,14 +120,7 @@ class Objective:
         return total / max(count, 1)
 
 
-def check_noise_labels(cfg: TrainConfig, model_cfg: DiffusionConfig, has_teacher: bool) -> None:
-    """Teacher labels for noisy observations need the teacher and one action per sample."""
-    if cfg.noise_labels != "teacher":
-        return
-    if not has_teacher:
+def check_noise_labels(cfg: TrainConfig, has_teacher: bool) -> None:
+    """Teacher labels for noisy observations need the teacher."""
+    if cfg.noise_labels == "teacher" and not has_teacher:
         raise ConfigError("noise_labels teacher: labels noisy observations by the RL teacher; no teacher given")
-    if model_cfg.chunk_dim != ACTION_DIM:
-        raise ConfigError(
-            f"noise_labels teacher: the teacher labels one action; horizon {model_cfg.horizon} predicts "
-            f"{model_cfg.horizon} per sample (use horizon 1, or clean labels)"
-        )

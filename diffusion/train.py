@@ -256,7 +256,7 @@ def train(
     cfg = train_cfg or TrainConfig()
     model_cfg, init_payload = _network(kind, model_cfg, init, resume)
     data, out = Path(data), Path(out_dir)
-    check_noise_labels(cfg, model_cfg, teacher is not None)
+    check_noise_labels(cfg, teacher is not None)
     torch.manual_seed(cfg.seed)
     keep_freed_memory()
     device = resolve_device(cfg.device)

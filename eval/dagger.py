@@ -72,7 +72,6 @@ from biro_model.shipped import portable_path, shipped_checkpoint
 from biro_model.walk_batch import WalkConfig
 from diffusion import checkpoint
 from diffusion.config import TrainConfig
-from diffusion.objective import check_noise_labels
 from eval.controllers import parse_controller
 from eval.dagger_run import DaggerRun
 from eval.relabel import noise_teacher, record_labels, relabelling
@@ -143,8 +142,8 @@ class DaggerConfig:
     student_options: str = ""
     # After the last round: its student trained on with the last aggregate, with noisy observations
     # (the env's scale) labelled with the teacher's response to the noise, as `birodiff train --init
-    # ... --seed SEED` (None: no consolidation, the last round's student is the final one). A chunk
-    # student takes clean labels (the teacher labels one action): --consolidate-labels clean.
+    # ... --seed SEED` (None: no consolidation, the last round's student is the final one). For a
+    # chunk student the teacher's response moves each chunk's first action (diffusion/objective.py).
     consolidate: TrainConfig | None = field(
         default_factory=lambda: TrainConfig(epochs=30, lr=3e-4, obs_noise=1.0, noise_labels="teacher")
     )
@@ -308,14 +307,7 @@ def dagger(
             raise ConfigError(f"{path}: no such file")
     for path in demos:
         DatasetReader(path).close()  # a bad dataset fails here, before any work
-    student_kind, student_net = checkpoint.load(student)[:2]  # diffusion, or the BC baseline
-    check_noise_labels(config.train, student_net.config, has_teacher=True)  # teacher labels: one action per sample
-    if config.consolidate is not None:  # the recipe's teacher labels, refused for a chunk student
-        try:
-            check_noise_labels(config.consolidate, student_net.config, has_teacher=True)
-        except ConfigError as error:
-            message = f"dagger --student {student}: {error}; for it give --consolidate-labels clean"
-            raise ConfigError(message) from None
+    student_kind = checkpoint.load(student)[0]  # diffusion, or the BC baseline
     if config.student_options:  # a bad option fails here, before any work
         parse_controller(f"{student_kind}:{student}?{config.student_options}", config.seed)
     out = Path(out)

@@ -302,16 +302,8 @@ MISTAKES = {
         ["train", "--data", "D", "--obs-noise", "1", "--noise-labels", "teacher", "--teacher", "mpc"],
         "only the RL teacher",
     ),
-    "train_seeds_teacher_labels_of_a_chunk": (
-        ["train", "--data", "D", "--seeds", "0,1", "--obs-noise", "1", "--noise-labels", "teacher", "--horizon", "4"],
-        "the teacher labels one action",
-    ),
     "study_consolidate_without_dagger": (["seed-study", "--data", "D", "--consolidate", "30"], "only with --dagger"),
     "study_teacher_without_its_labels": (["seed-study", "--data", "D", "--teacher", "rl"], "also with --noise-labels"),
-    "study_teacher_labels_of_a_chunk": (
-        ["seed-study", "--data", "D", "--obs-noise", "1", "--noise-labels", "teacher", "--horizon", "4"],
-        "the teacher labels one action",
-    ),
     "study_consolidate_and_delay": (
         ["seed-study", "--data", "D", "--dagger", "--consolidate", "30", "--delay-stage"],
         "drop --consolidate or --delay-stage",

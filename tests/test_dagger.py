@@ -270,13 +270,6 @@ def test_a_consolidation_after_clean_rounds_is_the_final_student_and_resumes(tmp
     done = info["train_config"]
     assert done["noise_labels"] == "teacher" and done["obs_noise"] == 1.0
     assert info["noise_teacher"]["checkpoint"] == portable_path(TEACHER)  # the run names its labeller
-    # A chunk student cannot take the teacher's labels (one action each): refused before any work.
-    chunked = DiffusionConfig(**{**SMALL_CONTRACT.__dict__, "horizon": 2, "execute": 1})
-    chunk = tmp_path / "chunk"
-    train(demos, chunk, TrainConfig(epochs=1, batch_size=500, save_every=1), model_cfg=chunked, progress=False)
-    with pytest.raises(ConfigError, match=r"horizon 2.*give --consolidate-labels clean"):
-        dagger(str(chunk / "latest.pt"), TEACHER, [str(demos)], tmp_path / "chunked", labelled, progress=False)
-    assert not (tmp_path / "chunked").exists()
 
 
 def test_a_killed_labelling_continues_after_its_last_cell_to_the_same_labels(tmp_path, tiny_dagger, monkeypatch):

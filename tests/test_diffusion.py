@@ -220,7 +220,8 @@ def test_training_lowers_the_loss_is_seeded_and_round_trips(tmp_path):
 def test_teacher_labels_of_noisy_observations_are_what_the_teacher_does_on_them(tmp_path):
     """noise_labels teacher: a teacher-labelled sample trained with observation noise is labelled with
     the teacher's action on the noisy observation (label + T(o + n) - T(o) = T(o + n)); clean labels
-    keep the recorded one; a run needs the teacher and one action per sample, and records its labels."""
+    keep the recorded one; in a chunk the response moves the first action only (the others are read
+    afresh); a run needs the teacher and records its labels."""
     from biro_model.data.loader import DemoLoader
     from biro_model.errors import ConfigError
     from diffusion.objective import NoiseTeacher, Objective
@@ -243,17 +244,29 @@ def test_teacher_labels_of_noisy_observations_are_what_the_teacher_does_on_them(
     _, clean_act = clean.inputs(obs, labels, torch.Generator().manual_seed(3), augment=True)
     torch.testing.assert_close(normalizer.unaction(clean_act), torch.as_tensor(labels), atol=1e-5, rtol=0)
     assert not torch.allclose(normalizer.unaction(clean_act), expected, atol=1e-3)  # the noise moves the teacher
+    # A chunk of 4: its first action is the teacher's on the noisy observation, the next 3 as recorded.
+    chunk_obs, chunk_labels = DemoLoader(data, "train", 0.2, 0, horizon=4).arrays()
+    chunk_obs, chunk_labels = chunk_obs[:256], chunk_labels[:256]
+    chunk_labels[:, :6] = teacher(chunk_obs)
+    chunk_cfg = DiffusionConfig(**{**SMALL_CONTRACT.__dict__, "horizon": 4, "execute": 2})
+    chunk_norm = Normalizer.fit(chunk_obs.astype(np.float64), chunk_labels.astype(np.float64))
+    chunk_objective = Objective("diffusion", chunk_cfg, chunk_norm, 1.0, teacher=teacher)
+    generator = torch.Generator().manual_seed(3)
+    noisy_obs, noisy_chunk = chunk_objective.inputs(chunk_obs, chunk_labels, generator, augment=True)
+    noisy_chunk = chunk_norm.unaction(noisy_chunk)
+    raw_obs = noisy_obs.numpy() * chunk_norm.obs_std + chunk_norm.obs_mean
+    expected = torch.as_tensor(teacher(raw_obs), dtype=torch.float32)
+    torch.testing.assert_close(noisy_chunk[:, :6], expected, atol=1e-4, rtol=0)
+    torch.testing.assert_close(noisy_chunk[:, 6:], torch.as_tensor(chunk_labels[:, 6:]), atol=1e-4, rtol=0)
+    assert np.abs(chunk_labels[:, :6] - noisy_chunk[:, :6].numpy()).max() > 1e-2  # the first action moved
 
     train_cfg = TrainConfig(epochs=1, batch_size=500, save_every=1, obs_noise=1.0, noise_labels="teacher")
     labeller = NoiseTeacher(teacher, {"name": "rl"})
     with pytest.raises(ConfigError, match="no teacher given"):
         train(data, tmp_path / "none", train_cfg, model_cfg=SMALL_CONTRACT, progress=False)
-    chunked = DiffusionConfig(**{**SMALL_CONTRACT.__dict__, "horizon": 4, "execute": 2})
-    with pytest.raises(ConfigError, match="horizon 4"):
-        train(data, tmp_path / "chunk", train_cfg, model_cfg=chunked, progress=False, teacher=labeller)
     with pytest.raises(ConfigError, match="needs obs_noise > 0"):
         TrainConfig(noise_labels="teacher")
-    assert not (tmp_path / "none").exists() and not (tmp_path / "chunk").exists()  # refused before any work
+    assert not (tmp_path / "none").exists()  # refused before any work
     train(data, tmp_path / "run", train_cfg, model_cfg=SMALL_CONTRACT, progress=False, teacher=labeller)
     info = checkpoint.load(tmp_path / "run" / "latest.pt")[3]
     assert info["train_config"]["noise_labels"] == "teacher" and info["noise_teacher"] == {"name": "rl"}

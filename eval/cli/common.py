@@ -99,7 +99,7 @@ def add_noise_labels_option(p: argparse.ArgumentParser) -> None:
         choices=NOISE_LABELS,
         default=TrainConfig().noise_labels,
         help="labels of the noisy observations: the recorded ones (clean), or those plus the RL teacher's "
-        "response to the noise (teacher; needs --obs-noise > 0 and one action per sample) (%(default)s)",
+        "response to the noise (teacher; needs --obs-noise > 0; for a chunk, its first action) (%(default)s)",
     )
 
 

@@ -81,7 +81,7 @@ def _seed_study(args) -> int:
     dagger_cfg = study_dagger_config(args)
     from diffusion.objective import check_noise_labels
 
-    check_noise_labels(config, model, args.noise_labels == "teacher")
+    check_noise_labels(config, args.noise_labels == "teacher")
     labels_teacher = args.dagger or args.noise_labels == "teacher"
     teacher = dagger_cli.labelling_teacher(args.teacher or "rl") if labels_teacher else None
     if not Path(args.data).is_file():

@@ -129,7 +129,7 @@ def _train_seeds(args, config) -> int:
     model = network_config(args)
     from diffusion.objective import check_noise_labels
 
-    check_noise_labels(config, model, args.noise_labels == "teacher")  # before any seed trains
+    check_noise_labels(config, args.noise_labels == "teacher")  # before any seed trains
     teacher = _noise_teacher_checkpoint(args)
     backend = backend_of(args)
     summaries = train_seeds(args.data, args.out, seeds, config, args.kind, model, backend, not args.json, teacher)
