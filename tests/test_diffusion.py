@@ -267,9 +267,11 @@ def test_teacher_labels_of_noisy_observations_are_what_the_teacher_does_on_them(
     with pytest.raises(ConfigError, match="needs obs_noise > 0"):
         TrainConfig(noise_labels="teacher")
     assert not (tmp_path / "none").exists()  # refused before any work
-    train(data, tmp_path / "run", train_cfg, model_cfg=SMALL_CONTRACT, progress=False, teacher=labeller)
-    info = checkpoint.load(tmp_path / "run" / "latest.pt")[3]
-    assert info["train_config"]["noise_labels"] == "teacher" and info["noise_teacher"] == {"name": "rl"}
+    for name, net in (("run", SMALL_CONTRACT), ("chunk", chunk_cfg)):  # a chunk trains on them too
+        train(data, tmp_path / name, train_cfg, model_cfg=net, progress=False, teacher=labeller)
+        _, trained, _, info, _ = checkpoint.load(tmp_path / name / "latest.pt")
+        assert info["train_config"]["noise_labels"] == "teacher" and info["noise_teacher"] == {"name": "rl"}
+        assert trained.config.horizon == net.horizon
 
 
 def test_bad_checkpoint_is_a_clear_error(tmp_path):
