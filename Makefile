@@ -194,8 +194,9 @@ TERRAINS_UNSEEN := rough,rough_slope,steps,discrete
 # The action-chunk study (docs/2026-12-16-action-chunks.md): per (H, k) of CHUNKS a seed study of
 # seed 0 (make checkpoints' training on the merged data; for those of DAGGER_CHUNKS then make dagger's
 # whole recipe: three rounds under every perturbation, two push rounds, and the consolidation with
-# half the env's noise and clean labels, the chunk recipe measured on 2026-12-24), each stage evaluated with DDPM-60 on the paper set with its slope sweep (10 x 60 s per
-# cell, start-up check) in its study folder. Then every chunk stage with DDIM-10, the last stage of DAGGER_CHUNKS resampled
+# half the env's noise and clean labels, the chunk recipe measured on 2026-12-24), each stage
+# evaluated with DDPM-60 on the paper set with its slope sweep (10 x 60 s per cell, start-up check)
+# in its study folder. Then every chunk stage with DDIM-10, the last stage of DAGGER_CHUNKS resampled
 # every step (`?execute=1`, the (H, 1) policy of the same network) with both samplers and with
 # DDIM-10 at eta 1 (ancestral) executing k and 1, and diffusion_dagger with DDIM-10 at eta 0
 # and 1, reported with make table's results (every single-step row with DDPM-60, not run again); the
