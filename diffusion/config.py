@@ -71,7 +71,7 @@ def parse_network(text: str) -> dict[str, int]:
     return parse_key_values(text, "--net", NETWORK_SIZES, lambda _key, raw: int(raw), "a whole number")
 
 
-NOISE_LABELS = ("clean", "teacher")  # TrainConfig.noise_labels
+NOISE_LABELS = ("clean", "teacher", "labeller")  # TrainConfig.noise_labels
 
 
 @dataclass(frozen=True)
@@ -92,7 +92,9 @@ class TrainConfig:
     # What a noisy training observation is labelled with: "clean" (its recorded label) or "teacher"
     # (the recorded label plus the RL teacher's response to the noise, T(obs + noise) - T(obs); on the
     # teacher's own labels that is T(obs + noise) exactly: what the teacher does on what the student
-    # reads). "teacher" needs the teacher given to ``train`` and a single-step policy (horizon 1).
+    # reads), or "labeller" (that response, per sample, of the teacher whose clipped action is the
+    # sample's label, among several given; diffusion.objective.SampleLabellers). Both need the
+    # teacher(s) given to ``train``; for a chunk the response moves its first action.
     noise_labels: str = "clean"
     device: str = "auto"  # auto (CUDA when present), cpu, cuda
     precision: str = "fp32"  # fp32, or bf16 autocast (GPUs; CPUs with AMX / AVX512-BF16)
@@ -114,8 +116,8 @@ class TrainConfig:
         for name, ok in checks.items():
             if not ok:
                 raise ConfigError(f"diffusion TrainConfig.{name}: invalid value {getattr(self, name)!r}")
-        if self.noise_labels == "teacher" and self.obs_noise <= 0:
-            raise ConfigError("diffusion TrainConfig.noise_labels teacher: needs obs_noise > 0")
+        if self.noise_labels != "clean" and self.obs_noise <= 0:
+            raise ConfigError(f"diffusion TrainConfig.noise_labels {self.noise_labels}: needs obs_noise > 0")
 
 
 def recorded_train_settings(recorded: dict) -> dict:

@@ -12,7 +12,7 @@ from pathlib import Path
 from biro_model.errors import ConfigError
 from diffusion import checkpoint
 from diffusion.config import ARCHITECTURE, DiffusionConfig, TrainConfig, recorded_train_settings
-from diffusion.objective import NoiseTeacher
+from diffusion.objective import NoiseLabeller
 from diffusion.train import arrays_digest, other_labeller, run_summary, train
 
 
@@ -26,7 +26,7 @@ def continue_training(
     progress: bool = True,
     tensorboard: str | Path | None = None,
     replace_other: bool = False,
-    teacher: NoiseTeacher | None = None,
+    teacher: NoiseLabeller | None = None,
 ) -> dict:
     """The run of these settings in ``out_dir``, continued from its ``latest.pt`` where a killed job
     left it (epochs are seeded on their own: the same weights as an uninterrupted run), kept as it is

@@ -6,16 +6,21 @@ over DDPM steps t and Gaussian eps; BC: || a_theta(o) - a ||^2. With ``TrainConf
 each training observation o gets uniform noise n of the env's per-field half-widths; its label is
 the recorded one (``noise_labels="clean"``), or the recorded one plus the RL teacher's response to
 the noise, a + T(o + n) - T(o) (``"teacher"``): on the teacher's own labels (a = T(o)) exactly what
-the teacher does on the observation the student reads. For a chunk of H actions the response moves
-the chunk's first action only: the noise is a misreading of the state at t, and the actions after
-it are labelled on their own states, which the teacher reads afresh (each with noise of its own,
-zero in the mean).
+the teacher does on the observation the student reads. ``"labeller"`` takes that response, per
+sample, from the teacher that gave the sample's label (several RL teachers label a DAgger run's
+states; a recorded label is its labeller's action clipped to the joint ranges, so the teacher whose
+clipped action on the clean observation equals the label is the one), and from the first teacher
+for a label none of them gave (an MPC demo's). For a chunk of H actions the response moves the
+chunk's first action only: the noise is a misreading of the state at t, and the actions after it
+are labelled on their own states, which the teacher reads afresh (each with noise of its own, zero
+in the mean).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -55,6 +60,18 @@ class NoiseLoss:
 Teacher = Callable[[np.ndarray], np.ndarray]
 
 
+class NoiseLabeller(Protocol):
+    """What labels a training's noisy observations: the response to the noise of each sample's
+    labelling teacher, and what a run records of it."""
+
+    @property
+    def record(self) -> dict: ...
+
+    def response(self, clean: np.ndarray, noisy: np.ndarray, labels: np.ndarray) -> np.ndarray:
+        """(B, 150) raw clean and noisy observations, (B, 6) recorded first actions -> (B, 6) rad."""
+        ...
+
+
 @dataclass(frozen=True)
 class NoiseTeacher:
     """The teacher that labels the noisy observations of ``noise_labels="teacher"``: its policy, and
@@ -63,11 +80,54 @@ class NoiseTeacher:
     act: Teacher
     record: dict
 
+    def response(self, clean: np.ndarray, noisy: np.ndarray, labels: np.ndarray) -> np.ndarray:
+        """T(o + n) - T(o) for every sample, whoever labelled it."""
+        return self.act(noisy) - self.act(clean)
+
+
+# A recorded label is its labeller's action clipped to the joint ranges, to float32 precision.
+LABEL_MATCH_RAD = 1e-5
+
+
+@dataclass(frozen=True)
+class SampleLabellers:
+    """The labeller of ``noise_labels="labeller"``: several teachers, each answering for the samples
+    whose recorded label is its own action on the clean observation, clipped to the joint ranges the
+    labels were recorded in; the first answers for the rest (labels none of them gave)."""
+
+    teachers: tuple[NoiseTeacher, ...]
+    joint_lower: np.ndarray  # (6,) rad, the dataset's (robot.joint_lower)
+    joint_upper: np.ndarray
+
+    @property
+    def record(self) -> dict:
+        return {"per_sample": [t.record for t in self.teachers]}
+
+    def owners(self, clean: np.ndarray, labels: np.ndarray) -> np.ndarray:
+        """(B,) index of the teacher that gave each label: the first whose clipped action matches it
+        on every joint, 0 where none does."""
+        owner = np.full(len(clean), -1)
+        for k, teacher in enumerate(self.teachers):
+            own = np.clip(teacher.act(clean), self.joint_lower, self.joint_upper)
+            match = np.all(np.abs(own - labels) <= LABEL_MATCH_RAD, axis=1) & (owner < 0)
+            owner[match] = k
+        return np.maximum(owner, 0)
+
+    def response(self, clean: np.ndarray, noisy: np.ndarray, labels: np.ndarray) -> np.ndarray:
+        """T_k(o + n) - T_k(o), k each sample's teacher (``owners``)."""
+        owner = self.owners(clean, labels)
+        out = np.zeros(labels.shape, dtype=np.float32)
+        for k, teacher in enumerate(self.teachers):
+            mine = owner == k
+            if mine.any():
+                out[mine] = teacher.response(clean[mine], noisy[mine], labels[mine])
+        return out
+
 
 class Objective:
     """The loss of one batch: normalise, optionally add the training observation noise (labelled
-    with the teacher's response to it where ``teacher`` is given), then the noise-prediction MSE
-    (diffusion) or the action MSE (BC)."""
+    with ``teacher``'s response to it where given), then the noise-prediction MSE (diffusion) or the
+    action MSE (BC)."""
 
     def __init__(
         self,
@@ -77,7 +137,7 @@ class Objective:
         obs_noise: float,
         device=None,
         precision: str = "fp32",
-        teacher: Teacher | None = None,
+        teacher: NoiseLabeller | None = None,
     ):
         self.normalizer, self.teacher = normalizer, teacher
         self.device, self.precision = device or torch.device("cpu"), precision
@@ -103,7 +163,8 @@ class Objective:
         if augment and self.augment:
             noisy = obs_t + (2 * torch.rand(obs_t.shape, generator=generator) - 1) * self.noise_width
             if self.teacher is not None:  # (B, 6): T(obs + noise) - T(obs), onto the chunk's first action
-                response = self.teacher(noisy.numpy()) - self.teacher(obs_t.numpy())
+                first = act_t[:, :ACTION_DIM].numpy()
+                response = self.teacher.response(obs_t.numpy(), noisy.numpy(), first)
                 act_t = act_t.clone()
                 act_t[:, :ACTION_DIM] += torch.as_tensor(response, dtype=torch.float32)
             obs_t = noisy
@@ -122,5 +183,7 @@ class Objective:
 
 def check_noise_labels(cfg: TrainConfig, has_teacher: bool) -> None:
     """Teacher labels for noisy observations need the teacher."""
-    if cfg.noise_labels == "teacher" and not has_teacher:
-        raise ConfigError("noise_labels teacher: labels noisy observations by the RL teacher; no teacher given")
+    if cfg.noise_labels != "clean" and not has_teacher:
+        raise ConfigError(
+            f"noise_labels {cfg.noise_labels}: labels noisy observations by the RL teacher; no teacher given"
+        )

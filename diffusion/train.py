@@ -29,7 +29,7 @@ from diffusion import checkpoint
 from diffusion.config import ARCHITECTURE, DiffusionConfig, TrainConfig
 from diffusion.model import BCNet, DiffusionNet
 from diffusion.normalizer import Normalizer
-from diffusion.objective import NoiseTeacher, Objective, check_noise_labels
+from diffusion.objective import NoiseLabeller, Objective, check_noise_labels
 
 
 def arrays_digest(path: Path) -> str:
@@ -119,12 +119,12 @@ def _build(
     return _Run(net, ema, make_optimizer(net, cfg.lr), normalizer)
 
 
-def other_labeller(info: dict, cfg: TrainConfig, teacher: NoiseTeacher | None) -> str | None:
+def other_labeller(info: dict, cfg: TrainConfig, teacher: NoiseLabeller | None) -> str | None:
     """Where a run's record (``info``) names another teacher than ``teacher`` (these settings') as
     the labeller of its noisy observations: what differs, in words; else None (the same teacher, or
     clean labels on either side; a run recorded before labellers were reads as clean)."""
     labeller = info.get("noise_teacher")
-    if not labeller or teacher is None or cfg.noise_labels != "teacher" or labeller == teacher.record:
+    if not labeller or teacher is None or cfg.noise_labels == "clean" or labeller == teacher.record:
         return None
     return f"noise labels by another teacher ({labeller.get('checkpoint', labeller)})"
 
@@ -245,11 +245,11 @@ def train(
     init: str | None = None,
     other_data: bool = False,
     tensorboard: str | Path | None = None,
-    teacher: NoiseTeacher | None = None,
+    teacher: NoiseLabeller | None = None,
 ) -> dict:
     """Train on ``data`` into ``out_dir`` (and TensorBoard scalars into ``tensorboard``).
-    ``teacher``: the RL teacher whose response to the training noise labels the noisy observations
-    (``noise_labels="teacher"``; the run records ``teacher.record``).
+    ``teacher``: the RL teacher (or, for ``noise_labels="labeller"``, the teachers) whose response to
+    the training noise labels the noisy observations (the run records ``teacher.record``).
     ``resume``: continue a run from its checkpoint (same data unless ``other_data``, optimiser
     state, epoch). ``init``: fine-tune, starting from another run's weights, EMA and normaliser with
     a fresh optimiser and epoch count (a DAgger round on its aggregated data)."""
@@ -267,9 +267,8 @@ def train(
     if resume:  # a continued fine-tune still records the weights it started from
         init = init or _restore(run, resume, kind, data, digest, other_data, cfg, teacher).get("init")
     out.mkdir(parents=True, exist_ok=True)  # only once the data and the run passed every check
-    labeller = teacher if cfg.noise_labels == "teacher" else None
-    act = None if labeller is None else labeller.act
-    objective = Objective(kind, model_cfg, run.normalizer, cfg.obs_noise, device, cfg.precision, act)
+    labeller = teacher if cfg.noise_labels != "clean" else None
+    objective = Objective(kind, model_cfg, run.normalizer, cfg.obs_noise, device, cfg.precision, labeller)
     info = _record(data, digest, kind, cfg, train_set, val_set, device, init)
     info["noise_teacher"] = None if labeller is None else labeller.record  # which teacher labelled the noise
     start = time.time()

@@ -45,8 +45,10 @@ scale) take their recorded label plus the labelling teacher's response to the no
 (``noise_labels="teacher"``, ``diffusion/objective.py``): over three training seeds 6-16 more of 480
 episodes under every perturbation at once than half the noise with clean labels
 (``--consolidate-noise 0.5 --consolidate-labels clean``, the recipe until
-docs/2026-12-24-teacher-labels-recipe.md). A run grown by a round consolidates again from its new
-last round.
+docs/2026-12-24-teacher-labels-recipe.md). ``--consolidate-labels labeller`` takes each sample's
+response from the teacher that labelled it: the push teacher's on the push rounds' labels, the
+teacher's on the rest (``noise_labels="labeller"``). A run grown by a round consolidates again from
+its new last round.
 
 Every artefact is written atomically; ``dagger.json`` lists the finished stages, and a run
 started again with the same ``--out`` and options continues after the last finished one (a
@@ -72,9 +74,10 @@ from biro_model.shipped import portable_path, shipped_checkpoint
 from biro_model.walk_batch import WalkConfig
 from diffusion import checkpoint
 from diffusion.config import TrainConfig
+from diffusion.objective import NoiseLabeller
 from eval.controllers import parse_controller
 from eval.dagger_run import DaggerRun
-from eval.relabel import noise_teacher, record_labels, relabelling
+from eval.relabel import noise_teacher, record_labels, relabelling, sample_labellers
 from eval.robustness import PERTURBATIONS
 
 
@@ -229,13 +232,19 @@ def fine_tune(
     kind: str,
     progress: bool,
     teacher: str | None = None,
+    others: tuple[str, ...] = (),
 ) -> dict:
     """``init``'s weights, EMA and normaliser trained on ``data`` into ``folder``: a round's fine-tune,
     a consolidation; a killed training continues from the folder's ``latest.pt``. ``teacher``: the
-    RL teacher checkpoint that labels the noisy observations of ``noise_labels="teacher"``."""
+    RL teacher checkpoint that labels the noisy observations of ``noise_labels="teacher"``; with
+    ``noise_labels="labeller"`` it and the teachers of ``others`` label their own samples' noise."""
     from diffusion.continuation import continue_training
 
-    labeller = noise_teacher(teacher) if train_cfg.noise_labels == "teacher" and teacher is not None else None
+    labeller: NoiseLabeller | None = None
+    if teacher is not None and train_cfg.noise_labels == "teacher":
+        labeller = noise_teacher(teacher)
+    elif teacher is not None and train_cfg.noise_labels == "labeller":
+        labeller = sample_labellers([teacher, *(o for o in others if o != teacher)], data)
     return continue_training(data, folder, train_cfg, kind=kind, init=init, progress=progress, teacher=labeller)
 
 
@@ -369,7 +378,8 @@ def _consolidation(run: DaggerRun, last: _Round, config: DaggerConfig, teacher: 
         train_cfg = replace(config.consolidate, seed=config.seed)  # as `birodiff train --init ... --seed SEED`
         student = str(last.folder / "train" / "latest.pt")
         aggregate = last.folder / "aggregate.h5"
-        summary = fine_tune(aggregate, folder, train_cfg, student, last.student_kind, progress, teacher)
+        others = (config.push.teacher,) if config.push.teacher and config.push.rounds else ()
+        summary = fine_tune(aggregate, folder, train_cfg, student, last.student_kind, progress, teacher, others)
         run.finish(f"{r}/consolidate", summary)
     if not run.done(f"{r}/consolidate_report"):
         recipe = replace(last, env=config.env(1))

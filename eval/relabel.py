@@ -4,7 +4,9 @@ The RL teacher reads nothing but the observation, so its label on a state anothe
 to is exactly what it would do there: a DAgger round's labels (``eval/dagger.py``) and
 ``rl-demos --actor``'s. Each recording is a demos file of the datasets format, source kind
 ``rl_dagger``, with the labeller and the acting controller in its metadata. The same teacher also
-labels a training's noisy observations (``noise_teacher``, ``noise_labels="teacher"``).
+labels a training's noisy observations (``noise_teacher``, ``noise_labels="teacher"``), and several
+teachers those of a run they labelled together, each its own samples (``sample_labellers``,
+``noise_labels="labeller"``).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from biro_model.data.recorder import Mixing, RecordConfig, record_demos
 from biro_model.provenance import code_revision, file_fingerprint
 from biro_model.shipped import portable_path
 from biro_model.walk_batch import WalkConfig
-from diffusion.objective import NoiseTeacher
+from diffusion.objective import NoiseTeacher, SampleLabellers
 from eval.controllers import by_value, parse_controller, resolve
 
 
@@ -30,6 +32,20 @@ def noise_teacher(checkpoint: str | Path, record: dict | None = None) -> NoiseTe
     from rl_teacher.policy import RLController
 
     return NoiseTeacher(RLController(checkpoint).act, record or teacher_record(checkpoint))
+
+
+def sample_labellers(checkpoints: list[str | Path], data: str | Path) -> SampleLabellers:
+    """The RL teachers of ``checkpoints`` as the per-sample labeller of a training on ``data`` (the
+    first answers for labels none of them gave), matched in the joint ranges ``data`` was recorded
+    in (its metadata's robot.joint_lower/upper)."""
+    import numpy as np
+
+    from biro_model.data.io import DatasetReader
+    from biro_model.data.schema import get_field
+
+    with DatasetReader(data) as reader:
+        lower, upper = (np.asarray(get_field(reader.metadata, f"robot.joint_{end}")) for end in ("lower", "upper"))
+    return SampleLabellers(tuple(noise_teacher(c) for c in checkpoints), lower, upper)
 
 
 def teacher_record(checkpoint: str | Path) -> dict:

@@ -296,6 +296,10 @@ MISTAKES = {
         ["dagger", "--demos", "D", "--consolidate-noise", "0", "--consolidate-labels", "teacher"],
         "--consolidate-noise is 0",
     ),
+    "dagger_labeller_labels_without_noise": (
+        ["dagger", "--demos", "D", "--consolidate-noise", "0", "--consolidate-labels", "labeller"],
+        "labeller: labels noisy observations",
+    ),
     "train_teacher_labels_without_noise": (["train", "--data", "D", "--noise-labels", "teacher"], "obs_noise > 0"),
     "train_teacher_without_its_labels": (["train", "--data", "D", "--teacher", "rl"], "only with --noise-labels"),
     "train_teacher_labels_of_mpc": (
@@ -342,6 +346,8 @@ def test_dagger_and_the_seed_study_follow_the_recipe_of_the_code_a_consolidation
     assert dagger("--consolidate-noise", "0.5") == halved == study("--dagger", "--consolidate-noise", "0.5")
     clean = replace(recipe, consolidate=replace(recipe.consolidate, noise_labels="clean"))
     assert dagger("--consolidate-labels", "clean") == clean == study("--dagger", "--consolidate-labels", "clean")
+    own = replace(recipe, consolidate=replace(recipe.consolidate, noise_labels="labeller"))
+    assert dagger("--consolidate-labels", "labeller") == own == study("--dagger", "--consolidate-labels", "labeller")
     quiet = replace(recipe, consolidate=replace(recipe.consolidate, obs_noise=0.0, noise_labels="clean"))
     assert dagger("--consolidate-noise", "0") == quiet  # no noise: clean labels, nothing to label
     every = ("--push-perturb", "obs_noise=1,push=0.5,push_every=2,delay=0:2", "--push-speeds", "0.3,1")

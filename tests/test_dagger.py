@@ -196,6 +196,20 @@ def test_push_rounds_take_the_labels_of_their_own_teacher(tmp_path, tiny_dagger)
             )
     with pytest.raises(ConfigError, match="no such file"):
         dagger(first, TEACHER, [str(demos)], tmp_path / "x", replace(config, push=replace(push, teacher="no.pt")))
+    # --consolidate-labels labeller: every recorded label is found to be its own teacher's, and the
+    # consolidation's noise is labelled by both teachers, each on its own samples.
+    from biro_model.data.loader import DemoLoader
+    from eval.relabel import sample_labellers
+
+    labellers = sample_labellers([TEACHER, push_teacher], out / "rounds" / "2" / "aggregate.h5")
+    for r, owner in ((1, 0), (2, 1)):
+        obs, act = DemoLoader(out / "rounds" / str(r) / "labels.h5", split="all").arrays()
+        np.testing.assert_array_equal(labellers.owners(obs, act), np.full(len(obs), owner))
+    noisy = TrainConfig(epochs=1, batch_size=500, save_every=1, obs_noise=1.0, noise_labels="labeller")
+    labelled = replace(config, consolidate=noisy)
+    dagger(first, TEACHER, [str(demos)], out, labelled, progress=False)
+    recorded = checkpoint.load(labelled.final_student(out))[3]["noise_teacher"]["per_sample"]
+    assert [r["checkpoint"] for r in recorded] == [portable_path(TEACHER), portable_path(push_teacher)]
 
 
 def test_the_student_acts_with_its_options_and_a_bad_option_fails_before_any_work(tmp_path, tiny_dagger):

@@ -234,7 +234,7 @@ def test_teacher_labels_of_noisy_observations_are_what_the_teacher_does_on_them(
     labels = teacher(obs).astype(np.float32)  # the teacher's own labels
     normalizer = Normalizer.fit(obs.astype(np.float64), labels.astype(np.float64))
     cfg = SMALL_CONTRACT
-    labelled = Objective("bc", cfg, normalizer, 1.0, teacher=teacher)
+    labelled = Objective("bc", cfg, normalizer, 1.0, teacher=NoiseTeacher(teacher, {}))
     clean = Objective("bc", cfg, normalizer, 1.0)
     noisy_obs, noisy_act = labelled.inputs(obs, labels, torch.Generator().manual_seed(3), augment=True)
     raw_obs = noisy_obs.numpy() * normalizer.obs_std + normalizer.obs_mean
@@ -250,7 +250,7 @@ def test_teacher_labels_of_noisy_observations_are_what_the_teacher_does_on_them(
     chunk_labels[:, :6] = teacher(chunk_obs)
     chunk_cfg = DiffusionConfig(**{**SMALL_CONTRACT.__dict__, "horizon": 4, "execute": 2})
     chunk_norm = Normalizer.fit(chunk_obs.astype(np.float64), chunk_labels.astype(np.float64))
-    chunk_objective = Objective("diffusion", chunk_cfg, chunk_norm, 1.0, teacher=teacher)
+    chunk_objective = Objective("diffusion", chunk_cfg, chunk_norm, 1.0, teacher=NoiseTeacher(teacher, {}))
     generator = torch.Generator().manual_seed(3)
     noisy_obs, noisy_chunk = chunk_objective.inputs(chunk_obs, chunk_labels, generator, augment=True)
     noisy_chunk = chunk_norm.unaction(noisy_chunk)
@@ -272,6 +272,54 @@ def test_teacher_labels_of_noisy_observations_are_what_the_teacher_does_on_them(
         _, trained, _, info, _ = checkpoint.load(tmp_path / name / "latest.pt")
         assert info["train_config"]["noise_labels"] == "teacher" and info["noise_teacher"] == {"name": "rl"}
         assert trained.config.horizon == net.horizon
+
+
+def test_per_sample_labellers_answer_each_for_the_labels_they_gave(tmp_path):
+    """noise_labels labeller: of two teachers, each sample's noise is labelled by the one whose action
+    on the clean observation, clipped to the joint ranges, is its label (T_k(o + n) - T_k(o) added);
+    a label neither gave (an MPC demo's) takes the first teacher's response; the run records both."""
+    from biro_model.data.loader import DemoLoader
+    from biro_model.errors import ConfigError
+    from biro_model.robot_config import RobotConfig
+    from biro_model.shipped import portable_path, shipped_checkpoint
+    from diffusion.objective import NoiseTeacher, Objective, SampleLabellers
+    from eval.relabel import sample_labellers
+    from rl_teacher.policy import RLController
+
+    robot = RobotConfig()
+    lower, upper = np.asarray(robot.joint_lower), np.asarray(robot.joint_upper)
+    teachers = [shipped_checkpoint("rl"), shipped_checkpoint("rl_push")]
+    first, second = (RLController(t).act for t in teachers)
+    data = synthetic_dataset(tmp_path / "demo.h5", 3000, "rl", 0, episode_steps=300)
+    obs = DemoLoader(data, "train", 0.2, 0).arrays()[0][:300]
+    labels = np.clip(first(obs), lower, upper).astype(np.float32)  # samples 0-99: the first teacher's
+    labels[100:200] = np.clip(second(obs[100:200]), lower, upper)  # 100-199: the second's
+    labels[200:] = np.random.default_rng(0).uniform(lower, upper, (100, 6))  # 200-299: neither's
+    assert np.mean(labels[:200] != np.clip(first(obs), lower, upper)[:200]) > 0.3  # the teachers differ
+    labellers = sample_labellers(teachers, data)
+    np.testing.assert_array_equal(labellers.joint_lower, lower)  # the dataset's ranges
+    owner = labellers.owners(obs, labels)
+    np.testing.assert_array_equal(owner, np.repeat([0, 1, 0], 100))
+
+    normalizer = Normalizer.fit(obs.astype(np.float64), labels.astype(np.float64))
+    objective = Objective("bc", SMALL_CONTRACT, normalizer, 1.0, teacher=labellers)
+    noisy_obs, noisy_act = objective.inputs(obs, labels, torch.Generator().manual_seed(3), augment=True)
+    raw = (noisy_obs.numpy() * normalizer.obs_std + normalizer.obs_mean).astype(np.float32)
+    response = np.where(owner[:, None] == 1, second(raw) - second(obs), first(raw) - first(obs))
+    torch.testing.assert_close(
+        normalizer.unaction(noisy_act), torch.as_tensor(labels + response, dtype=torch.float32), atol=1e-4, rtol=0
+    )
+    assert np.abs(second(raw) - second(obs) - (first(raw) - first(obs)))[100:200].max() > 1e-2  # a choice made
+
+    only_first = SampleLabellers((NoiseTeacher(first, {}),), lower, upper)  # one teacher: "teacher"'s labels
+    np.testing.assert_allclose(only_first.response(obs, raw, labels), first(raw) - first(obs), atol=1e-6)
+    train_cfg = TrainConfig(epochs=1, batch_size=500, save_every=1, obs_noise=1.0, noise_labels="labeller")
+    train(data, tmp_path / "run", train_cfg, model_cfg=SMALL_CONTRACT, progress=False, teacher=labellers)
+    info = checkpoint.load(tmp_path / "run" / "latest.pt")[3]
+    recorded = info["noise_teacher"]["per_sample"]
+    assert [r["checkpoint"] for r in recorded] == [portable_path(t) for t in teachers]
+    with pytest.raises(ConfigError, match="noise_labels labeller: needs obs_noise > 0"):
+        TrainConfig(noise_labels="labeller")
 
 
 def test_bad_checkpoint_is_a_clear_error(tmp_path):

@@ -91,12 +91,13 @@ def backend_of(args):
 
 
 def add_noise_labels_option(p: argparse.ArgumentParser) -> None:
-    """``--noise-labels clean|teacher``: how train and seed-study label their noisy observations."""
-    from diffusion.config import NOISE_LABELS, TrainConfig
+    """``--noise-labels clean|teacher``: how train and seed-study label their noisy observations (one
+    teacher labels them; the per-sample ``labeller`` is the DAgger consolidation's, of two teachers)."""
+    from diffusion.config import TrainConfig
 
     p.add_argument(
         "--noise-labels",
-        choices=NOISE_LABELS,
+        choices=("clean", "teacher"),
         default=TrainConfig().noise_labels,
         help="labels of the noisy observations: the recorded ones (clean), or those plus the RL teacher's "
         "response to the noise (teacher; needs --obs-noise > 0; for a chunk, its first action) (%(default)s)",

@@ -92,8 +92,8 @@ def consolidation(args, lr: float) -> TrainConfig | None:
     noise = recipe.obs_noise if noise is None else noise
     if labels is None:  # without noise there is nothing for the teacher to label
         labels = recipe.noise_labels if noise > 0 else "clean"
-    if labels == "teacher" and noise <= 0:
-        raise ConfigError("--consolidate-labels teacher: labels noisy observations; --consolidate-noise is 0")
+    if labels != "clean" and noise <= 0:
+        raise ConfigError(f"--consolidate-labels {labels}: labels noisy observations; --consolidate-noise is 0")
     return replace(
         recipe,
         epochs=recipe.epochs if epochs is None else epochs,
@@ -234,5 +234,6 @@ def add_consolidation_options(p: argparse.ArgumentParser, prefix: str = "") -> N
         default=None,
         help=f"{prefix}what the consolidation's noisy observations are labelled with: their recorded labels "
         "(clean), or those plus the RL teacher's response to the noise (teacher: on the teacher's own labels, "
-        f"what it does on the noisy observation) (default {recipe.noise_labels})",
+        "what it does on the noisy observation), or plus the response of the teacher that gave each label "
+        f"(labeller: the push teacher's on the push rounds' labels) (default {recipe.noise_labels})",
     )
