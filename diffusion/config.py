@@ -93,7 +93,8 @@ class TrainConfig:
     # (the recorded label plus the RL teacher's response to the noise, T(obs + noise) - T(obs); on the
     # teacher's own labels that is T(obs + noise) exactly: what the teacher does on what the student
     # reads), or "labeller" (that response, per sample, of the teacher whose clipped action is the
-    # sample's label, among several given; diffusion.objective.SampleLabellers). Both need the
+    # sample's label, among several given, clipped to the joint ranges as the env executes it:
+    # clip(T(obs + noise)) on a teacher's own label; diffusion.objective.SampleLabellers). Both need the
     # teacher(s) given to ``train``; for a chunk the response moves its first action.
     noise_labels: str = "clean"
     device: str = "auto"  # auto (CUDA when present), cpu, cuda

@@ -10,10 +10,11 @@ the teacher does on the observation the student reads. ``"labeller"`` takes that
 sample, from the teacher that gave the sample's label (several RL teachers label a DAgger run's
 states; a recorded label is its labeller's action clipped to the joint ranges, so the teacher whose
 clipped action on the clean observation equals the label is the one), and from the first teacher
-for a label none of them gave (an MPC demo's). For a chunk of H actions the response moves the
-chunk's first action only: the noise is a misreading of the state at t, and the actions after it
-are labelled on their own states, which the teacher reads afresh (each with noise of its own, zero
-in the mean).
+for a label none of them gave (an MPC demo's), as the env executes it: clipped to the joint ranges
+(on a teacher's own label, the noisy observation's label is clip(T(o + n))). For a chunk of H
+actions the response moves the chunk's first action only: the noise is a misreading of the state
+at t, and the actions after it are labelled on their own states, which the teacher reads afresh
+(each with noise of its own, zero in the mean).
 """
 
 from __future__ import annotations
@@ -93,7 +94,10 @@ LABEL_MATCH_RAD = 1e-5
 class SampleLabellers:
     """The labeller of ``noise_labels="labeller"``: several teachers, each answering for the samples
     whose recorded label is its own action on the clean observation, clipped to the joint ranges the
-    labels were recorded in; the first answers for the rest (labels none of them gave)."""
+    labels were recorded in; the first answers for the rest (labels none of them gave). The response
+    is taken as the env executes it, clipped: clip(T_k(o + n)) - clip(T_k(o)), so that on a teacher's
+    own label (clip(T_k(o))) the noisy observation's label is clip(T_k(o + n)), what that teacher
+    does there, also where it commands past a joint's range."""
 
     teachers: tuple[NoiseTeacher, ...]
     joint_lower: np.ndarray  # (6,) rad, the dataset's (robot.joint_lower)
@@ -101,26 +105,32 @@ class SampleLabellers:
 
     @property
     def record(self) -> dict:
-        return {"per_sample": [t.record for t in self.teachers]}
+        return {"per_sample": [t.record for t in self.teachers], "response": "clipped"}
 
-    def owners(self, clean: np.ndarray, labels: np.ndarray) -> np.ndarray:
-        """(B,) index of the teacher that gave each label: the first whose clipped action matches it
-        on every joint, 0 where none does."""
-        owner = np.full(len(clean), -1)
-        for k, teacher in enumerate(self.teachers):
-            own = np.clip(teacher.act(clean), self.joint_lower, self.joint_upper)
+    def _executed(self, teacher: NoiseTeacher, obs: np.ndarray) -> np.ndarray:
+        return np.clip(teacher.act(obs), self.joint_lower, self.joint_upper)
+
+    def _owners(self, executed: list[np.ndarray], labels: np.ndarray) -> np.ndarray:
+        owner = np.full(len(labels), -1)
+        for k, own in enumerate(executed):
             match = np.all(np.abs(own - labels) <= LABEL_MATCH_RAD, axis=1) & (owner < 0)
             owner[match] = k
         return np.maximum(owner, 0)
 
+    def owners(self, clean: np.ndarray, labels: np.ndarray) -> np.ndarray:
+        """(B,) index of the teacher that gave each label: the first whose clipped action matches it
+        on every joint, 0 where none does."""
+        return self._owners([self._executed(t, clean) for t in self.teachers], labels)
+
     def response(self, clean: np.ndarray, noisy: np.ndarray, labels: np.ndarray) -> np.ndarray:
-        """T_k(o + n) - T_k(o), k each sample's teacher (``owners``)."""
-        owner = self.owners(clean, labels)
+        """clip(T_k(o + n)) - clip(T_k(o)), k each sample's teacher (``owners``)."""
+        executed = [self._executed(t, clean) for t in self.teachers]  # K x (B, 6)
+        owner = self._owners(executed, labels)
         out = np.zeros(labels.shape, dtype=np.float32)
         for k, teacher in enumerate(self.teachers):
             mine = owner == k
             if mine.any():
-                out[mine] = teacher.response(clean[mine], noisy[mine], labels[mine])
+                out[mine] = self._executed(teacher, noisy[mine]) - executed[k][mine]
         return out
 
 

@@ -46,9 +46,9 @@ scale) take their recorded label plus the labelling teacher's response to the no
 episodes under every perturbation at once than half the noise with clean labels
 (``--consolidate-noise 0.5 --consolidate-labels clean``, the recipe until
 docs/2026-12-24-teacher-labels-recipe.md). ``--consolidate-labels labeller`` takes each sample's
-response from the teacher that labelled it: the push teacher's on the push rounds' labels, the
-teacher's on the rest (``noise_labels="labeller"``). A run grown by a round consolidates again from
-its new last round.
+response from the teacher that labelled it (the push teacher's on the push rounds' labels, the
+teacher's on the rest), clipped to the joint ranges as the env executes it
+(``noise_labels="labeller"``). A run grown by a round consolidates again from its new last round.
 
 Every artefact is written atomically; ``dagger.json`` lists the finished stages, and a run
 started again with the same ``--out`` and options continues after the last finished one (a

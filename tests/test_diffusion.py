@@ -276,8 +276,9 @@ def test_teacher_labels_of_noisy_observations_are_what_the_teacher_does_on_them(
 
 def test_per_sample_labellers_answer_each_for_the_labels_they_gave(tmp_path):
     """noise_labels labeller: of two teachers, each sample's noise is labelled by the one whose action
-    on the clean observation, clipped to the joint ranges, is its label (T_k(o + n) - T_k(o) added);
-    a label neither gave (an MPC demo's) takes the first teacher's response; the run records both."""
+    on the clean observation, clipped to the joint ranges, is its label, with that teacher's response
+    as executed (clipped): a teacher's own label becomes clip(T_k(o + n)); a label neither gave (an
+    MPC demo's) takes the first teacher's response; the run records both."""
     from biro_model.data.loader import DemoLoader
     from biro_model.errors import ConfigError
     from biro_model.robot_config import RobotConfig
@@ -305,14 +306,22 @@ def test_per_sample_labellers_answer_each_for_the_labels_they_gave(tmp_path):
     objective = Objective("bc", SMALL_CONTRACT, normalizer, 1.0, teacher=labellers)
     noisy_obs, noisy_act = objective.inputs(obs, labels, torch.Generator().manual_seed(3), augment=True)
     raw = (noisy_obs.numpy() * normalizer.obs_std + normalizer.obs_mean).astype(np.float32)
-    response = np.where(owner[:, None] == 1, second(raw) - second(obs), first(raw) - first(obs))
-    torch.testing.assert_close(
-        normalizer.unaction(noisy_act), torch.as_tensor(labels + response, dtype=torch.float32), atol=1e-4, rtol=0
-    )
-    assert np.abs(second(raw) - second(obs) - (first(raw) - first(obs)))[100:200].max() > 1e-2  # a choice made
 
-    only_first = SampleLabellers((NoiseTeacher(first, {}),), lower, upper)  # one teacher: "teacher"'s labels
-    np.testing.assert_allclose(only_first.response(obs, raw, labels), first(raw) - first(obs), atol=1e-6)
+    def executed(act, x):
+        return np.clip(act(x), lower, upper)
+
+    expected = labels.copy()  # each teacher's own labels: what it does on the noisy observation
+    expected[:100], expected[100:200] = executed(first, raw[:100]), executed(second, raw[100:200])
+    expected[200:] += executed(first, raw[200:]) - executed(first, obs[200:])  # neither's: the first's response
+    labelled = normalizer.unaction(noisy_act)
+    torch.testing.assert_close(labelled, torch.as_tensor(expected, dtype=torch.float32), atol=1e-4, rtol=0)
+    assert np.abs(executed(second, raw) - executed(first, raw))[100:200].max() > 1e-2  # a choice made
+    unclipped = labels + first(raw) - first(obs)  # the "teacher" labels: past the joint ranges in places
+    assert np.any(unclipped[:100] > upper + 1e-3) or np.any(unclipped[:100] < lower - 1e-3)
+
+    only_first = SampleLabellers((NoiseTeacher(first, {}),), lower, upper)  # one teacher answers for all
+    response = executed(first, raw) - executed(first, obs)
+    np.testing.assert_allclose(only_first.response(obs, raw, labels), response, atol=1e-6)
     train_cfg = TrainConfig(epochs=1, batch_size=500, save_every=1, obs_noise=1.0, noise_labels="labeller")
     train(data, tmp_path / "run", train_cfg, model_cfg=SMALL_CONTRACT, progress=False, teacher=labellers)
     info = checkpoint.load(tmp_path / "run" / "latest.pt")[3]
