@@ -107,7 +107,8 @@ class SampleLabellers:
     def record(self) -> dict:
         return {"per_sample": [t.record for t in self.teachers], "response": "clipped"}
 
-    def _executed(self, teacher: NoiseTeacher, obs: np.ndarray) -> np.ndarray:
+    def executed(self, teacher: NoiseTeacher, obs: np.ndarray) -> np.ndarray:
+        """``teacher``'s action on ``obs`` as the env executes it: clipped to the joint ranges."""
         return np.clip(teacher.act(obs), self.joint_lower, self.joint_upper)
 
     def _owners(self, executed: list[np.ndarray], labels: np.ndarray) -> np.ndarray:
@@ -120,17 +121,17 @@ class SampleLabellers:
     def owners(self, clean: np.ndarray, labels: np.ndarray) -> np.ndarray:
         """(B,) index of the teacher that gave each label: the first whose clipped action matches it
         on every joint, 0 where none does."""
-        return self._owners([self._executed(t, clean) for t in self.teachers], labels)
+        return self._owners([self.executed(t, clean) for t in self.teachers], labels)
 
     def response(self, clean: np.ndarray, noisy: np.ndarray, labels: np.ndarray) -> np.ndarray:
         """clip(T_k(o + n)) - clip(T_k(o)), k each sample's teacher (``owners``)."""
-        executed = [self._executed(t, clean) for t in self.teachers]  # K x (B, 6)
+        executed = [self.executed(t, clean) for t in self.teachers]  # K x (B, 6)
         owner = self._owners(executed, labels)
         out = np.zeros(labels.shape, dtype=np.float32)
         for k, teacher in enumerate(self.teachers):
             mine = owner == k
             if mine.any():
-                out[mine] = self._executed(teacher, noisy[mine]) - executed[k][mine]
+                out[mine] = self.executed(teacher, noisy[mine]) - executed[k][mine]
         return out
 
 
