@@ -123,23 +123,24 @@ checkpoints: $(DEMOS) | $(STAMP)
 	$(call train_and_ship,bc_merged,--kind bc --data $(DATA)/merged.h5,--startup-max-falls 10)
 
 # The robustness recipe, `birodiff dagger`'s defaults (docs/2026-12-24-wide-recipe-shipped.md): DAgger
-# rounds from the merged-data student of make checkpoints (its run's best.pt, as the seed study's)
-# while the shipped RL teacher labels every state visited: three under every perturbation of the env
-# at once on the training cells, two at 0.3 m/s pushed every 2 s with observation noise (labelled by
-# the push-recovery teacher rl_push, make push-teacher; docs/2026-12-25-push-teacher-labels.md), each
-# aggregate fine-tuned on clean observations; then 30 epochs on the last aggregate with observation
-# noise at the env's scale, labelled with the teacher's response to it
-# (docs/2026-12-24-teacher-labels-recipe.md), shipped as diffusion_dagger after the start-up check.
-# Then the robustness table beside the teacher and the student it started from. The merged training
-# is make checkpoints' (kept when finished, trained when missing). On the 2-core AMD EPYC (family 26)
-# of 2026-12-24 the rounds and the teacher-labelled consolidation took 39 min (33 min with the
-# clean-label one), the robustness table 8 (on the older EPYC of 2026-12-21 the rounds alone 98-130
-# min with tests beside them).
+# rounds from the shipped merged-data student (STUDENT: checkpoints/diffusion_merged, which make
+# checkpoints ships) while the shipped RL teacher labels every state visited: three under every
+# perturbation of the env at once on the training cells, two at 0.3 m/s pushed every 2 s with
+# observation noise (labelled by the push-recovery teacher rl_push, make push-teacher;
+# docs/2026-12-25-push-teacher-labels.md), each aggregate fine-tuned on clean observations; then 30
+# epochs on the last aggregate with observation noise at the env's scale, labelled with the teacher's
+# response to it (docs/2026-12-24-teacher-labels-recipe.md), shipped as diffusion_dagger after the
+# start-up check. Then the robustness table beside the teacher and the student it started from. With
+# the committed checkpoints and make data's demos it rebuilds the shipped diffusion_dagger bit for bit
+# (44 min for the rounds and consolidation on the 2-core AMD EPYC, family 26, of 2026-12-25;
+# docs/2026-12-25-labeller-noise-labels.md); the robustness table took 8 min there on 2026-12-24.
+# STUDENT=$(RUNS)/diffusion_merged/best.pt starts from make checkpoints' run itself (its raw weights
+# fine-tuned, not the shipped EMA ones: another chain).
 SEED ?= 0
-DAGGER_CMD = birodiff dagger --student $(RUNS)/diffusion_merged/best.pt --teacher rl --demos $(DATA)/merged.h5 \
-  --seed $(SEED) --out runs/dagger_s$(SEED)
+STUDENT ?= checkpoints/diffusion_merged/policy.pt
+DAGGER_CMD = birodiff dagger --student $(STUDENT) --teacher rl --demos $(DATA)/merged.h5 --seed $(SEED) \
+  --out runs/dagger_s$(SEED)
 dagger: $(DEMOS) | $(STAMP)
-	$(call train_run,diffusion_merged,$(MERGED_DATA))
 	$(BIN)/$(DAGGER_CMD)
 	$(BIN)/birodiff ship --run runs/dagger_s$(SEED)/rounds/5/consolidate/latest.pt --out checkpoints/diffusion_dagger \
 	  --overwrite --command-line "make dagger ($(DAGGER_CMD))"

@@ -97,15 +97,17 @@ class SampleLabellers:
     labels were recorded in; the first answers for the rest (labels none of them gave). The response
     is taken as the env executes it, clipped: clip(T_k(o + n)) - clip(T_k(o)), so that on a teacher's
     own label (clip(T_k(o))) the noisy observation's label is clip(T_k(o + n)), what that teacher
-    does there, also where it commands past a joint's range."""
+    does there, also where it commands past a joint's range. ``clip_response=False``: the response
+    unclipped, T_k(o + n) - T_k(o), as ``"teacher"``'s (the owners are found as before)."""
 
     teachers: tuple[NoiseTeacher, ...]
     joint_lower: np.ndarray  # (6,) rad, the dataset's (robot.joint_lower)
     joint_upper: np.ndarray
+    clip_response: bool = True
 
     @property
     def record(self) -> dict:
-        return {"per_sample": [t.record for t in self.teachers], "response": "clipped"}
+        return {"per_sample": [t.record for t in self.teachers], "response": "clipped" if self.clip_response else "raw"}
 
     def executed(self, teacher: NoiseTeacher, obs: np.ndarray) -> np.ndarray:
         """``teacher``'s action on ``obs`` as the env executes it: clipped to the joint ranges."""
@@ -125,13 +127,18 @@ class SampleLabellers:
 
     def response(self, clean: np.ndarray, noisy: np.ndarray, labels: np.ndarray) -> np.ndarray:
         """clip(T_k(o + n)) - clip(T_k(o)), k each sample's teacher (``owners``)."""
-        executed = [self.executed(t, clean) for t in self.teachers]  # K x (B, 6)
+        actions = [t.act(clean) for t in self.teachers]  # K x (B, 6)
+        executed = [np.clip(a, self.joint_lower, self.joint_upper) for a in actions]
         owner = self._owners(executed, labels)
         out = np.zeros(labels.shape, dtype=np.float32)
         for k, teacher in enumerate(self.teachers):
             mine = owner == k
-            if mine.any():
+            if not mine.any():
+                continue
+            if self.clip_response:
                 out[mine] = self.executed(teacher, noisy[mine]) - executed[k][mine]
+            else:
+                out[mine] = teacher.act(noisy[mine]) - actions[k][mine]
         return out
 
 

@@ -279,6 +279,8 @@ def test_per_sample_labellers_answer_each_for_the_labels_they_gave(tmp_path):
     on the clean observation, clipped to the joint ranges, is its label, with that teacher's response
     as executed (clipped): a teacher's own label becomes clip(T_k(o + n)); a label neither gave (an
     MPC demo's) takes the first teacher's response; the run records both."""
+    from dataclasses import replace
+
     from biro_model.data.loader import DemoLoader
     from biro_model.errors import ConfigError
     from biro_model.robot_config import RobotConfig
@@ -322,6 +324,9 @@ def test_per_sample_labellers_answer_each_for_the_labels_they_gave(tmp_path):
     only_first = SampleLabellers((NoiseTeacher(first, {}),), lower, upper)  # one teacher answers for all
     response = executed(first, raw) - executed(first, obs)
     np.testing.assert_allclose(only_first.response(obs, raw, labels), response, atol=1e-6)
+    raw_response = replace(labellers, clip_response=False).response(obs, raw, labels)  # unclipped, the same owners
+    np.testing.assert_allclose(raw_response[100:200], (second(raw) - second(obs))[100:200], atol=1e-6)
+    np.testing.assert_allclose(raw_response[:100], (first(raw) - first(obs))[:100], atol=1e-6)
     train_cfg = TrainConfig(epochs=1, batch_size=500, save_every=1, obs_noise=1.0, noise_labels="labeller")
     train(data, tmp_path / "run", train_cfg, model_cfg=SMALL_CONTRACT, progress=False, teacher=labellers)
     info = checkpoint.load(tmp_path / "run" / "latest.pt")[3]

@@ -178,21 +178,22 @@ def test_make_checkpoints_trains_the_diffusion_students_with_the_network_asked(e
 
 
 @pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
-def test_make_dagger_runs_birodiff_daggers_recipe_from_make_checkpoints_student_and_ships_its_final_one(tmp_path):
-    """make dagger: make checkpoints' merged-data training (kept when finished), then one `birodiff
-    dagger` with its defaults (the DaggerConfig() of the code) from that run's best.pt, whose final
-    student (the consolidation's) is shipped as diffusion_dagger."""
+def test_make_dagger_runs_birodiff_daggers_recipe_from_the_shipped_student_and_ships_its_final_one(tmp_path):
+    """make dagger: one `birodiff dagger` with its defaults (the DaggerConfig() of the code) from the
+    shipped merged-data student (STUDENT= another), whose final student (the consolidation's) is
+    shipped as diffusion_dagger; it trains nothing else."""
     from eval.cli.dagger import dagger_config
     from eval.dagger import DaggerConfig
 
     parser = build_parser()
     calls = _recorded_calls("dagger", tmp_path, 1e12, extra=["SEED=3"])
-    train = next(parser.parse_args(a) for a in calls if a[0] == "train")
-    merged = next(parser.parse_args(a) for a in _recorded_calls("checkpoints", tmp_path, 1e12) if a[0] == "train")
-    assert vars(train) == vars(merged) and train.continue_run and train.overwrite  # the same training, continued
+    assert not [a for a in calls if a[0] == "train"]
     dagger_args = next(parser.parse_args(a) for a in calls if a[0] == "dagger")
     assert dagger_config(dagger_args) == replace(DaggerConfig(), seed=3)
-    assert dagger_args.student == str(Path(train.out) / "best.pt")
+    assert dagger_args.student == "checkpoints/diffusion_merged/policy.pt"
+    (tmp_path / "other").mkdir()
+    other = _recorded_calls("dagger", tmp_path / "other", 1e12, extra=["STUDENT=runs/x/best.pt"])
+    assert next(parser.parse_args(a) for a in other if a[0] == "dagger").student == "runs/x/best.pt"
     shipped = next(a for a in calls if a[0] == "ship")
     final = DaggerConfig().final_student(dagger_args.out)
     assert final.parts[-2] == "consolidate"
