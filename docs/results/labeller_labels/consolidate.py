@@ -1,11 +1,14 @@
-"""A DAgger chain's consolidation again with per-sample labeller noise labels, the response unclipped.
+"""A DAgger chain's consolidation again with per-sample labeller noise labels, other variants of them.
 
-Run from the repository root: python docs/results/labeller_labels/consolidate.py CHAIN OUT
-(e.g. runs/chainQ runs/chainQL_raw): the consolidation of ``birodiff dagger``'s recipe (its settings
-and seed 0, from CHAIN's last round, on its last aggregate) with ``noise_labels="labeller"`` and
-``SampleLabellers(clip_response=False)``: each sample's noise labelled with the unclipped response
-of the teacher that gave its label (the shipped teacher, the push rounds' rl_push). ``dagger
---consolidate-labels labeller`` is the same with the response clipped.
+Run from the repository root:
+    python docs/results/labeller_labels/consolidate.py CHAIN OUT RESPONSE [TEACHER ...]
+RESPONSE ``raw`` or ``clipped``, TEACHER shipped RL checkpoints by name (default: rl rl_push).
+E.g. ``runs/chainQ runs/chainQL_raw raw``: the consolidation of ``birodiff dagger``'s recipe (its
+settings and seed 0, from CHAIN's last round, on its last aggregate) with ``noise_labels="labeller"``
+and ``SampleLabellers(clip_response=False)``: each sample's noise labelled with the unclipped response
+of the teacher that gave its label. ``runs/chainQ runs/chainQ_clip clipped rl``: the recipe's one
+teacher, its response clipped to the joint ranges. ``dagger --consolidate-labels labeller`` is
+``clipped rl rl_push``; the recipe (``teacher``) is ``raw rl``.
 """
 
 import sys
@@ -17,13 +20,15 @@ from diffusion.continuation import continue_training
 from eval.dagger import DaggerConfig
 from eval.relabel import sample_labellers
 
-chain, out = Path(sys.argv[1]), Path(sys.argv[2])
+chain, out, response = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3]
+assert response in ("raw", "clipped"), f"RESPONSE: expected raw or clipped, found {response!r}"
+names = sys.argv[4:] or ["rl", "rl_push"]
 last = chain / "rounds" / str(DaggerConfig().total_rounds)
 recipe = DaggerConfig().consolidate
 assert recipe is not None
 config = replace(recipe, seed=0, noise_labels="labeller")
-teachers = [shipped_checkpoint("rl"), shipped_checkpoint("rl_push")]
-labellers = replace(sample_labellers(teachers, last / "aggregate.h5"), clip_response=False)
+labellers = sample_labellers([shipped_checkpoint(n) for n in names], last / "aggregate.h5")
+labellers = replace(labellers, clip_response=response == "clipped")
 summary = continue_training(
     last / "aggregate.h5", out, config, kind="diffusion", init=str(last / "train" / "latest.pt"), teacher=labellers
 )
