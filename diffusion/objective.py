@@ -109,9 +109,9 @@ class SampleLabellers:
     def record(self) -> dict:
         return {"per_sample": [t.record for t in self.teachers], "response": "clipped" if self.clip_response else "raw"}
 
-    def executed(self, teacher: NoiseTeacher, obs: np.ndarray) -> np.ndarray:
-        """``teacher``'s action on ``obs`` as the env executes it: clipped to the joint ranges."""
-        return np.clip(teacher.act(obs), self.joint_lower, self.joint_upper)
+    def clip(self, actions: np.ndarray) -> np.ndarray:
+        """(B, 6) joint targets as the env executes them: clipped to the joint ranges."""
+        return np.clip(actions, self.joint_lower, self.joint_upper)
 
     def _owners(self, executed: list[np.ndarray], labels: np.ndarray) -> np.ndarray:
         owner = np.full(len(labels), -1)
@@ -123,12 +123,12 @@ class SampleLabellers:
     def owners(self, clean: np.ndarray, labels: np.ndarray) -> np.ndarray:
         """(B,) index of the teacher that gave each label: the first whose clipped action matches it
         on every joint, 0 where none does."""
-        return self._owners([self.executed(t, clean) for t in self.teachers], labels)
+        return self._owners([self.clip(t.act(clean)) for t in self.teachers], labels)
 
     def response(self, clean: np.ndarray, noisy: np.ndarray, labels: np.ndarray) -> np.ndarray:
         """clip(T_k(o + n)) - clip(T_k(o)), k each sample's teacher (``owners``)."""
         actions = [t.act(clean) for t in self.teachers]  # K x (B, 6)
-        executed = [np.clip(a, self.joint_lower, self.joint_upper) for a in actions]
+        executed = [self.clip(a) for a in actions]
         owner = self._owners(executed, labels)
         out = np.zeros(labels.shape, dtype=np.float32)
         for k, teacher in enumerate(self.teachers):
@@ -136,7 +136,7 @@ class SampleLabellers:
             if not mine.any():
                 continue
             if self.clip_response:
-                out[mine] = self.executed(teacher, noisy[mine]) - executed[k][mine]
+                out[mine] = self.clip(teacher.act(noisy[mine])) - executed[k][mine]
             else:
                 out[mine] = teacher.act(noisy[mine]) - actions[k][mine]
         return out

@@ -17,6 +17,7 @@ import torch
 from biro_model.contract import HISTORY
 from biro_model.data.loader import DemoLoader
 from biro_model.perturbations import Perturbations
+from diffusion.objective import LABEL_MATCH_RAD
 from eval.relabel import noise_teacher, sample_labellers
 
 torch.set_num_threads(1)
@@ -26,8 +27,8 @@ width = np.tile(Perturbations(obs_noise=1.0).noise_std(), HISTORY).astype(np.flo
 noisy = obs + (2 * np.random.default_rng(0).random(obs.shape, dtype=np.float32) - 1) * width
 labellers = sample_labellers([teacher, push_teacher], aggregate)
 owner = labellers.owners(obs, labels)
-ends = [labellers.executed(t, obs) for t in labellers.teachers]  # clipped actions, per teacher
-own = np.stack([np.all(np.abs(e - labels) <= 1e-5, axis=1) for e in ends])  # (2, N) the label is its
+ends = [labellers.clip(t.act(obs)) for t in labellers.teachers]  # clipped actions, per teacher
+own = np.stack([np.all(np.abs(e - labels) <= LABEL_MATCH_RAD, axis=1) for e in ends])  # (2, N) the label is its
 at_range = np.any((labels <= labellers.joint_lower + 1e-6) | (labels >= labellers.joint_upper - 1e-6), axis=1)
 one = noise_teacher(teacher)
 moved = labellers.response(obs, noisy, labels) - one.response(obs, noisy, labels)  # labeller - teacher labels
