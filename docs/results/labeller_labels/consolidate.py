@@ -4,13 +4,14 @@ Run from the repository root:
     python docs/results/labeller_labels/consolidate.py CHAIN OUT RESPONSE [TEACHER ...]
 RESPONSE ``raw`` or ``clipped``, TEACHER shipped RL checkpoints by name (default: rl rl_push).
 E.g. ``runs/chainQ runs/chainQL_raw raw``: the consolidation of ``birodiff dagger``'s recipe (its
-settings and seed 0, from CHAIN's last round, on its last aggregate) with ``noise_labels="labeller"``
+settings and seed, from CHAIN's last round, on its last aggregate) with ``noise_labels="labeller"``
 and ``SampleLabellers(clip_response=False)``: each sample's noise labelled with the unclipped response
 of the teacher that gave its label. ``runs/chainQ runs/chainQ_clip clipped rl``: the recipe's one
 teacher, its response clipped to the joint ranges. ``dagger --consolidate-labels labeller`` is
 ``clipped rl rl_push``; the recipe (``teacher``) is ``raw rl``.
 """
 
+import json
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -26,7 +27,8 @@ names = sys.argv[4:] or ["rl", "rl_push"]
 last = chain / "rounds" / str(DaggerConfig().total_rounds)
 recipe = DaggerConfig().consolidate
 assert recipe is not None
-config = replace(recipe, seed=0, noise_labels="labeller")
+seed = json.loads((chain / "dagger.json").read_text())["settings"]["seed"]  # as `birodiff dagger --seed`
+config = replace(recipe, seed=seed, noise_labels="labeller")
 labellers = sample_labellers([shipped_checkpoint(n) for n in names], last / "aggregate.h5")
 labellers = replace(labellers, clip_response=response == "clipped")
 summary = continue_training(
