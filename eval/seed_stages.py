@@ -9,6 +9,8 @@ from pathlib import Path
 
 from biro_model.log import log_line
 from biro_model.parallel import Backend, run_tasks, threads_per_worker
+from biro_model.shipped import portable_record
+from diffusion import checkpoint
 from eval.dagger import DaggerConfig
 from eval.delay_stage import DelayStage, consolidated
 
@@ -40,7 +42,7 @@ class RecipeSeed:
         def log(*parts) -> None:  # the seeds' lines interleave when they run side by side
             log_line(f"seed {seed}:", *parts)
 
-        student = str(stage_checkpoint(Path(self.out), seed, "student"))
+        student = str(dagger_start(folder))
         config = replace(self.dagger, seed=seed)
         rounds = dagger(student, self.teacher, [self.data], folder / "dagger", config, self.progress, log)
         delayed = None
@@ -63,6 +65,18 @@ def recipe_stages(out: Path, data: str, teacher: str, dagger_cfg, delay, seeds, 
     daggers = {seeds[k]: r["dagger"] for k, r in results.items()}
     delays = {seeds[k]: r["delay"] for k, r in results.items() if r["delay"] is not None}
     return daggers, delays
+
+
+def dagger_start(folder: Path) -> Path:
+    """The student a seed's DAgger rounds start from: its ``best.pt``'s EMA weights alone, in the form
+    ``birodiff ship`` writes a ``policy.pt`` (``make dagger`` starts from the shipped one; fine-tuning
+    ``best.pt`` itself would start from its raw weights). Written once, atomically, as
+    ``folder/student.pt``; evaluated, ``best.pt`` runs the same weights."""
+    start = folder / "student.pt"
+    if not start.exists():
+        kind, model, normalizer, info, _ = checkpoint.load(folder / "best.pt", use_ema=True)
+        checkpoint.save(start, kind, model.config, model, normalizer, portable_record(info))
+    return start
 
 
 # The recipe's checkpoints: trained on the demos, after DAgger, after the delay stage.

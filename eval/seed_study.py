@@ -9,6 +9,7 @@ its ``latest.pt``. On Ray nothing assumes a shared filesystem: a task receives t
 returns its checkpoints and curve as bytes, which the driver writes under ``OUT/seed_<s>/`` (a seed
 cut off there trains again from the start). A seed whose ``OUT/seed_<s>/done.json`` exists is not
 trained again: the same command continues a killed study. With DAgger (the robustness recipe), each seed's student
+(its EMA weights, as shipped: ``seed_stages.dagger_start``)
 then goes through ``birodiff dagger`` with the same seed into ``OUT/seed_<s>/dagger/`` (resumed like
 any DAgger run; with ``--workers`` > 1 the seeds' rounds run side by side in local processes,
 ``eval/seed_stages.py``), and both stages are evaluated: the student before and after its rounds. With the

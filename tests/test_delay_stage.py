@@ -12,6 +12,7 @@ import torch
 
 from biro_model.data.synthetic import synthetic_dataset
 from biro_model.errors import ConfigError
+from biro_model.provenance import file_fingerprint
 from biro_model.shipped import portable_path
 from diffusion import checkpoint
 from diffusion.config import DiffusionConfig, TrainConfig
@@ -91,6 +92,14 @@ def test_seed_study_evaluates_the_delay_stage_as_a_third_stage(tmp_path, tiny_da
     assert (
         record["delay"]["consolidate"]["epochs"] == 1 and (tmp_path / "study" / "seed_2" / "eval_delay.json").exists()
     )
+    # The rounds start from best.pt's EMA weights alone, as `make dagger` from a shipped policy.pt.
+    seed_folder = tmp_path / "study" / "seed_2"
+    start = checkpoint.read_payload(seed_folder / "student.pt")
+    assert "ema" not in start and "optimizer" not in start
+    ema = checkpoint.read_payload(seed_folder / "best.pt")["ema"]
+    assert all(torch.equal(start["model"][k], ema[k]) for k in ema)
+    settings = json.loads((seed_folder / "dagger" / "dagger.json").read_text())["settings"]
+    assert settings["inputs"]["student"] == file_fingerprint(seed_folder / "student.pt")
     with pytest.raises(ConfigError, match="needs --dagger"):
         seed_study(data, tmp_path / "other", (2,), train_cfg, eval_cfg, model_cfg=TINY, progress=False, delay=stage)
 
