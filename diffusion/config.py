@@ -80,6 +80,9 @@ class TrainConfig:
     batch_size: int = 4000  # the paper's
     lr: float = 1e-3  # the shipped recipe (Adam; the paper's 1e-4 needs its 10,000 epochs)
     seed: int = 0
+    # The seed of the train/validation split of whole episodes (None: ``seed``). One split for several
+    # seeds makes their validation losses comparable: each is measured on the same episodes.
+    split_seed: int | None = None
     val_fraction: float = 0.2
     ema_decay: float = 0.995  # 0 disables EMA
     save_every: int = 25

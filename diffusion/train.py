@@ -85,8 +85,9 @@ def learning_rate(cfg: TrainConfig, step: int, total_steps: int) -> float:
 def _split(data: Path, cfg: TrainConfig, horizon: int) -> tuple[DemoLoader, DemoLoader]:
     """The train and validation loaders (whole episodes, action chunks of ``horizon``), refused
     when either would be empty."""
-    train_set = DemoLoader(data, "train", cfg.val_fraction, cfg.seed, horizon=horizon)
-    val_set = DemoLoader(data, "val", cfg.val_fraction, cfg.seed, horizon=horizon)
+    split_seed = cfg.seed if cfg.split_seed is None else cfg.split_seed
+    train_set = DemoLoader(data, "train", cfg.val_fraction, split_seed, horizon=horizon)
+    val_set = DemoLoader(data, "val", cfg.val_fraction, split_seed, horizon=horizon)
     if len(val_set) == 0 or len(train_set) == 0:
         episodes = len(train_set.episodes) + len(val_set.episodes)
         needed = math.ceil(0.5 / cfg.val_fraction) if cfg.val_fraction > 0 else "(val_fraction > 0)"

@@ -38,9 +38,8 @@ A consolidation (``DaggerConfig.consolidate``, ``--consolidate EPOCHS``) follows
 student trained on with the last aggregate under its own settings, into ``rounds/<last>/consolidate/``
 (with the start-up check and the short table of the recipe's cells, ``report.json``), and the run's
 final student is that one. With clean fine-tunes in the rounds and noisy observations only here, a
-wider student walked rough ground at 1 m/s about as often as its teacher (48-55 of 80 over three
-seeds against 56; the earlier recipe of noisy rounds and a delay stage 43) with the noisy rounds' robustness to
-observation noise (docs/2026-12-21-wider-latent-student.md). Its noisy observations (the env's
+wider student walked rough ground at 1 m/s about as often as its teacher, with the noisy rounds'
+robustness to observation noise (docs/2026-12-21-wider-latent-student.md). Its noisy observations (the env's
 scale) take their recorded label plus the labelling teacher's response to the noise
 (``noise_labels="teacher"``, ``diffusion/objective.py``): over three training seeds 6-16 more of 480
 episodes under every perturbation at once than half the noise with clean labels
@@ -49,12 +48,16 @@ docs/2026-12-24-teacher-labels-recipe.md). ``--consolidate-labels labeller`` tak
 response from the teacher that labelled it (the push teacher's on the push rounds' labels, the
 teacher's on the rest), clipped to the joint ranges as the env executes it
 (``noise_labels="labeller"``). A run grown by a round consolidates again from its new last round.
+It trains with the run's seed, or ``--consolidate-seed``: its seed alone moves a cell as much as
+the training seed does (docs/2026-12-25-labeller-noise-labels.md).
 
 Every artefact is written atomically; ``dagger.json`` lists the finished stages, and a run
 started again with the same ``--out`` and options continues after the last finished one (a
 killed labelling after its last finished cell, a killed training from its ``latest.pt``); with a
 larger ``--rounds`` or ``--push-rounds`` it adds rounds (``--rounds`` no longer grows once a push
-round follows it).
+round follows it). ``--from RUN`` starts a new ``--out`` with RUN's finished rounds (hard links, no
+consolidation), to go on with the same settings but another consolidation: one command
+consolidates the same rounds again, e.g. with another ``--consolidate-seed``.
 """
 
 from __future__ import annotations
@@ -150,6 +153,7 @@ class DaggerConfig:
     consolidate: TrainConfig | None = field(
         default_factory=lambda: TrainConfig(epochs=30, lr=3e-4, obs_noise=1.0, noise_labels="teacher")
     )
+    consolidate_seed: int | None = None  # the consolidation's training seed (None: the run's ``seed``)
 
     def __post_init__(self) -> None:
         if self.rounds < 1:
@@ -305,8 +309,10 @@ def dagger(
     config: DaggerConfig | None = None,
     progress: bool = True,
     log=log_line,
+    start_from: str | Path | None = None,
 ) -> dict:
-    """Run (or continue) the rounds; -> the summary (also in ``out``/dagger.json)."""
+    """Run (or continue) the rounds; -> the summary (also in ``out``/dagger.json). ``start_from``: a run
+    folder whose finished rounds a new ``out`` starts with (``--from``, ``DaggerRun``)."""
     from biro_model.data.merge import merge_datasets
 
     config = config or DaggerConfig()
@@ -331,7 +337,8 @@ def dagger(
     if config.push.teacher:  # by content, as the teacher; older runs have no push teacher of their own
         inputs["push_teacher"] = file_fingerprint(config.push.teacher)
         settings["push"]["teacher"] = portable_path(config.push.teacher)
-    run = DaggerRun(out, json.loads(json.dumps(settings)))  # tuples as lists, as read back
+    start = None if start_from is None else Path(start_from)
+    run = DaggerRun(out, json.loads(json.dumps(settings)), start)  # settings: tuples as lists, as read back
     current = str(student)
     labels: list[str] = []
     for r in range(1, config.total_rounds + 1):
@@ -375,7 +382,8 @@ def _consolidation(run: DaggerRun, last: _Round, config: DaggerConfig, teacher: 
     folder = last.folder / "consolidate"
     if not run.done(f"{r}/consolidate"):
         assert config.consolidate is not None
-        train_cfg = replace(config.consolidate, seed=config.seed)  # as `birodiff train --init ... --seed SEED`
+        seed = config.seed if config.consolidate_seed is None else config.consolidate_seed
+        train_cfg = replace(config.consolidate, seed=seed)  # as `birodiff train --init ... --seed SEED`
         student = str(last.folder / "train" / "latest.pt")
         aggregate = last.folder / "aggregate.h5"
         others = (config.push.teacher,) if config.push.teacher and config.push.rounds else ()

@@ -289,6 +289,10 @@ MISTAKES = {
         ["dagger", "--demos", "D", "--consolidate", "0", "--consolidate-noise", "0.5"],
         "--consolidate 0 has none",
     ),
+    "dagger_consolidate_seed_without_one": (
+        ["dagger", "--demos", "D", "--consolidate", "0", "--consolidate-seed", "3"],
+        "--consolidate-seed seeds a consolidation",
+    ),
     "dagger_push_steps_0": (["dagger", "--demos", "D", "--push-steps", "0"], "steps >= 1"),
     "dagger_push_speeds_bad": (["dagger", "--demos", "D", "--push-speeds", "fast"], "--push-speeds"),
     "dagger_consolidate_negative": (["dagger", "--demos", "D", "--consolidate", "-1"], "expected both >= 0"),
@@ -348,6 +352,7 @@ def test_dagger_and_the_seed_study_follow_the_recipe_of_the_code_a_consolidation
     assert dagger("--consolidate-labels", "clean") == clean == study("--dagger", "--consolidate-labels", "clean")
     own = replace(recipe, consolidate=replace(recipe.consolidate, noise_labels="labeller"))
     assert dagger("--consolidate-labels", "labeller") == own == study("--dagger", "--consolidate-labels", "labeller")
+    assert dagger("--consolidate-seed", "7") == replace(recipe, consolidate_seed=7)
     quiet = replace(recipe, consolidate=replace(recipe.consolidate, obs_noise=0.0, noise_labels="clean"))
     assert dagger("--consolidate-noise", "0") == quiet  # no noise: clean labels, nothing to label
     every = ("--push-perturb", "obs_noise=1,push=0.5,push_every=2,delay=0:2", "--push-speeds", "0.3,1")

@@ -336,3 +336,53 @@ def test_a_killed_labelling_continues_after_its_last_cell_to_the_same_labels(tmp
     assert not partial_paths(out / "rounds" / "1" / "labels.h5")
     for a, b in zip(whole, _read(out / "rounds" / "1" / "labels.h5")[:2], strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def _equal(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_from_consolidates_the_same_rounds_again_with_another_seed(tmp_path, tiny_dagger):
+    """--from RUN: a new folder starts with RUN's finished rounds (no round walked or trained again, RUN
+    untouched) and consolidates them: with the run's seed to RUN's own weights, with --consolidate-seed
+    to others; run again it continues; a run it would not continue is refused before any work."""
+    from dataclasses import replace
+
+    demos = synthetic_dataset(tmp_path / "demos.h5", 3000, "rl", 0, episode_steps=300)
+    student = tmp_path / "student"
+    train(demos, student, TrainConfig(epochs=1, batch_size=500, save_every=1), model_cfg=SMALL_CONTRACT, progress=False)
+    first, source = str(student / "latest.pt"), tmp_path / "source"
+    config = replace(tiny_dagger, consolidate=TrainConfig(epochs=1, batch_size=500, save_every=1, obs_noise=1.0))
+    dagger(first, TEACHER, [str(demos)], source, config, progress=False)
+    kept = {p: p.stat().st_mtime_ns for p in source.rglob("*") if p.is_file()}
+
+    def weights(out):
+        return checkpoint.load(config.final_student(out))[1].state_dict()
+
+    def run(out, cfg=config, start=source):
+        return dagger(first, TEACHER, [str(demos)], out, cfg, progress=False, start_from=start)
+
+    same = run(tmp_path / "same")
+    assert (tmp_path / "same" / "rounds" / "1" / "labels.h5").samefile(source / "rounds" / "1" / "labels.h5")
+    assert _equal(weights(source), weights(tmp_path / "same"))
+    assert same["rounds"][0]["student"] == str(tmp_path / "same" / "rounds" / "1" / "train" / "latest.pt")
+    reseeded = run(tmp_path / "seed5", replace(config, consolidate_seed=5))
+    assert checkpoint.load(reseeded["student"])[3]["train_config"]["seed"] == 5
+    assert not _equal(weights(source), weights(tmp_path / "seed5"))
+    state = json.loads((tmp_path / "seed5" / "dagger.json").read_text())
+    assert state["from"] == portable_path(source) and state["settings"]["consolidate_seed"] == 5
+    assert {p: p.stat().st_mtime_ns for p in source.rglob("*") if p.is_file()} == kept  # the source untouched
+    stamp = Path(reseeded["student"]).stat().st_mtime_ns
+    run(tmp_path / "seed5", replace(config, consolidate_seed=5))  # the same command continues: nothing redone
+    assert Path(reseeded["student"]).stat().st_mtime_ns == stamp
+    with pytest.raises(ConfigError, match=r"source/dagger.json: a DAgger run with other settings \(seed\); --from"):
+        run(tmp_path / "other", replace(config, seed=1))
+    assert not (tmp_path / "other").exists()
+    with pytest.raises(ConfigError, match="not a DAgger run folder"):
+        run(tmp_path / "nothing", start=tmp_path / "student")
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "notes.txt").write_text("mine")
+    with pytest.raises(ConfigError, match=r"a folder with files but no dagger\.json"):
+        run(tmp_path / "full")
+    with pytest.raises(ConfigError, match=r"other settings \(consolidate_seed\)"):  # a done consolidation is kept
+        dagger(first, TEACHER, [str(demos)], source, replace(config, consolidate_seed=5), progress=False)

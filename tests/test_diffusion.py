@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -215,6 +217,23 @@ def test_training_lowers_the_loss_is_seeded_and_round_trips(tmp_path):
     scalars = tensorboard_scalars(board)
     assert [step for step, _ in scalars["train/mse"]] == [1, 2, 3, 4]
     np.testing.assert_allclose([v for _, v in scalars["val/mse"]], [r["val_mse"] for r in info["curve"]], rtol=1e-6)
+
+
+def test_a_split_seed_gives_every_training_seed_the_same_validation_episodes(tmp_path):
+    """TrainConfig.seed seeds the split too; with split_seed two seeds validate on the same episodes
+    (comparable losses) and still train differently; left out, the split follows the seed."""
+    data = synthetic_dataset(tmp_path / "demo.h5", 6000, "rl", 0, episode_steps=300)
+    cfg = TrainConfig(epochs=1, batch_size=500, save_every=1, lr_warmup_steps=1)
+
+    def run(name, **fields):
+        train(data, tmp_path / name, replace(cfg, **fields), progress=False)
+        _, net, _, info, _ = checkpoint.load(tmp_path / name / "latest.pt")
+        return info["split"]["val_episodes"], net.state_dict()
+
+    (split_0, net_0), (split_1, net_1) = run("s0", seed=0, split_seed=7), run("s1", seed=1, split_seed=7)
+    assert split_0 == split_1 and any(not torch.equal(net_0[k], net_1[k]) for k in net_0)
+    own = [run(f"own{s}", seed=s)[0] for s in range(4)]
+    assert len({tuple(v) for v in own}) > 1  # no split seed: each seed its own split
 
 
 def test_teacher_labels_of_noisy_observations_are_what_the_teacher_does_on_them(tmp_path):

@@ -129,7 +129,18 @@ def train_config(args, **fields):
         obs_noise=args.obs_noise,
         device=args.device,
         precision=args.precision,
+        split_seed=args.split_seed,
         **fields,
+    )
+
+
+def add_split_seed_option(p) -> None:
+    """--split-seed, for train and the seed study: one train/validation split for every seed."""
+    p.add_argument(
+        "--split-seed",
+        type=int,
+        help="seed of the train/validation split of episodes (default: --seed); one split for several seeds "
+        "makes their validation losses comparable",
     )
 
 

@@ -59,6 +59,7 @@ def dagger_config(args) -> DaggerConfig:
         push=push,
         student_options=args.student_options,
         consolidate=consolidation(args, rounds_train.lr),
+        consolidate_seed=args.consolidate_seed,
     )
 
 
@@ -109,6 +110,8 @@ def _dagger(args) -> int:
 
     teacher = labelling_teacher(args.teacher)
     config = dagger_config(args)
+    if args.consolidate_seed is not None and config.consolidate is None:
+        raise ConfigError("--consolidate-seed seeds a consolidation: --consolidate 0 has none")
     summary = dagger(
         args.student or str(DEFAULTS["diffusion"]),
         teacher,
@@ -116,6 +119,7 @@ def _dagger(args) -> int:
         args.out,
         config,
         progress=not args.json,  # the rounds' log lines on stderr either way
+        start_from=args.start_from,
     )
     if args.json:
         print(json_text(summary, indent=2))
@@ -158,8 +162,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(default: the checkpoint's defaults, DDPM)",
     )
     add_consolidation_options(p)
+    p.add_argument(
+        "--consolidate-seed",
+        type=int,
+        help="the consolidation's training seed (default: --seed); with --from, the same rounds consolidated again",
+    )
     p.add_argument("--seed", type=int, default=dg.seed)
     p.add_argument("--out", required=True, help="run folder; the same --out and options continue a killed run")
+    p.add_argument(
+        "--from",
+        dest="start_from",
+        metavar="RUN",
+        help="start a new --out with the finished rounds of the run folder RUN (hard links; its consolidation "
+        "left out), given RUN's options: e.g. to consolidate them again with another --consolidate-seed",
+    )
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_dagger)
 

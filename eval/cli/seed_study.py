@@ -14,6 +14,7 @@ from eval.cli.common import (
     add_backend,
     add_network_option,
     add_noise_labels_option,
+    add_split_seed_option,
     backend_of,
     floats,
     network_config,
@@ -114,6 +115,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--batch", type=int, default=defaults.batch_size, help="samples per step")
     p.add_argument("--lr", type=float, default=defaults.lr, help="Adam learning rate")
     p.add_argument("--ema", type=float, default=defaults.ema_decay, help="EMA decay, 0 = off")
+    add_split_seed_option(p)
     p.add_argument("--obs-noise", type=float, default=defaults.obs_noise, help="training observation noise scale")
     add_noise_labels_option(p)
     p.add_argument("--horizon", type=int, default=net.horizon, help="actions per sample, an action chunk")

@@ -13,6 +13,7 @@ from eval.cli.common import (
     add_backend,
     add_network_option,
     add_noise_labels_option,
+    add_split_seed_option,
     backend_of,
     fresh_output,
     network_config,
@@ -230,6 +231,7 @@ def _register_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--ema", type=float, default=defaults.ema_decay, help="EMA decay, 0 = off (%(default)s)")
     p.add_argument("--seed", type=int, default=defaults.seed)
     p.add_argument("--save-every", type=int, default=defaults.save_every, help="epochs between checkpoints")
+    add_split_seed_option(p)
     net = DiffusionConfig()
     p.add_argument("--horizon", type=int, default=net.horizon, help="actions per sample, an action chunk")
     p.add_argument("--execute", type=int, default=net.execute, help="actions of a chunk executed before resampling")
