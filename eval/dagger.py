@@ -56,8 +56,8 @@ started again with the same ``--out`` and options continues after the last finis
 killed labelling after its last finished cell, a killed training from its ``latest.pt``); with a
 larger ``--rounds`` or ``--push-rounds`` it adds rounds (``--rounds`` no longer grows once a push
 round follows it). ``--from RUN`` starts a new ``--out`` with RUN's finished rounds (hard links, no
-consolidation), to go on with the same settings but another consolidation: one command
-consolidates the same rounds again, e.g. with another ``--consolidate-seed``.
+consolidation; with other push rounds, its recipe rounds only) to go on with RUN's other settings:
+one command consolidates the same rounds again, e.g. with another ``--consolidate-seed``.
 """
 
 from __future__ import annotations

@@ -32,7 +32,7 @@ class DaggerRun:
     def __init__(self, out: Path, settings: dict, start_from: Path | None = None):
         self.out, self.path = out, out / "dagger.json"
         if start_from is not None and not self.path.exists():
-            state, rounds = _forked_state(start_from, out)
+            state, rounds = _forked_state(start_from, out, settings)
             advice = (
                 "--from continues its rounds with its settings (--consolidate-seed and the consolidation may differ)"
             )
@@ -102,9 +102,10 @@ class DaggerRun:
         write_json(self.path, self.state)
 
 
-def _forked_state(source: Path, out: Path) -> tuple[dict, int]:
-    """``source``'s state, as the start of a new run in ``out``: its rounds up to the last one whose
-    stages are all done (their recorded paths moved into ``out``), no consolidation; -> (state, rounds)."""
+def _forked_state(source: Path, out: Path, settings: dict) -> tuple[dict, int]:
+    """``source``'s state, as the start of a new run in ``out`` with ``settings``: its rounds up to the
+    last one whose stages are all done (their recorded paths moved into ``out``), no consolidation;
+    only the recipe's rounds where ``settings`` walks other push rounds; -> (state, rounds)."""
     path = source / "dagger.json"
     if not path.is_file():
         raise ConfigError(f"--from {source}: not a DAgger run folder (no dagger.json)")
@@ -116,6 +117,12 @@ def _forked_state(source: Path, out: Path) -> tuple[dict, int]:
     rounds = 0
     while all(f"{rounds + 1}/{stage}" in state["done"] for stage in ROUND_STAGES):
         rounds += 1
+    push = state["settings"].get("push")
+    unwalked = {"rounds": 0, "teacher": None}  # the teacher by content, in ``inputs``
+    other_teacher = state["settings"].get("inputs", {}).get("push_teacher") != settings["inputs"].get("push_teacher")
+    if push is not None and ({**push, **unwalked} != {**settings["push"], **unwalked} or other_teacher):
+        rounds = min(rounds, state["settings"]["rounds"])  # the push rounds differ: none of them is shared
+        state["settings"]["push"] = {**push, "rounds": 0}
     done = {}
     for stage, value in state["done"].items():
         number, name = stage.split("/")

@@ -156,6 +156,12 @@ def test_push_rounds_follow_the_recipe_pushed_at_their_own_speeds(tmp_path, tiny
         dagger(first, TEACHER, [str(demos)], out, replace(config, push=replace(push, speeds=(1.0,))), progress=False)
     with pytest.raises(ConfigError, match="push rounds"):
         PushRounds(rounds=-1)
+    # --from with other push rounds starts from the recipe's rounds only and walks its own push rounds.
+    faster = replace(config, push=replace(push, speeds=(1.0,)))
+    dagger(first, TEACHER, [str(demos)], tmp_path / "faster", faster, progress=False, start_from=out)
+    assert (tmp_path / "faster" / "rounds" / "1" / "labels.h5").samefile(out / "rounds" / "1" / "labels.h5")
+    assert {ep.speed for ep in _read(tmp_path / "faster" / "rounds" / "2" / "labels.h5")[2]} == {1.0}
+    assert {ep.speed for ep in _read(pushed / "labels.h5")[2]} == {0.3}  # the source's own, untouched
 
 
 def test_push_rounds_take_the_labels_of_their_own_teacher(tmp_path, tiny_dagger):
