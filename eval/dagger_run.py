@@ -79,7 +79,10 @@ class DaggerRun:
         if changed:
             raise ConfigError(f"{where}: a DAgger run with other settings ({', '.join(changed)}); {advice}")
         state["settings"]["rounds"] = settings["rounds"]
-        state["settings"]["push"].update(rounds=settings["push"]["rounds"], teacher=settings["push"]["teacher"])
+        if before_push["rounds"]:  # the push rounds walked keep their settings
+            state["settings"]["push"].update(rounds=settings["push"]["rounds"], teacher=settings["push"]["teacher"])
+        else:  # none walked yet: those now given are the run's
+            state["settings"]["push"] = settings["push"]
         state["settings"].update({k: settings[k] for k in ("consolidate", "consolidate_seed")})
         state["settings"].update({k: settings[k] for k in (*PATH_SETTINGS, "inputs")})  # as now given
         return state

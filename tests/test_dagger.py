@@ -138,6 +138,9 @@ def test_push_rounds_follow_the_recipe_pushed_at_their_own_speeds(tmp_path, tiny
     summary = dagger(first, TEACHER, [str(demos)], out, config, progress=False)  # continues the same run
     assert (out / "rounds" / "1" / "labels.h5").stat().st_mtime_ns == stamp
     pushed = out / "rounds" / "2"
+    stamp = (pushed / "labels.h5").stat().st_mtime_ns
+    dagger(first, TEACHER, [str(demos)], out, config, progress=False)  # push rounds of their own settings continue
+    assert (pushed / "labels.h5").stat().st_mtime_ns == stamp
     _states, _actions, episodes, meta = _read(pushed / "labels.h5")
     actor = meta["source"]["actor"]
     assert actor["push_round"] and actor["round"] == 2 and actor["beta"] == pytest.approx(0.25)
@@ -162,6 +165,7 @@ def test_push_rounds_follow_the_recipe_pushed_at_their_own_speeds(tmp_path, tiny
     assert (tmp_path / "faster" / "rounds" / "1" / "labels.h5").samefile(out / "rounds" / "1" / "labels.h5")
     assert {ep.speed for ep in _read(tmp_path / "faster" / "rounds" / "2" / "labels.h5")[2]} == {1.0}
     assert {ep.speed for ep in _read(pushed / "labels.h5")[2]} == {0.3}  # the source's own, untouched
+    dagger(first, TEACHER, [str(demos)], tmp_path / "faster", faster, progress=False, start_from=out)  # continues
 
 
 def test_push_rounds_take_the_labels_of_their_own_teacher(tmp_path, tiny_dagger):
