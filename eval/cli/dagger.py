@@ -165,6 +165,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--consolidate-seed",
         type=int,
+        metavar="S",
         help="the consolidation's training seed (default: --seed); with --from, the same rounds consolidated again",
     )
     p.add_argument("--seed", type=int, default=dg.seed)
