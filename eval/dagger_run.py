@@ -34,7 +34,7 @@ class DaggerRun:
         if start_from is not None and not self.path.exists():
             state, rounds = _forked_state(start_from, out, settings)
             advice = (
-                "--from continues its rounds with its settings (--consolidate-seed and the consolidation may differ)"
+                "--from continues its rounds with its settings (the consolidation's and the push rounds' may differ)"
             )
             self.state = self._continued(state, settings, start_from / "dagger.json", advice)
             _copy_rounds(start_from, out, rounds, self.state)
@@ -65,9 +65,7 @@ class DaggerRun:
             ignored.update(("consolidate", "consolidate_seed"))
         changed = sorted(k for k in settings if k not in ignored and state["settings"].get(k) != settings[k])
         # A run without push rounds has not used its push settings: any may follow it.
-        # (the push teacher by content, in ``inputs``, as the teacher)
-        unwalked = {"rounds": 0, "teacher": None}
-        if before_push["rounds"] and {**before_push, **unwalked} != {**settings["push"], **unwalked}:
+        if before_push["rounds"] and not _same_push_walk(before_push, settings["push"]):
             changed.append("push")
         self._check_rounds(state, settings, where)
         if "inputs" in changed:  # name the file whose content differs
@@ -105,6 +103,13 @@ class DaggerRun:
         write_json(self.path, self.state)
 
 
+def _same_push_walk(before: dict, now: dict) -> bool:
+    """Whether two push-round settings walk the same rounds, their count aside (and their teacher,
+    compared by content in ``inputs``, as the run's teacher)."""
+    unwalked = {"rounds": 0, "teacher": None}
+    return {**before, **unwalked} == {**now, **unwalked}
+
+
 def _forked_state(source: Path, out: Path, settings: dict) -> tuple[dict, int]:
     """``source``'s state, as the start of a new run in ``out`` with ``settings``: its rounds up to the
     last one whose stages are all done (their recorded paths moved into ``out``), no consolidation;
@@ -121,9 +126,8 @@ def _forked_state(source: Path, out: Path, settings: dict) -> tuple[dict, int]:
     while all(f"{rounds + 1}/{stage}" in state["done"] for stage in ROUND_STAGES):
         rounds += 1
     push = state["settings"].get("push")
-    unwalked = {"rounds": 0, "teacher": None}  # the teacher by content, in ``inputs``
     other_teacher = state["settings"].get("inputs", {}).get("push_teacher") != settings["inputs"].get("push_teacher")
-    if push is not None and ({**push, **unwalked} != {**settings["push"], **unwalked} or other_teacher):
+    if push is not None and (not _same_push_walk(push, settings["push"]) or other_teacher):
         rounds = min(rounds, state["settings"]["rounds"])  # the push rounds differ: none of them is shared
         state["settings"]["push"] = {**push, "rounds": 0}
     done = {}
