@@ -44,6 +44,15 @@ def portable_path(path: str | Path) -> str:
         return path.name
 
 
+def recorded_file(recorded: str) -> Path:
+    """A path as ``portable_path`` recorded it, found from here: ``checkpoints/<name>/<file>`` in this
+    install's shipped checkpoints, any other relative to the working directory."""
+    parts = Path(recorded).parts
+    if parts[:1] == ("checkpoints",):
+        return shipped_dir().joinpath(*parts[1:])
+    return Path(recorded)
+
+
 def portable_record(value):
     """A copy of a JSON-like record with every absolute path in it made portable (``portable_path``):
     what a shipped artefact keeps of the metadata it was made from."""

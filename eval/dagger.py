@@ -56,14 +56,15 @@ started again with the same ``--out`` and options continues after the last finis
 killed labelling after its last finished cell, a killed training from its ``latest.pt``); with a
 larger ``--rounds`` or ``--push-rounds`` it adds rounds (``--rounds`` no longer grows once a push
 round follows it). ``--from RUN`` starts a new ``--out`` with RUN's finished rounds (hard links, no
-consolidation; with other push rounds, its recipe rounds only) to go on with RUN's other settings:
-one command consolidates the same rounds again, e.g. with another ``--consolidate-seed``.
+consolidation; with other push rounds, its recipe rounds only) to go on with RUN's other settings
+(the command takes RUN's options for those not given, ``eval.cli.dagger.with_run_options``): one
+command consolidates the same rounds again, e.g. with another ``--consolidate-seed``.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from biro_model.atomic import write_json
@@ -72,14 +73,13 @@ from biro_model.data.recorder import RecordConfig
 from biro_model.errors import ConfigError
 from biro_model.log import log_line
 from biro_model.perturbations import parse_perturbations
-from biro_model.provenance import file_fingerprint
-from biro_model.shipped import portable_path, shipped_checkpoint
+from biro_model.shipped import shipped_checkpoint
 from biro_model.walk_batch import WalkConfig
 from diffusion import checkpoint
 from diffusion.config import TrainConfig
 from diffusion.objective import NoiseLabeller
 from eval.controllers import parse_controller
-from eval.dagger_run import DaggerRun
+from eval.dagger_run import DaggerRun, run_settings
 from eval.relabel import noise_teacher, record_labels, relabelling, sample_labellers
 from eval.robustness import PERTURBATIONS
 
@@ -326,19 +326,8 @@ def dagger(
     if config.student_options:  # a bad option fails here, before any work
         parse_controller(f"{student_kind}:{student}?{config.student_options}", config.seed)
     out = Path(out)
-    recorded = {"student": portable_path(student), "teacher": portable_path(teacher)}  # no machine paths
-    # Demos by their arrays: `make data` run again writes the same arrays with new timestamps.
-    demo_digests = []
-    for path in demos:
-        with DatasetReader(path) as reader:
-            demo_digests.append(reader.arrays_digest())
-    inputs = {"student": file_fingerprint(student), "teacher": file_fingerprint(teacher), "demos": demo_digests}
-    settings = {**recorded, "demos": [portable_path(d) for d in demos], "inputs": inputs, **asdict(config)}
-    if config.push.teacher:  # by content, as the teacher; older runs have no push teacher of their own
-        inputs["push_teacher"] = file_fingerprint(config.push.teacher)
-        settings["push"]["teacher"] = portable_path(config.push.teacher)
     start = None if start_from is None else Path(start_from)
-    run = DaggerRun(out, json.loads(json.dumps(settings)), start)  # settings: tuples as lists, as read back
+    run = DaggerRun(out, run_settings(student, teacher, demos, config), start)
     current = str(student)
     labels: list[str] = []
     for r in range(1, config.total_rounds + 1):

@@ -21,6 +21,34 @@ CONSOLIDATION_STAGES = ("consolidate", "consolidate_report")  # after the last r
 _IN_A_ROUND = re.compile(r"^(?:.*/)?(rounds/\d+/.+)$")  # a path recorded inside a run's rounds
 
 
+def run_settings(student: str, teacher: str, demos: list[str], config) -> dict:
+    """What a run records of its inputs and ``config`` (a ``DaggerConfig``) in dagger.json, as read back
+    (tuples as lists): the files by portable path, for the reader, and by content (``inputs``), which
+    is what is compared; the demos by their arrays (`make data` run again writes the same arrays with
+    new timestamps)."""
+    from dataclasses import asdict
+
+    from biro_model.data.io import DatasetReader
+    from biro_model.provenance import file_fingerprint
+
+    digests = []
+    for path in demos:
+        with DatasetReader(path) as reader:
+            digests.append(reader.arrays_digest())
+    inputs = {"student": file_fingerprint(student), "teacher": file_fingerprint(teacher), "demos": digests}
+    settings = {
+        "student": portable_path(student),
+        "teacher": portable_path(teacher),
+        "demos": [portable_path(d) for d in demos],
+        "inputs": inputs,
+        **asdict(config),
+    }
+    if config.push.teacher:  # by content, as the teacher; older runs have no push teacher of their own
+        inputs["push_teacher"] = file_fingerprint(config.push.teacher)
+        settings["push"]["teacher"] = portable_path(config.push.teacher)
+    return json.loads(json.dumps(settings))
+
+
 class DaggerRun:
     """The state of one run folder: which stages are done, read from and written to dagger.json.
 

@@ -600,3 +600,59 @@ def test_train_continue_goes_on_after_a_kill_keeps_a_finished_run_and_names_anot
     (tmp_path / "other" / "notes.txt").write_text("not a run")
     assert main([*recipe, "--out", str(tmp_path / "other")]) == 2
     assert "holds no run" in capsys.readouterr().err
+
+
+def test_dagger_from_takes_every_option_not_given_from_the_run(tmp_path, monkeypatch, capsys):
+    """--from RUN: each option left out is RUN's, read from its dagger.json (its files found from
+    here), so the new run's settings are RUN's; an option given wins; the consolidation's labels follow
+    a given noise and --consolidate 0 takes none of RUN's consolidation; a recorded file not found here
+    is one line naming the option to give, before any work; without --from, --demos is required."""
+    from dataclasses import replace
+
+    from biro_model.atomic import write_json
+    from biro_model.data.synthetic import synthetic_dataset
+    from eval.cli import build_parser
+    from eval.cli.dagger import dagger_config, labelling_teacher, with_run_options
+    from eval.dagger_run import run_settings
+
+    monkeypatch.chdir(tmp_path)
+    synthetic_dataset(Path("demos.h5"), 600, "rl", 0, episode_steps=300)
+
+    def parsed(*argv: str):
+        args = build_parser().parse_args(["dagger", *argv])
+        args.argv = ["dagger", *argv]
+        if args.start_from:
+            with_run_options(args)
+        return args
+
+    def settings(args) -> dict:
+        return run_settings(args.student, labelling_teacher(args.teacher), args.demos, dagger_config(args))
+
+    student = str(ROOT / DIFFUSION)  # a shipped checkpoint: recorded as checkpoints/...
+    full = parsed(
+        *("--student", student, "--demos", "demos.h5", "--seed", "3", "--rounds", "2", "--perturb", "obs_noise=1"),
+        *("--push-speeds", "0.3,1", "--consolidate-noise", "0.5", "--consolidate-labels", "clean", "--out", "a"),
+    )
+    write_json(Path("run/dagger.json"), {"settings": settings(full), "done": {}, "rounds": []})
+    fork = parsed("--from", "run", "--out", "b")
+    assert dagger_config(fork) == dagger_config(full) and settings(fork) == settings(full)
+    assert fork.demos == ["demos.h5"] and Path(fork.student).samefile(student)
+
+    recipe = dagger_config(full)
+    assert recipe.consolidate is not None
+    given = parsed("--from", "run", "--seed", "4", "--consolidate-seed", "7", "--consolidate-noise", "0", "--out", "b")
+    clean = replace(recipe.consolidate, obs_noise=0.0, noise_labels="clean")
+    assert dagger_config(given) == replace(recipe, seed=4, consolidate_seed=7, consolidate=clean)
+    assert dagger_config(parsed("--from", "run", "--consolidate", "0", "--out", "b")).consolidate is None
+
+    elsewhere = parsed(
+        *("--student", student, "--demos", "demos.h5", "--push-teacher", f"rl:{ROOT / PUSH_TEACHER}", "--out", "a")
+    )
+    write_json(Path("run2/dagger.json"), {"settings": settings(elsewhere), "done": {}, "rounds": []})
+    capsys.readouterr()
+    assert main(["dagger", "--from", "run2", "--out", "c"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("its push-teacher policy.pt is not found from here; give --push-teacher") and "\n" not in err
+    assert not Path("c").exists()
+    assert parsed("--from", "run2", "--push-teacher", "rl_push", "--out", "c").push_teacher == "rl_push"
+    assert main(["dagger", "--out", "c"]) == 2 and "--demos" in capsys.readouterr().err

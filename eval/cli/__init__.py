@@ -84,6 +84,7 @@ def _quiet_on_interrupt(kind: type[BaseException], error: BaseException, traceba
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # for the options given (``given_options``)
     try:
         return args.run(args)
     except (ConfigError, DatasetError) as error:

@@ -1,5 +1,5 @@
-"""Parsers shared by the subcommands: numbers, terrain specs, SPEC@VALUE items, --net, and the
-training options train and seed-study share."""
+"""Parsers shared by the subcommands: numbers, terrain specs, SPEC@VALUE items, --net, the
+training options train and seed-study share, and which options a command line gave."""
 
 from __future__ import annotations
 
@@ -53,6 +53,24 @@ def spec_values(
         parse_terrain(spec)
         out.append((spec, value))
     return tuple(out)
+
+
+def given_options(args: argparse.Namespace) -> set[str]:
+    """The destinations of the options given on ``args``' command line, told from those left at their
+    defaults: the same command line parsed again with every default suppressed."""
+    from eval.cli import build_parser
+
+    def suppress(parser: argparse.ArgumentParser) -> None:
+        parser._defaults.clear()  # set_defaults' (the job to run)
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for command in action.choices.values():
+                    suppress(command)
+            action.default = argparse.SUPPRESS
+
+    parser = build_parser()
+    suppress(parser)
+    return set(vars(parser.parse_args(args.argv)))
 
 
 def fresh_output(path, overwrite: bool, allowed: str = "--overwrite") -> None:

@@ -104,10 +104,90 @@ def consolidation(args, lr: float) -> TrainConfig | None:
     )
 
 
+def with_run_options(args) -> None:
+    """--from RUN: every option not given on the command line set to RUN's, read from its dagger.json
+    (student, teacher, demos, rounds, push rounds, consolidation, seed, ...); its files found from here
+    (a shipped checkpoint in this install's), or a one-line error naming the option to give instead.
+    The consolidation's labels follow a given --consolidate-noise, and --consolidate 0 takes none of
+    RUN's consolidation."""
+    import json
+
+    from biro_model.shipped import recorded_file
+    from eval.cli.common import given_options
+
+    path = Path(args.start_from) / "dagger.json"
+    if not path.is_file():
+        raise ConfigError(f"--from {args.start_from}: not a DAgger run folder (no dagger.json)")
+    run = json.loads(path.read_text())["settings"]
+
+    def found(option: str, recorded: str) -> str:
+        file = recorded_file(recorded)
+        flag = "--" + option.replace("_", "-")
+        if not file.is_file():
+            raise ConfigError(f"{path}: its {flag[2:]} {recorded} is not found from here; give {flag}")
+        return f"rl:{file}" if option in ("teacher", "push_teacher") else str(file)
+
+    def joined(values: list[float]) -> str:
+        return ",".join(f"{v:g}" for v in values)
+
+    train, push, consolidate = run["train"], run.get("push"), run.get("consolidate")
+    recorded = {
+        "student": run["student"],
+        "teacher": run["teacher"],
+        "demos": run["demos"],
+        "rounds": run["rounds"],
+        "beta0": run["beta0"],
+        "beta_decay": run["beta_decay"],
+        "terrains": ",".join(run["terrains"]),
+        "speeds": joined(run["speeds"]),
+        "steps": run["steps_per_cell"],
+        "episode_s": run["episode_s"],
+        "envs": run["num_envs"],
+        "perturb": run["perturb"],
+        "epochs": train["epochs"],
+        "lr": train["lr"],
+        "obs_noise": train["obs_noise"],
+        "student_options": run.get("student_options", ""),  # older runs: the defaults
+        "seed": run["seed"],
+        "push_rounds": 0,  # older runs: none
+        "consolidate": 0 if consolidate is None else consolidate["epochs"],
+        "consolidate_noise": None if consolidate is None else consolidate["obs_noise"],
+        "consolidate_labels": None if consolidate is None else consolidate["noise_labels"],
+        "consolidate_seed": run.get("consolidate_seed"),
+    }
+    if push is not None:
+        recorded.update(
+            push_rounds=push["rounds"],
+            push_perturb=push["perturb"],
+            push_speeds=joined(push["speeds"]),
+            push_steps=push["steps_per_cell"],
+            push_teacher=push.get("teacher"),  # None: the run's teacher labelled them
+        )
+    given = given_options(args)
+    if "consolidate" in given and args.consolidate == 0:
+        given.update(CONSOLIDATE_OPTIONS, {"consolidate_seed"})  # none: nothing of RUN's consolidation
+    elif "consolidate_noise" in given:
+        given.add("consolidate_labels")  # the labels of the noise given (``consolidation``)
+    for option, value in recorded.items():
+        if option in given:
+            continue
+        if option == "demos":
+            value = [found(option, demo) for demo in value]
+        elif option in ("student", "teacher", "push_teacher") and value is not None:
+            value = found(option, value)
+        setattr(args, option, value)
+    if push is not None and recorded["push_teacher"] is None and "push_teacher" not in given:
+        args.push_teacher = args.teacher
+
+
 def _dagger(args) -> int:
     from eval.controllers import DEFAULTS
     from eval.dagger import dagger
 
+    if args.start_from is not None:
+        with_run_options(args)
+    elif not args.demos:
+        raise ConfigError("--demos: the student's demo dataset(s) are required (or --from RUN, which takes RUN's)")
     teacher = labelling_teacher(args.teacher)
     config = dagger_config(args)
     if args.consolidate_seed is not None and config.consolidate is None:
@@ -135,7 +215,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("dagger", help="DAgger rounds: the student walks, the RL teacher labels, the student fine-tunes")
     p.add_argument("--student", help="diffusion checkpoint to start from (default: the shipped merged-data policy)")
     p.add_argument("--teacher", default="rl", help="the labelling teacher, rl[:CKPT] (rl: the shipped one)")
-    p.add_argument("--demos", nargs="+", required=True, help="the student's original demo dataset(s), aggregated")
+    p.add_argument(
+        "--demos", nargs="+", help="the student's original demo dataset(s), aggregated (required without --from)"
+    )
     p.add_argument("--rounds", type=int, default=dg.rounds, help="%(default)s")
     p.add_argument("--beta0", type=float, default=dg.beta0, help="teacher share of actions in round 1 (%(default)s)")
     p.add_argument("--beta-decay", type=float, default=dg.beta_decay, help="beta factor per round (%(default)s)")
@@ -175,7 +257,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         dest="start_from",
         metavar="RUN",
         help="start a new --out with the finished rounds of the run folder RUN (hard links; its consolidation "
-        "left out), given RUN's options: e.g. to consolidate them again with another --consolidate-seed",
+        "left out) and RUN's options for every one not given: e.g. --consolidate-seed S alone consolidates "
+        "them again with another seed",
     )
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_dagger)
