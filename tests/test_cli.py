@@ -656,3 +656,20 @@ def test_dagger_from_takes_every_option_not_given_from_the_run(tmp_path, monkeyp
     assert not Path("c").exists()
     assert parsed("--from", "run2", "--push-teacher", "rl_push", "--out", "c").push_teacher == "rl_push"
     assert main(["dagger", "--out", "c"]) == 2 and "--demos" in capsys.readouterr().err
+
+
+def test_dagger_from_covers_every_option_of_the_command():
+    """Every option of `birodiff dagger` is one --from takes from the run (``run_options``) or one it
+    says it does not (``NOT_FROM_RUN``): an option added to the command without its recorded
+    counterpart fails here."""
+    import argparse
+
+    from eval.cli import build_parser
+    from eval.cli.dagger import NOT_FROM_RUN, run_options
+    from eval.dagger import DaggerConfig
+    from eval.dagger_run import run_settings
+
+    subcommands = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    options = {a.dest for a in subcommands.choices["dagger"]._actions if a.dest not in ("help", "debug")}
+    settings = run_settings(DIFFUSION, RL, [], DaggerConfig())
+    assert set(run_options(settings)) == options - set(NOT_FROM_RUN)

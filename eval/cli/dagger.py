@@ -104,34 +104,19 @@ def consolidation(args, lr: float) -> TrainConfig | None:
     )
 
 
-def with_run_options(args) -> None:
-    """--from RUN: every option not given on the command line set to RUN's, read from its dagger.json
-    (student, teacher, demos, rounds, push rounds, consolidation, seed, ...); its files found from here
-    (a shipped checkpoint in this install's), or a one-line error naming the option to give instead.
-    The consolidation's labels follow a given --consolidate-noise, and --consolidate 0 takes none of
-    RUN's consolidation."""
-    import json
+NOT_FROM_RUN = ("out", "start_from", "json")  # the options of `birodiff dagger` --from does not take from RUN
 
-    from biro_model.shipped import recorded_file
-    from eval.cli.common import given_options
 
-    path = Path(args.start_from) / "dagger.json"
-    if not path.is_file():
-        raise ConfigError(f"--from {args.start_from}: not a DAgger run folder (no dagger.json)")
-    run = json.loads(path.read_text())["settings"]
-
-    def found(option: str, recorded: str) -> str:
-        file = recorded_file(recorded)
-        flag = "--" + option.replace("_", "-")
-        if not file.is_file():
-            raise ConfigError(f"{path}: its {flag[2:]} {recorded} is not found from here; give {flag}")
-        return f"rl:{file}" if option in ("teacher", "push_teacher") else str(file)
+def run_options(run: dict) -> dict:
+    """A run's recorded settings (dagger.json's ``settings``) as `birodiff dagger`'s options, by
+    destination, that give them (``dagger_config``'s inverse; its file paths as recorded): every
+    option but ``NOT_FROM_RUN``. Older runs' missing settings are those they ran with."""
 
     def joined(values: list[float]) -> str:
         return ",".join(f"{v:g}" for v in values)
 
     train, push, consolidate = run["train"], run.get("push"), run.get("consolidate")
-    recorded = {
+    return {
         "student": run["student"],
         "teacher": run["teacher"],
         "demos": run["demos"],
@@ -147,37 +132,55 @@ def with_run_options(args) -> None:
         "epochs": train["epochs"],
         "lr": train["lr"],
         "obs_noise": train["obs_noise"],
-        "student_options": run.get("student_options", ""),  # older runs: the defaults
+        "student_options": run.get("student_options", ""),
         "seed": run["seed"],
-        "push_rounds": 0,  # older runs: none
         "consolidate": 0 if consolidate is None else consolidate["epochs"],
         "consolidate_noise": None if consolidate is None else consolidate["obs_noise"],
         "consolidate_labels": None if consolidate is None else consolidate["noise_labels"],
         "consolidate_seed": run.get("consolidate_seed"),
+        # No push settings: no push round; a push teacher of None: the run's teacher labelled them.
+        "push_rounds": 0 if push is None else push["rounds"],
+        "push_perturb": None if push is None else push["perturb"],
+        "push_speeds": None if push is None else joined(push["speeds"]),
+        "push_steps": None if push is None else push["steps_per_cell"],
+        "push_teacher": (push or {}).get("teacher") or run["teacher"],
     }
-    if push is not None:
-        recorded.update(
-            push_rounds=push["rounds"],
-            push_perturb=push["perturb"],
-            push_speeds=joined(push["speeds"]),
-            push_steps=push["steps_per_cell"],
-            push_teacher=push.get("teacher"),  # None: the run's teacher labelled them
-        )
+
+
+def with_run_options(args) -> None:
+    """--from RUN: every option not given on the command line set to RUN's (``run_options``); its
+    files found from here (a shipped checkpoint in this install's), or a one-line error naming the
+    option to give instead. The consolidation's labels follow a given --consolidate-noise, and
+    --consolidate 0 takes none of RUN's consolidation."""
+    import json
+
+    from biro_model.shipped import recorded_file
+    from eval.cli.common import given_options
+
+    path = Path(args.start_from) / "dagger.json"
+    if not path.is_file():
+        raise ConfigError(f"--from {args.start_from}: not a DAgger run folder (no dagger.json)")
+
+    def found(option: str, recorded: str) -> str:
+        file = recorded_file(recorded)
+        flag = "--" + option.replace("_", "-")
+        if not file.is_file():
+            raise ConfigError(f"{path}: its {flag[2:]} {recorded} is not found from here; give {flag}")
+        return f"rl:{file}" if option in ("teacher", "push_teacher") else str(file)
+
     given = given_options(args)
     if "consolidate" in given and args.consolidate == 0:
         given.update(CONSOLIDATE_OPTIONS, {"consolidate_seed"})  # none: nothing of RUN's consolidation
     elif "consolidate_noise" in given:
         given.add("consolidate_labels")  # the labels of the noise given (``consolidation``)
-    for option, value in recorded.items():
+    for option, value in run_options(json.loads(path.read_text())["settings"]).items():
         if option in given:
             continue
         if option == "demos":
             value = [found(option, demo) for demo in value]
-        elif option in ("student", "teacher", "push_teacher") and value is not None:
+        elif option in ("student", "teacher", "push_teacher"):
             value = found(option, value)
         setattr(args, option, value)
-    if push is not None and recorded["push_teacher"] is None and "push_teacher" not in given:
-        args.push_teacher = args.teacher
 
 
 def _dagger(args) -> int:
