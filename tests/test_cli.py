@@ -656,6 +656,10 @@ def test_dagger_from_takes_every_option_not_given_from_the_run(tmp_path, monkeyp
     assert not Path("c").exists()
     assert parsed("--from", "run2", "--push-teacher", "rl_push", "--out", "c").push_teacher == "rl_push"
     assert main(["dagger", "--out", "c"]) == 2 and "--demos" in capsys.readouterr().err
+    Path("run3").mkdir()
+    Path("run3/dagger.json").write_text('{"settings": {"rounds": 3}}')
+    assert main(["dagger", "--from", "run3", "--out", "c"]) == 2
+    assert "run3/dagger.json: not a DAgger run's record" in capsys.readouterr().err and not Path("c").exists()
 
 
 def test_dagger_from_covers_every_option_of_the_command():

@@ -173,7 +173,11 @@ def with_run_options(args) -> None:
         given.update(CONSOLIDATE_OPTIONS, {"consolidate_seed"})  # none: nothing of RUN's consolidation
     elif "consolidate_noise" in given:
         given.add("consolidate_labels")  # the labels of the noise given (``consolidation``)
-    for option, value in run_options(json.loads(path.read_text())["settings"]).items():
+    try:
+        recorded = run_options(json.loads(path.read_text())["settings"])
+    except (ValueError, KeyError, TypeError) as error:  # not JSON, or not a run's record
+        raise ConfigError(f"{path}: not a DAgger run's record (expected its settings; {error!r})") from error
+    for option, value in recorded.items():
         if option in given:
             continue
         if option == "demos":
