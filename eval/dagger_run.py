@@ -9,11 +9,15 @@ import os
 import re
 import shutil
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from biro_model.atomic import atomic_dir, write_json
 from biro_model.errors import ConfigError
 from biro_model.shipped import portable_path
 from diffusion.config import recorded_train_settings
+
+if TYPE_CHECKING:
+    from eval.dagger import DaggerConfig
 
 PATH_SETTINGS = ("student", "teacher", "demos")  # recorded for the reader; compared by ``inputs``
 ROUND_STAGES = ("labels", "aggregate", "train", "report")  # a round's stages, in order
@@ -21,8 +25,8 @@ CONSOLIDATION_STAGES = ("consolidate", "consolidate_report")  # after the last r
 _IN_A_ROUND = re.compile(r"^(?:.*/)?(rounds/\d+/.+)$")  # a path recorded inside a run's rounds
 
 
-def run_settings(student: str, teacher: str, demos: list[str], config) -> dict:
-    """What a run records of its inputs and ``config`` (a ``DaggerConfig``) in dagger.json, as read back
+def run_settings(student: str, teacher: str, demos: list[str], config: DaggerConfig) -> dict:
+    """What a run records of its inputs and ``config`` in dagger.json, as read back
     (tuples as lists): the files by portable path, for the reader, and by content (``inputs``), which
     is what is compared; the demos by their arrays (`make data` run again writes the same arrays with
     new timestamps)."""
