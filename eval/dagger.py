@@ -57,7 +57,7 @@ killed labelling after its last finished cell, a killed training from its ``late
 larger ``--rounds`` or ``--push-rounds`` it adds rounds (``--rounds`` no longer grows once a push
 round follows it). ``--from RUN`` starts a new ``--out`` with RUN's finished rounds (hard links, no
 consolidation; with other push rounds, its recipe rounds only) to go on with RUN's other settings
-(the command takes RUN's options for those not given, ``eval.cli.dagger.with_run_options``): one
+(`birodiff dagger --from` takes RUN's recorded options for those not given): one
 command consolidates the same rounds again, e.g. with another ``--consolidate-seed``.
 """
 
